@@ -12,14 +12,16 @@
 //! Euclidean distance; their results are reported divided by the unit weight.
 //! Masks are data: [`ChamferMask::new`] takes any forward half-mask.
 //!
-//! Each row is done in two steps: the steps from earlier rows are
-//! element-wise minima over whole rows (which the compiler vectorises), then
-//! the steps within the row run as a serial scan. The image is padded by the
-//! mask radius with +inf (outside the image is not background), so the inner
-//! loops have no bounds tests.
+//! Background pixels are 0 and stay 0, so both passes visit only the
+//! foreground runs of each row (found 32 bytes at a time): on a silhouette,
+//! most of the image is skipped. The image is padded by the mask radius with
+//! +inf (outside the image is not background), so the inner loops have no
+//! bounds tests, and the common masks (2, 4 and 8 steps) get loops unrolled
+//! at compile time.
 
 use std::borrow::Cow;
 
+use crate::runs::{for_each_run, for_each_run_rev};
 use crate::{DistMapError, Mask, Scratch, check_output, ensure};
 
 /// One step of a half-mask: the neighbour at (`dy`, `dx`) of the centre
@@ -168,20 +170,17 @@ pub fn distance(
     scratch: &mut Scratch,
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
-    let (buf, pw, r) = two_pass(mask, cmask, scratch)?;
     let w = mask.width();
     let inv = 1.0 / cmask.unit as f32;
-    for y in 0..mask.height() {
-        let src = &buf[(y + r) * pw + r..][..w];
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(src) {
+    two_pass(mask, cmask, scratch, |y, row| {
+        for (o, &v) in out[y * w..][..w].iter_mut().zip(row) {
             *o = if v >= INF {
                 f32::INFINITY
             } else {
                 v as f32 * inv
             };
         }
-    }
-    Ok(())
+    })
 }
 
 /// Integer chamfer distance (in weight units, not divided by the unit), with
@@ -193,24 +192,29 @@ pub fn distance_raw(
     scratch: &mut Scratch,
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
-    let (buf, pw, r) = two_pass(mask, cmask, scratch)?;
     let w = mask.width();
-    for y in 0..mask.height() {
-        let src = &buf[(y + r) * pw + r..][..w];
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(src) {
+    two_pass(mask, cmask, scratch, |y, row| {
+        for (o, &v) in out[y * w..][..w].iter_mut().zip(row) {
             *o = if v >= INF { UNREACHABLE } else { v };
         }
-    }
-    Ok(())
+    })
 }
 
-/// Runs both passes into the padded scratch buffer; returns it with its
-/// stride and padding.
-fn two_pass<'s>(
+/// The most steps a half-mask of radius [`MAX_RADIUS`] can have.
+const MAX_STEPS: usize = ((2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)) / 2;
+
+/// Runs both passes in the padded scratch buffer and hands each finished
+/// row to `emit(y, row)`, bottom to top.
+///
+/// Row y is initialised (0 on background, INF elsewhere) just before its
+/// forward pass, and emitted just after its backward pass, while it is in
+/// cache: the whole transform reads and writes the buffer once each way.
+fn two_pass(
     mask: &Mask,
     cmask: &ChamferMask,
-    scratch: &'s mut Scratch,
-) -> Result<(&'s [u32], usize, usize), DistMapError> {
+    scratch: &mut Scratch,
+    emit: impl FnMut(usize, &[u32]),
+) -> Result<(), DistMapError> {
     let (w, h, r) = (mask.width(), mask.height(), cmask.radius);
     // Path sums stay below INF + MAX_WEIGHT as long as the longest path does.
     let longest = (w + h) as u64 * MAX_WEIGHT as u64;
@@ -221,12 +225,11 @@ fn two_pass<'s>(
             max: (INF as u64 / MAX_WEIGHT as u64 / 2) as usize,
         });
     }
-    let pw = w + 2 * r;
-    let ph = h + 2 * r;
-    let buf = ensure(&mut scratch.u32_a, pw * ph, INF);
     if w == 0 || h == 0 {
-        return Ok((buf, pw, r));
+        return Ok(());
     }
+    let pw = w + 2 * r;
+    let buf = ensure(&mut scratch.u32_a, pw * (h + 2 * r), INF);
     // Padding: the first and last r rows, and r columns each side.
     buf[..r * pw].fill(INF);
     buf[(h + r) * pw..].fill(INF);
@@ -235,92 +238,174 @@ fn two_pass<'s>(
         row[..r].fill(INF);
         row[r + w..].fill(INF);
     }
+    let grid = Grid { mask, pw, r };
+    if let Some(k) = kernel_3x3(cmask) {
+        grid.run(
+            buf,
+            |buf, start, row| forward_3x3(buf, start, pw, row, k),
+            |buf, start, row| backward_3x3(buf, start, pw, row, k),
+            emit,
+        );
+        return Ok(());
+    }
+    // The steps as offsets in the padded buffer, on the stack.
+    let mut fwd = [(0isize, 0u32); MAX_STEPS];
+    let mut bwd = [(0isize, 0u32); MAX_STEPS];
+    let n = cmask.forward.len();
+    for (i, s) in cmask.forward.iter().enumerate() {
+        let off = s.dy as isize * pw as isize + s.dx as isize;
+        fwd[i] = (off, s.weight);
+        bwd[i] = (-off, s.weight);
+    }
+    if n == 8 {
+        // 5-7-11: a fixed length, so the step loop unrolls.
+        let f: [(isize, u32); 8] = fwd[..8].try_into().unwrap();
+        let b: [(isize, u32); 8] = bwd[..8].try_into().unwrap();
+        grid.run(
+            buf,
+            |buf, start, row| forward_steps(buf, start, row, &f),
+            |buf, start, row| backward_steps(buf, start, row, &b),
+            emit,
+        );
+    } else {
+        let (f, b) = (&fwd[..n], &bwd[..n]);
+        grid.run(
+            buf,
+            |buf, start, row| forward_steps(buf, start, row, f),
+            |buf, start, row| backward_steps(buf, start, row, b),
+            emit,
+        );
+    }
+    Ok(())
+}
 
-    let pwi = pw as isize;
-    let same_row: &[ChamferStep] = &cmask.forward;
-    let simple_scan = {
-        let mut same = same_row.iter().filter(|s| s.dy == 0);
-        match (same.next(), same.next()) {
-            (Some(s), None) if s.dx == -1 => Some(s.weight),
-            _ => None,
-        }
-    };
+/// The padded buffer's geometry, and the order of the passes.
+struct Grid<'m, 'a> {
+    mask: &'m Mask<'a>,
+    pw: usize,
+    r: usize,
+}
 
-    // Forward pass.
-    for y in 0..h {
-        let start = (y + r) * pw + r;
-        {
-            let (before, cur) = buf.split_at_mut(start);
-            let dst = &mut cur[..w];
-            for (d, &m) in dst.iter_mut().zip(mask.row(y)) {
+impl Grid<'_, '_> {
+    /// `forward(buf, start, mask_row)` and `backward(..)` finish one row whose
+    /// column 0 is `buf[start]`.
+    #[inline(always)]
+    fn run(
+        &self,
+        buf: &mut [u32],
+        mut forward: impl FnMut(&mut [u32], usize, &[u8]),
+        mut backward: impl FnMut(&mut [u32], usize, &[u8]),
+        mut emit: impl FnMut(usize, &[u32]),
+    ) {
+        let (w, h, pw, r) = (self.mask.width(), self.mask.height(), self.pw, self.r);
+        for y in 0..h {
+            let start = (y + r) * pw + r;
+            let row = self.mask.row(y);
+            for (d, &m) in buf[start..start + w].iter_mut().zip(row) {
                 *d = if m != 0 { INF } else { 0 };
             }
-            for s in cmask.forward.iter().filter(|s| s.dy < 0) {
-                let src = (start as isize + s.dy as isize * pwi + s.dx as isize) as usize;
-                let wt = s.weight;
-                for (d, &v) in dst.iter_mut().zip(&before[src..src + w]) {
-                    *d = (*d).min(v + wt);
-                }
-            }
+            forward(buf, start, row);
         }
-        let row = &mut buf[start - r..start + w + r];
-        match simple_scan {
-            Some(wt) => {
-                let mut left = row[r - 1];
-                for v in &mut row[r..r + w] {
-                    left = (*v).min(left + wt);
-                    *v = left;
-                }
-            }
-            None => {
-                for x in r..r + w {
-                    let mut best = row[x];
-                    for s in cmask.forward.iter().filter(|s| s.dy == 0) {
-                        best = best.min(row[(x as isize + s.dx as isize) as usize] + s.weight);
-                    }
-                    row[x] = best;
-                }
-            }
+        for y in (0..h).rev() {
+            let start = (y + r) * pw + r;
+            backward(buf, start, self.mask.row(y));
+            emit(y, &buf[start..start + w]);
         }
     }
+}
 
-    // Backward pass.
-    for y in (0..h).rev() {
-        let start = (y + r) * pw + r;
-        {
-            let (cur, after) = buf.split_at_mut(start + w);
-            let dst = &mut cur[start..];
-            for s in cmask.forward.iter().filter(|s| s.dy < 0) {
-                // The reflected step reads row y - dy (a later row).
-                let src =
-                    (start as isize - s.dy as isize * pwi - s.dx as isize) as usize - (start + w);
-                let wt = s.weight;
-                for (d, &v) in dst.iter_mut().zip(&after[src..src + w]) {
-                    *d = (*d).min(v + wt);
-                }
-            }
-        }
-        let row = &mut buf[start - r..start + w + r];
-        match simple_scan {
-            Some(wt) => {
-                let mut right = row[r + w];
-                for v in row[r..r + w].iter_mut().rev() {
-                    right = (*v).min(right + wt);
-                    *v = right;
-                }
-            }
-            None => {
-                for x in (r..r + w).rev() {
-                    let mut best = row[x];
-                    for s in cmask.forward.iter().filter(|s| s.dy == 0) {
-                        best = best.min(row[(x as isize - s.dx as isize) as usize] + s.weight);
-                    }
-                    row[x] = best;
-                }
-            }
-        }
+/// The minimum over the steps of `buf[p + offset] + weight`, and `init`.
+///
+/// # Safety
+/// Every `p + offset` must be inside `buf`: `p` is an interior pixel of the
+/// buffer padded by the mask radius, and every offset stays within it.
+#[inline(always)]
+unsafe fn relax(buf: &[u32], p: usize, steps: &[(isize, u32)], init: u32) -> u32 {
+    let mut best = init;
+    for &(off, wt) in steps {
+        // SAFETY: the caller guarantees the padded neighbourhood is in bounds.
+        let v = unsafe { *buf.get_unchecked(p.wrapping_add_signed(off)) };
+        best = best.min(v + wt);
     }
-    Ok((buf, pw, r))
+    best
+}
+
+/// Any mask, forward: the foreground runs left to right, pixel by pixel, so
+/// every step a pixel reads (all before it in raster order) is finished.
+#[inline(always)]
+fn forward_steps(buf: &mut [u32], start: usize, row: &[u8], steps: &[(isize, u32)]) {
+    for_each_run(row, |a, b| {
+        for p in start + a..start + b {
+            // SAFETY: p is interior; the padding covers the mask radius.
+            buf[p] = unsafe { relax(buf, p, steps, INF) };
+        }
+    });
+}
+
+/// Any mask, backward: the runs right to left.
+#[inline(always)]
+fn backward_steps(buf: &mut [u32], start: usize, row: &[u8], steps: &[(isize, u32)]) {
+    for_each_run_rev(row, |a, b| {
+        for p in (start + a..start + b).rev() {
+            // SAFETY: as above.
+            buf[p] = unsafe { relax(buf, p, steps, buf[p]) };
+        }
+    });
+}
+
+/// The weights of a mask of radius 1 whose only same-row step is (0, -1):
+/// up-left, up, up-right, left, with [`INF`] for an absent step (a sum with
+/// INF never wins and cannot overflow, as every value is at most INF).
+fn kernel_3x3(cmask: &ChamferMask) -> Option<[u32; 4]> {
+    if cmask.radius != 1 {
+        return None;
+    }
+    let mut k = [INF; 4];
+    for s in cmask.forward.iter() {
+        k[match (s.dy, s.dx) {
+            (-1, -1) => 0,
+            (-1, 0) => 1,
+            (-1, 1) => 2,
+            _ => 3, // (0, -1), the only other step of radius 1
+        }] = s.weight;
+    }
+    (k[3] != INF).then_some(k)
+}
+
+/// A 3×3 mask, forward, carrying the left neighbour in a register so that
+/// the serial dependency is one add and one min.
+#[inline(always)]
+fn forward_3x3(buf: &mut [u32], start: usize, pw: usize, row: &[u8], [ul, u, ur, l]: [u32; 4]) {
+    let (before, cur) = buf.split_at_mut(start);
+    // up[x] is column x - 1 of the row above.
+    let up = &before[start - pw - 1..];
+    for_each_run(row, |a, b| {
+        let mut left = if a == 0 { INF } else { cur[a - 1] };
+        for x in a..b {
+            let t = (up[x] + ul).min(up[x + 1] + u).min(up[x + 2] + ur).min(INF);
+            left = t.min(left + l);
+            cur[x] = left;
+        }
+    });
+}
+
+/// A 3×3 mask, backward (the mask reflected, right to left).
+#[inline(always)]
+fn backward_3x3(buf: &mut [u32], start: usize, pw: usize, row: &[u8], [ul, u, ur, l]: [u32; 4]) {
+    // cur[x] is column x of this row (cur[w] the right padding); down[x] is
+    // column x - 1 of the row below.
+    let (cur, down) = buf[start..].split_at_mut(pw - 1);
+    for_each_run_rev(row, |a, b| {
+        let mut right = cur[b];
+        for x in (a..b).rev() {
+            let t = cur[x]
+                .min(down[x + 2] + ul)
+                .min(down[x + 1] + u)
+                .min(down[x] + ur);
+            right = t.min(right + l);
+            cur[x] = right;
+        }
+    });
 }
 
 #[cfg(test)]

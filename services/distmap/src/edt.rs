@@ -13,8 +13,11 @@
 //!    on its own columns plus its two bounding background pixels, and the
 //!    work is proportional to the foreground.
 //!
-//! The backward column pass of row y is fused with the row pass of row y, so
-//! each row is touched while it is in cache.
+//! The backward column pass of row y is fused with the row pass of row y,
+//! into a row buffer, so the column buffer (u16) is written once and read
+//! once. Runs of short reach (unit spacing) take a vectorised brute force
+//! over a window that provably holds the answer ([`MAX_WINDOW`]); the others
+//! take the envelope.
 //!
 //! For unit spacing every squared distance is an integer computed exactly in
 //! f64 (a parabola crossing is only used to choose between two candidates
@@ -22,10 +25,12 @@
 //! candidates can only be confused when they tie), so [`squared`] returns the
 //! exact integer squared distances.
 
+use crate::runs::for_each_run;
 use crate::{DistMapError, Mask, Scratch, Spacing, check_output, ensure};
 
-/// `g` of a column without any background pixel.
-const G_INF: u32 = 1 << 30;
+/// `g` of a column without any background pixel (so images are limited to
+/// 65 534 rows and columns).
+const G_INF: u16 = u16::MAX;
 /// Feature value of a pixel that has no nearest background pixel.
 pub const NO_FEATURE: u32 = u32::MAX;
 /// Squared distance of a pixel that has no nearest background pixel.
@@ -40,11 +45,7 @@ pub fn distance(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    transform(mask, spacing, false, scratch, |y, d2, _| {
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(d2) {
-            *o = v.sqrt() as f32;
-        }
-    })
+    transform(mask, spacing, scratch, &mut DistanceSink { out, w })
 }
 
 /// Exact squared Euclidean distance for unit spacing, as integers
@@ -60,11 +61,7 @@ pub fn squared(mask: &Mask, out: &mut [u32], scratch: &mut Scratch) -> Result<()
         });
     }
     let w = mask.width();
-    transform(mask, Spacing::UNIT, false, scratch, |y, d2, _| {
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(d2) {
-            *o = if v.is_finite() { v as u32 } else { UNREACHABLE };
-        }
-    })
+    transform(mask, Spacing::UNIT, scratch, &mut SquaredSink { out, w })
 }
 
 /// Squared Euclidean distance with pixel spacing, in f64 (+inf where there
@@ -77,9 +74,7 @@ pub fn squared_f64(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    transform(mask, spacing, false, scratch, |y, d2, _| {
-        out[y * w..][..w].copy_from_slice(d2);
-    })
+    transform(mask, spacing, scratch, &mut SquaredF64Sink { out, w })
 }
 
 /// Distance and feature transform: `features[i]` is the index `y * width + x`
@@ -95,22 +90,137 @@ pub fn distance_with_features(
     check_output(mask, out.len())?;
     check_output(mask, features.len())?;
     let w = mask.width();
-    transform(mask, spacing, true, scratch, |y, d2, feat| {
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(d2) {
-            *o = v.sqrt() as f32;
-        }
-        features[y * w..][..w].copy_from_slice(feat);
-    })
+    transform(
+        mask,
+        spacing,
+        scratch,
+        &mut FeatureSink { out, features, w },
+    )
 }
 
-/// Runs the transform and hands each finished row to `emit(y, d², features)`
-/// (features only when `want_features`; otherwise an empty slice).
-fn transform(
+/// Where the results go. Background pixels are written by `background_row`;
+/// each foreground run of row y by `run(y, a, b, d², features)`, with
+/// `d²[a..b]` (and `features[a..b]` when `FEATURES`).
+trait Sink {
+    const FEATURES: bool;
+    fn background_row(&mut self, y: usize);
+    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], features: &[u32]);
+    /// A run whose squared distances are integers held exactly in f32.
+    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]);
+}
+
+struct DistanceSink<'a> {
+    out: &'a mut [f32],
+    w: usize,
+}
+impl Sink for DistanceSink<'_> {
+    const FEATURES: bool = false;
+    #[inline]
+    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
+        // sqrt in f32 of an exact f32 equals sqrt in f64 rounded to f32: a
+        // double rounding from 53 bits is innocuous for sqrt (53 >= 2*24 + 2).
+        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
+            .iter_mut()
+            .zip(&d2[a..b])
+        {
+            *o = v.sqrt();
+        }
+    }
+    fn background_row(&mut self, y: usize) {
+        self.out[y * self.w..][..self.w].fill(0.0);
+    }
+    #[inline]
+    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
+        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
+            .iter_mut()
+            .zip(&d2[a..b])
+        {
+            *o = v.sqrt() as f32;
+        }
+    }
+}
+
+struct SquaredSink<'a> {
+    out: &'a mut [u32],
+    w: usize,
+}
+impl Sink for SquaredSink<'_> {
+    const FEATURES: bool = false;
+    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
+        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
+            .iter_mut()
+            .zip(&d2[a..b])
+        {
+            *o = v as u32;
+        }
+    }
+    fn background_row(&mut self, y: usize) {
+        self.out[y * self.w..][..self.w].fill(0);
+    }
+    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
+        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
+            .iter_mut()
+            .zip(&d2[a..b])
+        {
+            *o = if v.is_finite() { v as u32 } else { UNREACHABLE };
+        }
+    }
+}
+
+struct SquaredF64Sink<'a> {
+    out: &'a mut [f64],
+    w: usize,
+}
+impl Sink for SquaredF64Sink<'_> {
+    const FEATURES: bool = false;
+    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
+        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
+            .iter_mut()
+            .zip(&d2[a..b])
+        {
+            *o = v as f64;
+        }
+    }
+    fn background_row(&mut self, y: usize) {
+        self.out[y * self.w..][..self.w].fill(0.0);
+    }
+    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
+        self.out[y * self.w + a..y * self.w + b].copy_from_slice(&d2[a..b]);
+    }
+}
+
+struct FeatureSink<'a> {
+    out: &'a mut [f32],
+    features: &'a mut [u32],
+    w: usize,
+}
+impl Sink for FeatureSink<'_> {
+    const FEATURES: bool = true;
+    fn run_f32(&mut self, _: usize, _: usize, _: usize, _: &[f32]) {
+        unreachable!("features always take the envelope, which knows the nearest column")
+    }
+    fn background_row(&mut self, y: usize) {
+        let w = self.w;
+        self.out[y * w..][..w].fill(0.0);
+        for (x, f) in self.features[y * w..][..w].iter_mut().enumerate() {
+            *f = (y * w + x) as u32;
+        }
+    }
+    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], features: &[u32]) {
+        let w = self.w;
+        for (o, &v) in self.out[y * w + a..y * w + b].iter_mut().zip(&d2[a..b]) {
+            *o = v.sqrt() as f32;
+        }
+        self.features[y * w + a..y * w + b].copy_from_slice(&features[a..b]);
+    }
+}
+
+/// Runs the transform, handing the results to `sink` row by row.
+fn transform<S: Sink>(
     mask: &Mask,
     spacing: Spacing,
-    want_features: bool,
     scratch: &mut Scratch,
-    mut emit: impl FnMut(usize, &[f64], &[u32]),
+    sink: &mut S,
 ) -> Result<(), DistMapError> {
     let spacing = Spacing::new(spacing.row, spacing.col)?;
     let (w, h) = (mask.width(), mask.height());
@@ -125,34 +235,43 @@ fn transform(
         });
     }
     let Scratch {
-        u32_a,
+        u16_a,
+        u16_b,
         u32_b,
         u32_c,
-        f64_a,
         f64_b,
+        f64x2,
         usize_a,
         usize_b,
+        f32_a,
         ..
     } = scratch;
-    let g = ensure(u32_a, w * h, 0);
-    let nearest_row = ensure(u32_b, if want_features { w * h } else { 0 }, 0);
-    let z = ensure(f64_a, w + 1, 0.0);
+    let g = ensure(u16_a, w * h, 0);
+    let rows = ensure(u16_b, 2 * w, 0);
+    let (mut g_cur, mut g_below) = rows.split_at_mut(w);
+    let nearest_row = ensure(u32_b, if S::FEATURES { w * h } else { 0 }, 0);
+    let nr_rows = ensure(u32_c, if S::FEATURES { 3 * w } else { 0 }, 0);
+    let (feats, nr_rows) = nr_rows.split_at_mut(if S::FEATURES { w } else { 0 });
+    let (mut nr_cur, mut nr_below) = nr_rows.split_at_mut(if S::FEATURES { w } else { 0 });
     let fd = ensure(f64_b, 2 * w, 0.0);
     let (f, d2) = fd.split_at_mut(w);
+    let z = ensure(f64x2, w + 1, [0.0, 1.0]);
     let v = ensure(usize_a, w, 0);
     let arg = ensure(usize_b, w, 0);
+    let window = ensure(f32_a, 2 * w, 0.0);
 
-    // Forward column pass.
+    // Forward column pass: rows above.
     for (gx, &m) in g[..w].iter_mut().zip(mask.row(0)) {
         *gx = if m != 0 { G_INF } else { 0 };
     }
     for y in 1..h {
         let (above, cur) = g[(y - 1) * w..(y + 1) * w].split_at_mut(w);
         for ((gx, &up), &m) in cur.iter_mut().zip(above.iter()).zip(mask.row(y)) {
-            *gx = if m != 0 { (up + 1).min(G_INF) } else { 0 };
+            // Branch-free, so that the pass vectorises.
+            *gx = up.saturating_add(1) & ((m != 0) as u16).wrapping_neg();
         }
     }
-    if want_features {
+    if S::FEATURES {
         for y in 0..h {
             let row = mask.row(y);
             for x in 0..w {
@@ -169,120 +288,187 @@ fn transform(
 
     let sr2 = spacing.row * spacing.row;
     let sc2 = spacing.col * spacing.col;
-    let feats = ensure(u32_c, if want_features { w } else { 0 }, 0);
+    let unit = spacing.is_unit();
+    g_below.fill(G_INF);
     for y in (0..h).rev() {
-        // Backward column pass for row y.
-        if y + 1 < h {
-            let (cur, below) = g[y * w..(y + 2) * w].split_at_mut(w);
-            if want_features {
-                let (nr_cur, nr_below) = nearest_row[y * w..(y + 2) * w].split_at_mut(w);
-                for x in 0..w {
-                    if below[x] + 1 < cur[x] {
-                        cur[x] = below[x] + 1;
-                        nr_cur[x] = nr_below[x];
-                    }
-                }
-            } else {
-                for (c, &b) in cur.iter_mut().zip(below.iter()) {
-                    *c = (*c).min(b + 1);
-                }
-            }
-        }
-        let grow = &g[y * w..(y + 1) * w];
-        row_pass(grow, sr2, sc2, d2, arg, f, v, z);
-        if want_features {
+        // Backward column pass for row y, into a row buffer: the big buffer
+        // is read once and never written back.
+        let g_row = &g[y * w..(y + 1) * w];
+        if S::FEATURES {
             let nr = &nearest_row[y * w..(y + 1) * w];
             for x in 0..w {
-                feats[x] = if d2[x].is_finite() {
-                    nr[arg[x]] * w as u32 + arg[x] as u32
+                let from_below = g_below[x].saturating_add(1);
+                (g_cur[x], nr_cur[x]) = if from_below < g_row[x] {
+                    (from_below, nr_below[x])
                 } else {
-                    NO_FEATURE
+                    (g_row[x], nr[x])
                 };
             }
+        } else {
+            for ((c, &gy), &b) in g_cur.iter_mut().zip(g_row).zip(g_below.iter()) {
+                *c = gy.min(b.saturating_add(1));
+            }
         }
-        emit(y, d2, feats);
+        sink.background_row(y);
+        let gc: &[u16] = g_cur;
+        for_each_run(mask.row(y), |a, b| {
+            if !S::FEATURES && unit && run_window(gc, a, b, window) {
+                sink.run_f32(y, a, b, &window[w..]);
+                return;
+            }
+            run_envelope(gc, a, b, sr2, sc2, d2, arg, f, v, z);
+            if S::FEATURES {
+                for x in a..b {
+                    feats[x] = if d2[x].is_finite() {
+                        nr_cur[arg[x]] * w as u32 + arg[x] as u32
+                    } else {
+                        NO_FEATURE
+                    };
+                }
+            }
+            sink.run(y, a, b, d2, feats);
+        });
+        std::mem::swap(&mut g_cur, &mut g_below);
+        std::mem::swap(&mut nr_cur, &mut nr_below);
     }
     Ok(())
 }
 
-/// Lower envelope of the parabolas of one row, foreground run by run.
+/// The widest window [`run_window`] takes on; past it the envelope is faster.
+const MAX_WINDOW: usize = 16;
+
+/// Unit spacing, short reach: `D²(x) = min over |δ| <= R of g(x + δ)² + δ²`
+/// by brute force over a window, vectorised across the run (f32 lanes).
+///
+/// R is the largest, over the run, of `min(g(x), h(x))` where h(x) is the
+/// distance to the run's bounding background pixels: D(x) is at most both,
+/// so no column further than R can win. Exact: every candidate is an integer,
+/// those below 2²⁴ are exact in f32, and rounding, being monotonic, keeps the
+/// larger ones above them. Returns false (and does nothing) when R exceeds
+/// [`MAX_WINDOW`] or the run has no bound; otherwise the squared distances
+/// are in `window[w + a..w + b]`.
+#[inline]
+fn run_window(g: &[u16], a: usize, b: usize, window: &mut [f32]) -> bool {
+    let w = g.len();
+    let (lo, hi) = (a.saturating_sub(1), b.min(w - 1));
+    // Distance to the bounding background pixels, "far" where there is none.
+    let far = if a > 0 { 0 } else { usize::MAX / 2 };
+    let far_right = if b < w { 0 } else { usize::MAX / 2 };
+    let reach = g[a..b]
+        .iter()
+        .enumerate()
+        .map(|(i, &gx)| (gx as usize).min(i + 1 + far).min(b - a - i + far_right))
+        .max()
+        .unwrap_or(0);
+    if reach > MAX_WINDOW {
+        return false;
+    }
+    let (g2, acc) = window.split_at_mut(w);
+    for (o, &gx) in g2[lo..=hi].iter_mut().zip(&g[lo..=hi]) {
+        // G_INF (65535) is a column without background: its square, 4.3e9,
+        // is beyond any window (at most 2 * 16²) and never wins.
+        *o = gx as f32 * gx as f32;
+    }
+    let acc = &mut acc[a..b];
+    acc.copy_from_slice(&g2[a..b]);
+    for delta in 1..=reach {
+        let dd = (delta * delta) as f32;
+        // Candidates to the left, x - delta >= lo.
+        let first = (lo + delta).max(a);
+        if first < b {
+            for (o, &c) in acc[first - a..]
+                .iter_mut()
+                .zip(&g2[first - delta..b - delta])
+            {
+                *o = o.min(c + dd);
+            }
+        }
+        // Candidates to the right, x + delta <= hi.
+        let last = (hi + 1).saturating_sub(delta).min(b);
+        if last > a {
+            for (o, &c) in acc[..last - a].iter_mut().zip(&g2[a + delta..last + delta]) {
+                *o = o.min(c + dd);
+            }
+        }
+    }
+    true
+}
+
+/// The lower envelope of the parabolas over the foreground run `a..b` and
+/// its bounding background pixels; writes `d2[a..b]` and `arg[a..b]` (the
+/// column of the winning parabola).
+///
+/// Crossings are kept as fractions `[numerator, denominator]`, with a
+/// positive denominator, and compared by cross-multiplication: no division
+/// on the envelope's critical path.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn row_pass(
-    g: &[u32],
+fn run_envelope(
+    g: &[u16],
+    a: usize,
+    b: usize,
     sr2: f64,
     sc2: f64,
     d2: &mut [f64],
     arg: &mut [usize],
     f: &mut [f64],
     v: &mut [usize],
-    z: &mut [f64],
+    z: &mut [[f64; 2]],
 ) {
+    const NEG_INF: [f64; 2] = [f64::NEG_INFINITY, 1.0];
+    const POS_INF: [f64; 2] = [f64::INFINITY, 1.0];
     let w = g.len();
-    let mut x = 0;
-    while x < w {
-        if g[x] == 0 {
-            d2[x] = 0.0;
-            arg[x] = x;
-            x += 1;
+    let lo = a.saturating_sub(1);
+    let hi = b.min(w - 1); // b is exclusive: the bounding background pixel
+    let mut k = usize::MAX; // index of the top parabola; MAX = none yet
+    for q in lo..=hi {
+        let gq = g[q];
+        if gq == G_INF {
             continue;
         }
-        let a = x;
-        while x < w && g[x] != 0 {
-            x += 1;
-        }
-        let b = x - 1;
-        // The run's columns plus its bounding background pixels.
-        let lo = a.saturating_sub(1);
-        let hi = (b + 1).min(w - 1);
-        let mut k = usize::MAX; // index of the top parabola; MAX = none yet
-        for q in lo..=hi {
-            let gq = g[q];
-            if gq >= G_INF {
-                continue;
-            }
-            let fq = sr2 * (gq as f64) * (gq as f64);
-            f[q] = fq;
-            if k == usize::MAX {
-                k = 0;
-                v[0] = q;
-                z[0] = f64::NEG_INFINITY;
-                z[1] = f64::INFINITY;
-                continue;
-            }
-            let qf = q as f64;
-            // z[0] = -inf, so the envelope never pops its first parabola.
-            let s = loop {
-                let p = v[k];
-                let pf = p as f64;
-                let s = ((fq + sc2 * qf * qf) - (f[p] + sc2 * pf * pf)) / (2.0 * sc2 * (qf - pf));
-                if s <= z[k] {
-                    k -= 1;
-                } else {
-                    break s;
-                }
-            };
-            k += 1;
-            v[k] = q;
-            z[k] = s;
-            z[k + 1] = f64::INFINITY;
-        }
+        let qf = q as f64;
+        // The parabola's height at the origin: f(q) + sc2 q².
+        let fq = sr2 * (gq as f64) * (gq as f64);
+        f[q] = fq;
         if k == usize::MAX {
-            d2[a..=b].fill(f64::INFINITY);
-            arg[a..=b].fill(0);
+            k = 0;
+            v[0] = q;
+            z[0] = NEG_INF;
+            z[1] = POS_INF;
             continue;
         }
-        let mut j = 0;
-        for xi in a..=b {
-            let xf = xi as f64;
-            while z[j + 1] < xf {
-                j += 1;
+        let hq = fq + sc2 * qf * qf;
+        // z[0] = -inf, so the envelope never pops its first parabola.
+        let s = loop {
+            let p = v[k];
+            let pf = p as f64;
+            let s = [hq - (f[p] + sc2 * pf * pf), 2.0 * sc2 * (qf - pf)];
+            if s[0] * z[k][1] <= z[k][0] * s[1] {
+                k -= 1;
+            } else {
+                break s;
             }
-            let p = v[j];
-            let dx = xf - p as f64;
-            d2[xi] = sc2 * dx * dx + f[p];
-            arg[xi] = p;
+        };
+        k += 1;
+        v[k] = q;
+        z[k] = s;
+        z[k + 1] = POS_INF;
+    }
+    if k == usize::MAX {
+        d2[a..b].fill(f64::INFINITY);
+        arg[a..b].fill(0);
+        return;
+    }
+    let mut j = 0;
+    for xi in a..b {
+        let xf = xi as f64;
+        while z[j + 1][0] < xf * z[j + 1][1] {
+            j += 1;
         }
+        let p = v[j];
+        let dx = xf - p as f64;
+        d2[xi] = sc2 * dx * dx + f[p];
+        arg[xi] = p;
     }
 }
 

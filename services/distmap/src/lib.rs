@@ -22,6 +22,7 @@ pub mod brute;
 pub mod chamfer;
 pub mod danielsson;
 pub mod edt;
+mod runs;
 
 use std::fmt;
 use std::str::FromStr;
@@ -238,14 +239,18 @@ pub enum DistMapError {
 /// seen and never shrinks.
 #[derive(Default, Debug)]
 pub struct Scratch {
+    pub(crate) u16_a: Vec<u16>,
+    pub(crate) u16_b: Vec<u16>,
     pub(crate) u32_a: Vec<u32>,
     pub(crate) u32_b: Vec<u32>,
     pub(crate) u32_c: Vec<u32>,
+    pub(crate) f32_a: Vec<f32>,
     pub(crate) f64_a: Vec<f64>,
     pub(crate) f64_b: Vec<f64>,
     pub(crate) usize_a: Vec<usize>,
     pub(crate) usize_b: Vec<usize>,
     pub(crate) vec2: Vec<[i32; 2]>,
+    pub(crate) f64x2: Vec<[f64; 2]>,
 }
 
 impl Scratch {
@@ -255,13 +260,16 @@ impl Scratch {
 
     /// Bytes currently held.
     pub fn capacity_bytes(&self) -> usize {
-        self.u32_a.capacity() * 4
+        (self.u16_a.capacity() + self.u16_b.capacity()) * 2
+            + self.u32_a.capacity() * 4
             + self.u32_b.capacity() * 4
             + self.u32_c.capacity() * 4
+            + self.f32_a.capacity() * 4
             + self.f64_a.capacity() * 8
             + self.f64_b.capacity() * 8
             + (self.usize_a.capacity() + self.usize_b.capacity()) * std::mem::size_of::<usize>()
             + self.vec2.capacity() * 8
+            + self.f64x2.capacity() * 16
     }
 }
 

@@ -1,0 +1,120 @@
+//! `skelstream distmap`: the distance map of an image's silhouette.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use distmap::{Mask, Method, Scratch, Spacing, distance_map};
+
+use crate::imageio::{self, FloatFormat, SilhouetteArgs};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input image (PNG, PGM, JPEG, TIFF, ...); colour is taken as luma.
+    input: PathBuf,
+    /// Output: .npy (float32), .tiff (float32) or .png (8-bit visualisation).
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<PathBuf>,
+    /// brute-force-euclidean, brute-force-cityblock, brute-force-chessboard,
+    /// cityblock, chessboard, chamfer-3-4, chamfer-5-7-11, danielsson, edt.
+    #[arg(long, default_value = "edt")]
+    method: String,
+    /// Pixel spacing ROW,COL (edt, danielsson, brute-force-euclidean only).
+    #[arg(long, value_name = "ROW,COL")]
+    spacing: Option<String>,
+    #[command(flatten)]
+    silhouette: SilhouetteArgs,
+    /// Time N runs on the loaded mask and print one JSON line.
+    #[arg(long, value_name = "N")]
+    repeat: Option<u32>,
+}
+
+pub fn parse_spacing(s: &str) -> Result<Spacing> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [row, col] = parts[..] else {
+        bail!("invalid --spacing `{s}`: expected ROW,COL");
+    };
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .with_context(|| format!("invalid --spacing `{s}`: `{v}` is not a number"))
+    };
+    Spacing::new(parse(row)?, parse(col)?).with_context(|| format!("invalid --spacing `{s}`"))
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let method: Method = args.method.parse()?;
+    let spacing = match &args.spacing {
+        Some(s) => {
+            let sp = parse_spacing(s)?;
+            if !method.supports_spacing() {
+                bail!(
+                    "--spacing is not supported by method `{method}` (only edt, danielsson and brute-force-euclidean)"
+                );
+            }
+            sp
+        }
+        None => Spacing::UNIT,
+    };
+    if args.output.is_none() && args.repeat.is_none() {
+        bail!("missing output: give -o OUT (or --repeat N to time only)");
+    }
+    if let Some(out) = &args.output {
+        FloatFormat::from_path(out)?;
+    }
+    if args.repeat == Some(0) {
+        bail!("--repeat must be at least 1");
+    }
+    let sil = imageio::load_silhouette(&args.input, args.silhouette)?;
+    let mask = Mask::packed(&sil.pixels, sil.width, sil.height)?;
+    let mut out = vec![0f32; mask.len()];
+    let mut scratch = Scratch::new();
+    distance_map(method, &mask, spacing, &mut out, &mut scratch)?;
+
+    if let Some(n) = args.repeat {
+        // The run above sized the scratch: these are warm, as in a stream.
+        let mut times = Vec::with_capacity(n as usize);
+        for _ in 0..n {
+            let t = Instant::now();
+            distance_map(method, &mask, spacing, &mut out, &mut scratch)?;
+            times.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        println!(
+            "{}",
+            timing_json(method.name(), sil.width, sil.height, &mut times)
+        );
+    }
+    if let Some(path) = &args.output {
+        imageio::write_float_image(path, sil.width, sil.height, &out)?;
+    }
+    Ok(())
+}
+
+/// The `--repeat` line: `{"method", "width", "height", "runs", "median_us", "min_us"}`.
+pub fn timing_json(method: &str, width: usize, height: usize, times_us: &mut [f64]) -> String {
+    times_us.sort_by(f64::total_cmp);
+    let n = times_us.len();
+    let median = if n % 2 == 1 {
+        times_us[n / 2]
+    } else {
+        (times_us[n / 2 - 1] + times_us[n / 2]) / 2.0
+    };
+    #[derive(serde::Serialize)]
+    struct Timing<'a> {
+        method: &'a str,
+        width: usize,
+        height: usize,
+        runs: usize,
+        median_us: f64,
+        min_us: f64,
+    }
+    serde_json::to_string(&Timing {
+        method,
+        width,
+        height,
+        runs: n,
+        median_us: median,
+        min_us: times_us[0],
+    })
+    .expect("plain numbers serialise")
+}

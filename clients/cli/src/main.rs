@@ -1,0 +1,40 @@
+//! `skelstream`: a thin command line over the stage libraries.
+
+mod distmap_cmd;
+mod imageio;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "skelstream",
+    version,
+    about = "Real-time tracking of articulated shapes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Distance map of an image file's silhouette.
+    Distmap(distmap_cmd::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Distmap(args) => distmap_cmd::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the error and its causes.
+            eprintln!("skelstream: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,96 @@
+//! Foreground runs of a mask row, skipping background 32 bytes at a time
+//! (an OR-reduction the compiler vectorises): silhouettes are mostly
+//! background, and the fast methods work only where there is foreground.
+
+const CHUNK: usize = 32;
+
+#[inline(always)]
+fn is_zero(chunk: &[u8]) -> bool {
+    chunk.iter().fold(0u8, |a, &b| a | b) == 0
+}
+
+/// Calls `f(start, end)` for each maximal run of nonzero bytes, left to right
+/// (`end` exclusive).
+#[inline]
+pub fn for_each_run(row: &[u8], mut f: impl FnMut(usize, usize)) {
+    let w = row.len();
+    let mut x = 0;
+    while x < w {
+        while x + CHUNK <= w && is_zero(&row[x..x + CHUNK]) {
+            x += CHUNK;
+        }
+        while x < w && row[x] == 0 {
+            x += 1;
+        }
+        if x == w {
+            break;
+        }
+        let a = x;
+        while x < w && row[x] != 0 {
+            x += 1;
+        }
+        f(a, x);
+    }
+}
+
+/// The same runs, right to left.
+#[inline]
+pub fn for_each_run_rev(row: &[u8], mut f: impl FnMut(usize, usize)) {
+    let mut x = row.len();
+    while x > 0 {
+        while x >= CHUNK && is_zero(&row[x - CHUNK..x]) {
+            x -= CHUNK;
+        }
+        while x > 0 && row[x - 1] == 0 {
+            x -= 1;
+        }
+        if x == 0 {
+            break;
+        }
+        let b = x;
+        while x > 0 && row[x - 1] != 0 {
+            x -= 1;
+        }
+        f(x, b);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finds_every_run_both_ways() {
+        let mut seed = 1u64;
+        for len in 0..70 {
+            for _ in 0..20 {
+                let row: Vec<u8> = (0..len)
+                    .map(|_| {
+                        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                        ((seed >> 60) < 5) as u8 * ((seed >> 40) as u8 | 1)
+                    })
+                    .collect();
+                let mut want = Vec::new();
+                let mut x = 0;
+                while x < len {
+                    if row[x] != 0 {
+                        let a = x;
+                        while x < len && row[x] != 0 {
+                            x += 1;
+                        }
+                        want.push((a, x));
+                    } else {
+                        x += 1;
+                    }
+                }
+                let mut got = Vec::new();
+                for_each_run(&row, |a, b| got.push((a, b)));
+                assert_eq!(got, want, "{row:?}");
+                let mut rev = Vec::new();
+                for_each_run_rev(&row, |a, b| rev.push((a, b)));
+                rev.reverse();
+                assert_eq!(rev, want, "{row:?}");
+            }
+        }
+    }
+}
