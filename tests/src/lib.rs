@@ -1,0 +1,89 @@
+//! Helpers for the integration tests: the real binaries, built once per
+//! test run, and scratch directories.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// The workspace's target directory for this profile (`target/debug`),
+/// found from the test executable (`target/debug/deps/<test>`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test executable lives in target/<profile>/deps")
+        .to_path_buf()
+}
+
+/// Path of the binary `name`, after making sure every binary of the
+/// workspace is built and current (`cargo build --bins`, once per process:
+/// a test run must never spawn a stale binary).
+pub fn bin(name: &str) -> PathBuf {
+    static BUILT: OnceLock<()> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+        let dir = profile_dir();
+        let mut cmd = Command::new(cargo);
+        cmd.args([
+            "build",
+            "--workspace",
+            "--bins",
+            "--quiet",
+            "--manifest-path",
+        ])
+        .arg(&manifest);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("running cargo build");
+        assert!(status.success(), "cargo build --bins failed");
+    });
+    let path = profile_dir().join(name);
+    assert!(path.exists(), "{} was not built", path.display());
+    path
+}
+
+/// A fresh directory under the target dir for one test.
+pub fn scratch_dir(test: &str) -> PathBuf {
+    let dir = profile_dir()
+        .join("test-scratch")
+        .join(format!("{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("creating scratch dir");
+    dir
+}
+
+/// Runs `skelstream` with `args`, with a timeout, and returns its output.
+pub fn skelstream(args: &[&str]) -> Output {
+    run_with_timeout(
+        Command::new(bin("skelstream")).args(args),
+        std::time::Duration::from_secs(120),
+    )
+}
+
+/// Runs a command, killing it if it outlives `timeout`.
+pub fn run_with_timeout(cmd: &mut Command, timeout: std::time::Duration) -> Output {
+    use std::process::Stdio;
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawning");
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        if child.try_wait().expect("waiting").is_some() {
+            return child.wait_with_output().expect("collecting output");
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().expect("collecting output");
+            panic!(
+                "command timed out after {timeout:?}: {cmd:?}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
