@@ -1,0 +1,578 @@
+//! The skeleton as a graph: nodes at end points, junctions and isolated
+//! points; edges along the pixel chains between them, each with its length
+//! and a polyline simplified by Ramer–Douglas–Peucker. A multigraph:
+//! self-loops, parallel edges and isolated cycles survive (a ring is one
+//! node of kind `Cycle` with a self-loop).
+//!
+//! Also spur pruning ([`prune`]), which works on the pixels through the
+//! graph: an edge from an end point to a junction shorter than the rule is
+//! erased, the junction's leftovers are thinned, and the graph is rebuilt,
+//! until no spur is left; a junction left with two branches joins them.
+
+use std::ops::Range;
+
+use crate::Scratch;
+use crate::thinning::{FG, clean_up, code, offsets, radius, unpad};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum NodeKind {
+    /// One neighbour on the skeleton.
+    End,
+    /// Three or more (a cluster of adjacent junction pixels is one node).
+    Junction,
+    /// No neighbour: a skeleton of one pixel.
+    Isolated,
+    /// The anchor of a cycle without junction or end (a ring): it carries the
+    /// cycle as a self-loop.
+    Cycle,
+}
+
+impl NodeKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeKind::End => "end",
+            NodeKind::Junction => "junction",
+            NodeKind::Isolated => "isolated",
+            NodeKind::Cycle => "cycle",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Node {
+    /// Column and row of the pixel centre (mean over a junction's cluster).
+    pub x: f32,
+    pub y: f32,
+    /// Distance-map radius (largest over a junction's cluster).
+    pub radius: f32,
+    /// Edge ends at this node (a self-loop counts twice).
+    pub degree: u32,
+    pub kind: NodeKind,
+}
+
+/// A polyline vertex: column, row, radius.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    pub x: f32,
+    pub y: f32,
+    pub radius: f32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Edge {
+    pub a: u32,
+    pub b: u32,
+    /// Length of the pixel chain from node to node (steps of 1 and √2).
+    pub length: f32,
+    /// Its simplified polyline, in [`Graph::points`], from a to b.
+    pub points: Range<u32>,
+    /// Its interior pixels (image indices), in [`Graph::pixels`], from a to b.
+    pub pixels: Range<u32>,
+}
+
+/// A skeleton graph. Its vectors are reused from frame to frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Graph {
+    pub width: usize,
+    pub height: usize,
+    pub nodes: Vec<Node>,
+    pub edges: Vec<Edge>,
+    pub points: Vec<Point>,
+    pub pixels: Vec<u32>,
+}
+
+impl Graph {
+    pub fn edge_points(&self, e: &Edge) -> &[Point] {
+        &self.points[e.points.start as usize..e.points.end as usize]
+    }
+    pub fn edge_pixels(&self, e: &Edge) -> &[u32] {
+        &self.pixels[e.pixels.start as usize..e.pixels.end as usize]
+    }
+    /// Connected components of the graph.
+    pub fn components(&self) -> usize {
+        let mut parent: Vec<usize> = (0..self.nodes.len()).collect();
+        fn find(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        let mut n = self.nodes.len();
+        for e in &self.edges {
+            let (a, b) = (
+                find(&mut parent, e.a as usize),
+                find(&mut parent, e.b as usize),
+            );
+            if a != b {
+                parent[a] = b;
+                n -= 1;
+            }
+        }
+        n
+    }
+    /// Independent cycles: edges − nodes + components.
+    pub fn cycles(&self) -> usize {
+        self.edges.len() + self.components() - self.nodes.len()
+    }
+}
+
+/// Spur pruning rule: an end-to-junction edge is a spur when it is shorter
+/// than `min_length` pixels or than `relative` × the radius at its junction.
+/// Spurs go in order of reach (length plus the radius at the end), shortest
+/// first, and a junction always keeps two branches: where a limb's end and
+/// a spur of noise leave the same junction, the spur, which runs out to the
+/// outline (end radius about 1), goes first, and the limb, whose end is the
+/// centre of its end cap, then joins the branch it continues.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prune {
+    pub min_length: f32,
+    pub relative: f32,
+}
+
+impl Prune {
+    pub const NONE: Prune = Prune {
+        min_length: 0.0,
+        relative: 0.0,
+    };
+    fn is_spur(&self, length: f32, junction_radius: f32) -> bool {
+        length < self.min_length.max(self.relative * junction_radius)
+    }
+}
+
+const NO_NODE: u32 = u32::MAX;
+const VISITED: u8 = 8;
+
+/// Builds the graph of the skeleton held in `scratch.pad` (padded, FG bit).
+pub(crate) fn build(
+    w: usize,
+    h: usize,
+    dist: &[f32],
+    tolerance: f32,
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) {
+    let pw = w + 2;
+    let offs = offsets(pw);
+    graph.width = w;
+    graph.height = h;
+    graph.nodes.clear();
+    graph.edges.clear();
+    graph.points.clear();
+    graph.pixels.clear();
+    let Scratch {
+        pad,
+        node_of,
+        stack,
+        list,
+        chain,
+        keep,
+        cluster,
+        local,
+        loops,
+        ..
+    } = scratch;
+    loops.clear();
+    node_of.clear();
+    node_of.resize(pad.len(), NO_NODE);
+    // Skeleton pixels, in raster order.
+    list.clear();
+    for y in 0..h {
+        for x in 0..w {
+            let p = (y + 1) * pw + x + 1;
+            pad[p] &= !VISITED;
+            if pad[p] & FG != 0 {
+                list.push(p as u32);
+            }
+        }
+    }
+    // Nodes: ends and isolated pixels alone, junction pixels by cluster.
+    for &p in list.iter() {
+        let p = p as usize;
+        if node_of[p] != NO_NODE {
+            continue;
+        }
+        let d = code(pad, p, &offs).count_ones();
+        if d == 2 {
+            continue;
+        }
+        let id = graph.nodes.len() as u32;
+        let kind = match d {
+            0 => NodeKind::Isolated,
+            1 => NodeKind::End,
+            _ => NodeKind::Junction,
+        };
+        let (mut sx, mut sy, mut r, mut n) = (0f64, 0f64, 0f32, 0usize);
+        stack.clear();
+        stack.push(p as u32);
+        node_of[p] = id;
+        cluster.clear();
+        while let Some(q) = stack.pop() {
+            let q = q as usize;
+            cluster.push(q as u32);
+            let i = unpad(q, pw);
+            sx += (i % w) as f64;
+            sy += (i / w) as f64;
+            r = r.max(radius(dist, w, h, i));
+            n += 1;
+            if kind != NodeKind::Junction {
+                continue;
+            }
+            for &o in &offs {
+                let s = q.wrapping_add_signed(o);
+                if pad[s] & FG != 0
+                    && node_of[s] == NO_NODE
+                    && code(pad, s, &offs).count_ones() >= 3
+                {
+                    node_of[s] = id;
+                    stack.push(s as u32);
+                }
+            }
+        }
+        graph.nodes.push(Node {
+            x: (sx / n as f64) as f32,
+            y: (sy / n as f64) as f32,
+            radius: r,
+            degree: 0,
+            kind,
+        });
+        // A hole inside a junction cluster (possible from four pixels on) is
+        // a cycle of the skeleton: a self-loop of the node.
+        if cluster.len() >= 4 {
+            for _ in 0..cluster_holes(cluster, pw, local) {
+                chain.clear();
+                let at = graph.nodes.len() - 1;
+                loops.push(at as u32);
+            }
+        }
+    }
+    for &id in loops.iter() {
+        chain.clear();
+        push_edge(
+            graph, id, id, 0.0, chain, dist, w, h, tolerance, keep, stack,
+        );
+    }
+    // Edges from every node pixel.
+    for &p in list.iter() {
+        let p = p as usize;
+        let a = node_of[p];
+        if a == NO_NODE {
+            continue;
+        }
+        for &o in &offs {
+            let q = p.wrapping_add_signed(o);
+            if pad[q] & FG == 0 {
+                continue;
+            }
+            let step = if o.unsigned_abs() == 1 || o.unsigned_abs() == pw {
+                1.0
+            } else {
+                std::f32::consts::SQRT_2
+            };
+            if node_of[q] != NO_NODE {
+                // Two nodes side by side: one edge per pair, from the lower pixel.
+                let b = node_of[q];
+                if b != a
+                    && p < q
+                    && !graph.edges.iter().any(|e| {
+                        e.pixels.is_empty() && ((e.a, e.b) == (a, b) || (e.a, e.b) == (b, a))
+                    })
+                {
+                    chain.clear();
+                    push_edge(graph, a, b, step, chain, dist, w, h, tolerance, keep, stack);
+                }
+                continue;
+            }
+            if pad[q] & VISITED != 0 {
+                continue;
+            }
+            // Follow the chain.
+            chain.clear();
+            let (mut prev, mut cur, mut length) = (p, q, step);
+            let b = loop {
+                pad[cur] |= VISITED;
+                chain.push(unpad(cur, pw) as u32);
+                let mut next = None;
+                for &o2 in &offs {
+                    let s = cur.wrapping_add_signed(o2);
+                    if s == prev || pad[s] & FG == 0 {
+                        continue;
+                    }
+                    if node_of[s] != NO_NODE || pad[s] & VISITED == 0 {
+                        let st = if o2.unsigned_abs() == 1 || o2.unsigned_abs() == pw {
+                            1.0
+                        } else {
+                            std::f32::consts::SQRT_2
+                        };
+                        next = Some((s, st));
+                        if node_of[s] != NO_NODE {
+                            break;
+                        }
+                    }
+                }
+                match next {
+                    Some((s, st)) => {
+                        length += st;
+                        if node_of[s] != NO_NODE {
+                            break node_of[s];
+                        }
+                        prev = cur;
+                        cur = s;
+                    }
+                    // Cannot happen on a thinned skeleton (a chain pixel has
+                    // two neighbours); end the edge here rather than loop.
+                    None => break a,
+                }
+            };
+            push_edge(
+                graph, a, b, length, chain, dist, w, h, tolerance, keep, stack,
+            );
+        }
+    }
+    // Cycles that met no node: anchor each at its first pixel.
+    for &p in list.iter() {
+        let p = p as usize;
+        if node_of[p] != NO_NODE || pad[p] & VISITED != 0 {
+            continue;
+        }
+        let id = graph.nodes.len() as u32;
+        let i = unpad(p, pw);
+        node_of[p] = id;
+        graph.nodes.push(Node {
+            x: (i % w) as f32,
+            y: (i / w) as f32,
+            radius: radius(dist, w, h, i),
+            degree: 0,
+            kind: NodeKind::Cycle,
+        });
+        chain.clear();
+        let (mut prev, mut cur, mut length) = (p, p, 0.0);
+        loop {
+            let mut next = None;
+            for &o in &offs {
+                let s = cur.wrapping_add_signed(o);
+                if s != prev
+                    && pad[s] & FG != 0
+                    && (s == p || pad[s] & VISITED == 0)
+                    && !(s == p && cur == p)
+                {
+                    let st = if o.unsigned_abs() == 1 || o.unsigned_abs() == pw {
+                        1.0
+                    } else {
+                        std::f32::consts::SQRT_2
+                    };
+                    next = Some((s, st));
+                    if s != p {
+                        break;
+                    }
+                }
+            }
+            let Some((s, st)) = next else { break };
+            length += st;
+            if s == p {
+                break;
+            }
+            pad[s] |= VISITED;
+            chain.push(unpad(s, pw) as u32);
+            prev = cur;
+            cur = s;
+        }
+        pad[p] |= VISITED;
+        push_edge(
+            graph, id, id, length, chain, dist, w, h, tolerance, keep, stack,
+        );
+    }
+    for e in 0..graph.edges.len() {
+        let (a, b) = (graph.edges[e].a as usize, graph.edges[e].b as usize);
+        graph.nodes[a].degree += 1;
+        graph.nodes[b].degree += 1;
+    }
+}
+
+/// Holes enclosed by a set of padded pixels (4-connected background
+/// components of its bounding box, grown by one, that do not reach the
+/// box's border).
+fn cluster_holes(cluster: &[u32], pw: usize, local: &mut Vec<u8>) -> usize {
+    let (mut y0, mut y1, mut x0, mut x1) = (usize::MAX, 0, usize::MAX, 0);
+    for &p in cluster {
+        let (y, x) = (p as usize / pw, p as usize % pw);
+        (y0, y1, x0, x1) = (y0.min(y), y1.max(y), x0.min(x), x1.max(x));
+    }
+    let (lw, lh) = (x1 - x0 + 3, y1 - y0 + 3);
+    local.clear();
+    local.resize(lw * lh, 0);
+    for &p in cluster {
+        let (y, x) = (p as usize / pw, p as usize % pw);
+        local[(y - y0 + 1) * lw + (x - x0 + 1)] = 1;
+    }
+    crate::topology::components_and_holes(local, lw, lh).1
+}
+
+#[allow(clippy::too_many_arguments)]
+fn push_edge(
+    graph: &mut Graph,
+    a: u32,
+    b: u32,
+    length: f32,
+    chain: &[u32],
+    dist: &[f32],
+    w: usize,
+    h: usize,
+    tolerance: f32,
+    keep: &mut Vec<bool>,
+    stack: &mut Vec<u32>,
+) {
+    let pix_start = graph.pixels.len() as u32;
+    graph.pixels.extend_from_slice(chain);
+    let pts_start = graph.points.len();
+    let (na, nb) = (graph.nodes[a as usize], graph.nodes[b as usize]);
+    graph.points.push(Point {
+        x: na.x,
+        y: na.y,
+        radius: na.radius,
+    });
+    for &i in chain {
+        let i = i as usize;
+        graph.points.push(Point {
+            x: (i % w) as f32,
+            y: (i / w) as f32,
+            radius: radius(dist, w, h, i),
+        });
+    }
+    graph.points.push(Point {
+        x: nb.x,
+        y: nb.y,
+        radius: nb.radius,
+    });
+    let n = rdp(&mut graph.points, pts_start, tolerance, keep, stack);
+    graph.edges.push(Edge {
+        a,
+        b,
+        length,
+        points: pts_start as u32..(pts_start + n) as u32,
+        pixels: pix_start..graph.pixels.len() as u32,
+    });
+}
+
+/// Ramer–Douglas–Peucker on `points[start..]` in place: keeps the vertices
+/// further than `tolerance` from the chord of their span; returns how many
+/// are left (always both ends).
+fn rdp(
+    points: &mut Vec<Point>,
+    start: usize,
+    tolerance: f32,
+    keep: &mut Vec<bool>,
+    stack: &mut Vec<u32>,
+) -> usize {
+    let n = points.len() - start;
+    if n <= 2 {
+        return n;
+    }
+    let pts = &points[start..];
+    keep.clear();
+    keep.resize(n, false);
+    keep[0] = true;
+    keep[n - 1] = true;
+    stack.clear();
+    stack.push(0);
+    stack.push((n - 1) as u32);
+    while let (Some(j), Some(i)) = (stack.pop(), stack.pop()) {
+        let (i, j) = (i as usize, j as usize);
+        let (p, q) = (pts[i], pts[j]);
+        let (dx, dy) = (q.x - p.x, q.y - p.y);
+        let len = (dx * dx + dy * dy).sqrt();
+        let mut best = (0.0f32, 0usize);
+        for (k, r) in pts.iter().enumerate().take(j).skip(i + 1) {
+            let d = if len > 0.0 {
+                ((r.x - p.x) * dy - (r.y - p.y) * dx).abs() / len
+            } else {
+                ((r.x - p.x).powi(2) + (r.y - p.y).powi(2)).sqrt()
+            };
+            if d > best.0 {
+                best = (d, k);
+            }
+        }
+        if best.0 > tolerance {
+            keep[best.1] = true;
+            stack.extend_from_slice(&[i as u32, best.1 as u32, best.1 as u32, j as u32]);
+        }
+    }
+    let mut out = start;
+    for k in 0..n {
+        if keep[k] {
+            points[out] = points[start + k];
+            out += 1;
+        }
+    }
+    points.truncate(out);
+    out - start
+}
+
+/// Prunes spurs from the skeleton in `scratch.pad`, rebuilding `graph`
+/// until none is left. Returns the number of spurs removed.
+pub(crate) fn prune(
+    w: usize,
+    h: usize,
+    dist: &[f32],
+    rule: Prune,
+    tolerance: f32,
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> usize {
+    let pw = w + 2;
+    let offs = offsets(pw);
+    let mut removed = 0;
+    loop {
+        build(w, h, dist, tolerance, graph, scratch);
+        if rule.min_length <= 0.0 && rule.relative <= 0.0 {
+            return removed;
+        }
+        // Spurs, shortest reach first; a junction always keeps two branches.
+        scratch.spurs.clear();
+        for (k, e) in graph.edges.iter().enumerate() {
+            let (na, nb) = (&graph.nodes[e.a as usize], &graph.nodes[e.b as usize]);
+            let (end, junction) = match (na.kind, nb.kind) {
+                (NodeKind::End, NodeKind::Junction) => (na, nb),
+                (NodeKind::Junction, NodeKind::End) => (nb, na),
+                _ => continue,
+            };
+            if rule.is_spur(e.length, junction.radius) {
+                scratch.spurs.push((e.length + end.radius, k as u32));
+            }
+        }
+        if scratch.spurs.is_empty() {
+            return removed;
+        }
+        scratch
+            .spurs
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let budget = &mut scratch.budget;
+        budget.clear();
+        budget.extend(graph.nodes.iter().map(|n| n.degree as i64 - 2));
+        let mut any = false;
+        for &(_, k) in scratch.spurs.iter() {
+            let e = &graph.edges[k as usize];
+            let (end, junction) = if graph.nodes[e.a as usize].kind == NodeKind::End {
+                (e.a, e.b)
+            } else {
+                (e.b, e.a)
+            };
+            if budget[junction as usize] <= 0 {
+                continue;
+            }
+            budget[junction as usize] -= 1;
+            any = true;
+            removed += 1;
+            for &i in &graph.pixels[e.pixels.start as usize..e.pixels.end as usize] {
+                let i = i as usize;
+                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
+            }
+            let n = graph.nodes[end as usize];
+            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !FG;
+        }
+        if !any {
+            return removed;
+        }
+        clean_up(w, h, dist, &offs, scratch);
+    }
+}
