@@ -90,6 +90,25 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// Runs `f` `n` times (after a first run, not counted, has sized the
+/// buffers: the runs are warm, as in a stream) and returns the timing line.
+pub fn repeat_timing<E: std::error::Error + Send + Sync + 'static>(
+    method: &str,
+    width: usize,
+    height: usize,
+    n: u32,
+    mut f: impl FnMut() -> Result<(), E>,
+) -> Result<String> {
+    f()?;
+    let mut times = Vec::with_capacity(n as usize);
+    for _ in 0..n {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    Ok(timing_json(method, width, height, &mut times))
+}
+
 /// The `--repeat` line: `{"method", "width", "height", "runs", "median_us", "min_us"}`.
 pub fn timing_json(method: &str, width: usize, height: usize, times_us: &mut [f64]) -> String {
     times_us.sort_by(f64::total_cmp);

@@ -2,6 +2,7 @@
 
 mod distmap_cmd;
 mod imageio;
+mod skeleton_cmd;
 
 use std::process::ExitCode;
 
@@ -22,12 +23,15 @@ struct Cli {
 enum Command {
     /// Distance map of an image file's silhouette.
     Distmap(distmap_cmd::Args),
+    /// Skeleton and skeleton graph of an image file's silhouette.
+    Skeleton(skeleton_cmd::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Distmap(args) => distmap_cmd::run(args),
+        Command::Skeleton(args) => skeleton_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

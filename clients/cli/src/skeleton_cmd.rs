@@ -1,0 +1,222 @@
+//! `skelstream skeleton`: the skeleton, its graph and an overlay of an
+//! image's silhouette.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use distmap::{Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
+use image::{Rgb, RgbImage};
+use skeleton::{Graph, Method, NodeKind, Params, Prune, Scratch, skeletonize};
+
+use crate::distmap_cmd::repeat_timing;
+use crate::imageio::{self, SilhouetteArgs};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input image (PNG, PGM, JPEG, TIFF, ...); colour is taken as luma.
+    input: PathBuf,
+    /// The skeleton as an 8-bit PNG: 255 on skeleton pixels, 0 elsewhere.
+    #[arg(short, long, value_name = "SKEL.png")]
+    output: Option<PathBuf>,
+    /// medial (default), zhang-suen or guo-hall.
+    #[arg(long, default_value = "medial")]
+    method: String,
+    /// Prune spurs shorter than PX pixels (0: by the relative rule only).
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value_t = 3.0,
+        allow_negative_numbers = true
+    )]
+    prune: f32,
+    /// Prune spurs shorter than K times the radius at their junction (0: off).
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 1.5,
+        allow_negative_numbers = true
+    )]
+    prune_relative: f32,
+    /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels.
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
+    tolerance: f32,
+    /// Write the skeleton graph as JSON.
+    #[arg(long, value_name = "GRAPH.json")]
+    graph: Option<PathBuf>,
+    /// Draw the graph over the input: edges cyan; ends green, junctions
+    /// red, isolated points yellow, cycle anchors magenta.
+    #[arg(long, value_name = "OVERLAY.png")]
+    overlay: Option<PathBuf>,
+    #[command(flatten)]
+    silhouette: SilhouetteArgs,
+    /// Time N runs of extraction, pruning and graph (the distance map is
+    /// computed once, before) and print one JSON line.
+    #[arg(long, value_name = "N")]
+    repeat: Option<u32>,
+}
+
+fn png_path(path: &std::path::Path, what: &str) -> Result<()> {
+    if !path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        bail!(
+            "{what} {}: unsupported extension (expected .png)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let method: Method = args.method.parse()?;
+    let params = Params {
+        method,
+        prune: Prune {
+            min_length: args.prune,
+            relative: args.prune_relative,
+        },
+        tolerance: args.tolerance,
+    };
+    params.validate()?;
+    if args.output.is_none()
+        && args.graph.is_none()
+        && args.overlay.is_none()
+        && args.repeat.is_none()
+    {
+        bail!("missing output: give -o SKEL.png, --graph, --overlay or --repeat N");
+    }
+    if let Some(p) = &args.output {
+        png_path(p, "output")?;
+    }
+    if let Some(p) = &args.overlay {
+        png_path(p, "overlay")?;
+    }
+    if args.repeat == Some(0) {
+        bail!("--repeat must be at least 1");
+    }
+    let sil = imageio::load_silhouette(&args.input, args.silhouette)?;
+    let (w, h) = (sil.width, sil.height);
+    let mask = Mask::packed(&sil.pixels, w, h)?;
+    let mut dist = vec![0f32; w * h];
+    distance_map(
+        DistMethod::Edt,
+        &mask,
+        Spacing::UNIT,
+        &mut dist,
+        &mut DistScratch::new(),
+    )?;
+    let mut skel = vec![0u8; w * h];
+    let mut graph = Graph::default();
+    let mut scratch = Scratch::new();
+    skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch)?;
+    if let Some(n) = args.repeat {
+        let line = repeat_timing(method.name(), w, h, n, || {
+            skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch).map(|_| ())
+        })?;
+        println!("{line}");
+    }
+    if let Some(path) = &args.output {
+        let img =
+            image::GrayImage::from_raw(w as u32, h as u32, skel.iter().map(|&s| s * 255).collect())
+                .expect("sizes agree");
+        imageio::write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))?;
+    }
+    if let Some(path) = &args.graph {
+        let json = graph_json(&graph);
+        imageio::write_atomically(path, |out| Ok(serde_json::to_writer(out, &json)?))?;
+    }
+    if let Some(path) = &args.overlay {
+        let img = overlay(&imageio::load_luma(&args.input)?, &graph);
+        imageio::write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))?;
+    }
+    Ok(())
+}
+
+/// `{"width", "height", "nodes": [{"id", "x", "y", "radius", "degree", "kind"}],
+/// "edges": [{"a", "b", "length", "points": [[x, y, radius], ...]}]}`.
+pub fn graph_json(g: &Graph) -> serde_json::Value {
+    let nodes: Vec<_> = g
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(id, n)| {
+            serde_json::json!({"id": id, "x": n.x, "y": n.y, "radius": n.radius, "degree": n.degree, "kind": n.kind.name()})
+        })
+        .collect();
+    let edges: Vec<_> = g
+        .edges
+        .iter()
+        .map(|e| {
+            let pts: Vec<[f32; 3]> = g
+                .edge_points(e)
+                .iter()
+                .map(|p| [p.x, p.y, p.radius])
+                .collect();
+            serde_json::json!({"a": e.a, "b": e.b, "length": e.length, "points": pts})
+        })
+        .collect();
+    serde_json::json!({"width": g.width, "height": g.height, "nodes": nodes, "edges": edges})
+}
+
+fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
+    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+        img.put_pixel(x as u32, y as u32, c);
+    }
+}
+
+/// The input, dimmed, with the graph drawn over it.
+pub fn overlay(gray: &image::GrayImage, g: &Graph) -> RgbImage {
+    let mut img = RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
+        let v = gray.get_pixel(x, y)[0] / 2;
+        Rgb([v, v, v])
+    });
+    let cyan = Rgb([0, 220, 255]);
+    for e in &g.edges {
+        for seg in g.edge_points(e).windows(2) {
+            let (x0, y0, x1, y1) = (
+                seg[0].x as f64,
+                seg[0].y as f64,
+                seg[1].x as f64,
+                seg[1].y as f64,
+            );
+            let steps = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as usize;
+            for s in 0..=steps {
+                let t = s as f64 / steps as f64;
+                put(
+                    &mut img,
+                    (x0 + t * (x1 - x0)).round() as i64,
+                    (y0 + t * (y1 - y0)).round() as i64,
+                    cyan,
+                );
+            }
+        }
+    }
+    for n in &g.nodes {
+        let c = match n.kind {
+            NodeKind::End => Rgb([0, 255, 0]),
+            NodeKind::Junction => Rgb([255, 40, 40]),
+            NodeKind::Isolated => Rgb([255, 255, 0]),
+            NodeKind::Cycle => Rgb([255, 0, 255]),
+        };
+        for dy in -2i64..=2 {
+            for dx in -2i64..=2 {
+                if dx * dx + dy * dy <= 5 {
+                    put(
+                        &mut img,
+                        n.x.round() as i64 + dx,
+                        n.y.round() as i64 + dy,
+                        c,
+                    );
+                }
+            }
+        }
+    }
+    img
+}
