@@ -87,3 +87,8 @@ pub fn run_with_timeout(cmd: &mut Command, timeout: std::time::Duration) -> Outp
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
 }
+
+/// A process's stderr as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use skelstream_tests::{scratch_dir, skelstream};
+use skelstream_tests::{scratch_dir, skelstream, stderr};
 
 /// A 5×5 foreground square with one background pixel in the middle, as
 /// PNG (255 = foreground).
@@ -41,10 +41,6 @@ fn read_npy(path: &Path) -> (Vec<usize>, Vec<f32>) {
         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
         .collect();
     (shape, data)
-}
-
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use skelstream_tests::{scratch_dir, skelstream};
+use skelstream_tests::{scratch_dir, skelstream, stderr};
 
 /// A T of thick capsules, 255 on foreground.
 fn write_t(path: &Path) {
@@ -14,10 +14,6 @@ fn write_t(path: &Path) {
         image::Luma([if bar || stem { 255 } else { 0 }])
     });
     img.save(path).unwrap();
-}
-
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]

@@ -45,7 +45,15 @@ pub fn distance(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    transform(mask, spacing, scratch, &mut DistanceSink { out, w })
+    // sqrt in f32 of an exact f32 equals sqrt in f64 rounded to f32: a
+    // double rounding from 53 bits is innocuous for sqrt (53 >= 2*24 + 2).
+    let mut sink = ValueSink {
+        out,
+        w,
+        from_f64: |v: f64| v.sqrt() as f32,
+        from_f32: f32::sqrt,
+    };
+    transform(mask, spacing, scratch, &mut sink)
 }
 
 /// Exact squared Euclidean distance for unit spacing, as integers
@@ -61,7 +69,14 @@ pub fn squared(mask: &Mask, out: &mut [u32], scratch: &mut Scratch) -> Result<()
         });
     }
     let w = mask.width();
-    transform(mask, Spacing::UNIT, scratch, &mut SquaredSink { out, w })
+    let from_f64 = |v: f64| if v.is_finite() { v as u32 } else { UNREACHABLE };
+    let mut sink = ValueSink {
+        out,
+        w,
+        from_f64,
+        from_f32: |v: f32| v as u32,
+    };
+    transform(mask, Spacing::UNIT, scratch, &mut sink)
 }
 
 /// Squared Euclidean distance with pixel spacing, in f64 (+inf where there
@@ -74,7 +89,13 @@ pub fn squared_f64(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    transform(mask, spacing, scratch, &mut SquaredF64Sink { out, w })
+    let mut sink = ValueSink {
+        out,
+        w,
+        from_f64: |v: f64| v,
+        from_f32: |v: f32| v as f64,
+    };
+    transform(mask, spacing, scratch, &mut sink)
 }
 
 /// Distance and feature transform: `features[i]` is the index `y * width + x`
@@ -109,83 +130,38 @@ trait Sink {
     fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]);
 }
 
-struct DistanceSink<'a> {
-    out: &'a mut [f32],
+/// One value per pixel, converted from the squared distance: `from_f64`
+/// for the envelope's results, `from_f32` for the window's (exact integers).
+struct ValueSink<'a, T, F, G> {
+    out: &'a mut [T],
     w: usize,
-}
-impl Sink for DistanceSink<'_> {
-    const FEATURES: bool = false;
-    #[inline]
-    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
-        // sqrt in f32 of an exact f32 equals sqrt in f64 rounded to f32: a
-        // double rounding from 53 bits is innocuous for sqrt (53 >= 2*24 + 2).
-        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
-            .iter_mut()
-            .zip(&d2[a..b])
-        {
-            *o = v.sqrt();
-        }
-    }
-    fn background_row(&mut self, y: usize) {
-        self.out[y * self.w..][..self.w].fill(0.0);
-    }
-    #[inline]
-    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
-        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
-            .iter_mut()
-            .zip(&d2[a..b])
-        {
-            *o = v.sqrt() as f32;
-        }
-    }
+    from_f64: F,
+    from_f32: G,
 }
 
-struct SquaredSink<'a> {
-    out: &'a mut [u32],
-    w: usize,
-}
-impl Sink for SquaredSink<'_> {
+impl<T, F, G> Sink for ValueSink<'_, T, F, G>
+where
+    T: Copy + Default,
+    F: Fn(f64) -> T,
+    G: Fn(f32) -> T,
+{
     const FEATURES: bool = false;
-    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
-        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
-            .iter_mut()
-            .zip(&d2[a..b])
-        {
-            *o = v as u32;
-        }
-    }
     fn background_row(&mut self, y: usize) {
-        self.out[y * self.w..][..self.w].fill(0);
+        self.out[y * self.w..][..self.w].fill(T::default());
     }
+    #[inline]
     fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
-        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
-            .iter_mut()
-            .zip(&d2[a..b])
-        {
-            *o = if v.is_finite() { v as u32 } else { UNREACHABLE };
+        let row = &mut self.out[y * self.w + a..y * self.w + b];
+        for (o, &v) in row.iter_mut().zip(&d2[a..b]) {
+            *o = (self.from_f64)(v);
         }
     }
-}
-
-struct SquaredF64Sink<'a> {
-    out: &'a mut [f64],
-    w: usize,
-}
-impl Sink for SquaredF64Sink<'_> {
-    const FEATURES: bool = false;
+    #[inline]
     fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
-        for (o, &v) in self.out[y * self.w + a..y * self.w + b]
-            .iter_mut()
-            .zip(&d2[a..b])
-        {
-            *o = v as f64;
+        let row = &mut self.out[y * self.w + a..y * self.w + b];
+        for (o, &v) in row.iter_mut().zip(&d2[a..b]) {
+            *o = (self.from_f32)(v);
         }
-    }
-    fn background_row(&mut self, y: usize) {
-        self.out[y * self.w..][..self.w].fill(0.0);
-    }
-    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
-        self.out[y * self.w + a..y * self.w + b].copy_from_slice(&d2[a..b]);
     }
 }
 
