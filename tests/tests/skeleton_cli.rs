@@ -113,3 +113,60 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
         assert!(!out_path.exists(), "{args:?} left an output");
     }
 }
+
+#[test]
+fn reeb_writes_json_and_overlay() {
+    let dir = scratch_dir("reeb_writes_json_and_overlay");
+    let input = dir.join("t.png");
+    write_t(&input);
+    let (json, overlay) = (dir.join("r.json"), dir.join("r.png"));
+    let out = skelstream(&[
+        "reeb",
+        input.to_str().unwrap(),
+        "-o",
+        json.to_str().unwrap(),
+        "--overlay",
+        overlay.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // A T under horizontal slices: the bar is born, splits into the stem
+    // (and nothing else: the bar ends), the stem dies.
+    let kinds: Vec<&str> = g["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "birth").count(),
+        1,
+        "{kinds:?}"
+    );
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "death").count(),
+        1,
+        "{kinds:?}"
+    );
+    assert_eq!(
+        (g["components"].as_u64(), g["holes"].as_u64()),
+        (Some(1), Some(0))
+    );
+    let arcs = g["arcs"].as_array().unwrap().len() as i64;
+    assert_eq!(arcs - kinds.len() as i64 + 1, 0, "Reeb invariant");
+    assert_eq!(
+        image::open(&overlay).unwrap().to_rgb8().dimensions(),
+        (100, 80)
+    );
+    let garbage = dir.join("g.png");
+    std::fs::write(&garbage, b"nope").unwrap();
+    let out = skelstream(&[
+        "reeb",
+        garbage.to_str().unwrap(),
+        "-o",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("g.png"));
+}

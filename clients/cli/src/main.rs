@@ -1,7 +1,9 @@
 //! `skelstream`: a thin command line over the stage libraries.
 
 mod distmap_cmd;
+mod draw;
 mod imageio;
+mod reeb_cmd;
 mod skeleton_cmd;
 
 use std::process::ExitCode;
@@ -25,6 +27,8 @@ enum Command {
     Distmap(distmap_cmd::Args),
     /// Skeleton and skeleton graph of an image file's silhouette.
     Skeleton(skeleton_cmd::Args),
+    /// Reeb graph (horizontal slices) of an image file's silhouette.
+    Reeb(reeb_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +36,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
+        Command::Reeb(args) => reeb_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,6 +9,7 @@ use image::{Rgb, RgbImage};
 use skeleton::{Graph, Method, NodeKind, Params, Prune, Scratch, skeletonize};
 
 use crate::distmap_cmd::repeat_timing;
+use crate::draw;
 use crate::imageio::{self, SilhouetteArgs};
 
 #[derive(clap::Args)]
@@ -165,37 +166,13 @@ pub fn graph_json(g: &Graph) -> serde_json::Value {
     serde_json::json!({"width": g.width, "height": g.height, "nodes": nodes, "edges": edges})
 }
 
-fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, c);
-    }
-}
-
 /// The input, dimmed, with the graph drawn over it.
 pub fn overlay(gray: &image::GrayImage, g: &Graph) -> RgbImage {
-    let mut img = RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
-        let v = gray.get_pixel(x, y)[0] / 2;
-        Rgb([v, v, v])
-    });
-    let cyan = Rgb([0, 220, 255]);
+    let mut img = draw::dimmed(gray);
     for e in &g.edges {
         for seg in g.edge_points(e).windows(2) {
-            let (x0, y0, x1, y1) = (
-                seg[0].x as f64,
-                seg[0].y as f64,
-                seg[1].x as f64,
-                seg[1].y as f64,
-            );
-            let steps = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as usize;
-            for s in 0..=steps {
-                let t = s as f64 / steps as f64;
-                put(
-                    &mut img,
-                    (x0 + t * (x1 - x0)).round() as i64,
-                    (y0 + t * (y1 - y0)).round() as i64,
-                    cyan,
-                );
-            }
+            let p = |i: usize| (seg[i].x as f64, seg[i].y as f64);
+            draw::line(&mut img, p(0), p(1), Rgb([0, 220, 255]));
         }
     }
     for n in &g.nodes {
@@ -205,18 +182,7 @@ pub fn overlay(gray: &image::GrayImage, g: &Graph) -> RgbImage {
             NodeKind::Isolated => Rgb([255, 255, 0]),
             NodeKind::Cycle => Rgb([255, 0, 255]),
         };
-        for dy in -2i64..=2 {
-            for dx in -2i64..=2 {
-                if dx * dx + dy * dy <= 5 {
-                    put(
-                        &mut img,
-                        n.x.round() as i64 + dx,
-                        n.y.round() as i64 + dy,
-                        c,
-                    );
-                }
-            }
-        }
+        draw::marker(&mut img, (n.x as f64, n.y as f64), c);
     }
     img
 }

@@ -1,18 +1,20 @@
 //! Skeletons of binary shapes: topology-preserving extraction, spur
-//! pruning and a vectorized graph. (The Reeb graph of horizontal slices and
-//! the classifier are not written yet.)
+//! pruning, a vectorized graph, and the Reeb graph of horizontal slices.
+//! (The Reeb-graph classifier is not written yet.)
 //!
 //! | module | what |
 //! |---|---|
 //! | [`topology`] | simple points, components and holes (8/4 connectivity) |
 //! | [`thinning`] | `medial`, `zhang-suen`, `guo-hall` |
 //! | [`graph`] | the skeleton graph, Ramer–Douglas–Peucker, spur pruning |
+//! | [`reeb`] | the Reeb graph of horizontal slices, and its simplification |
 //!
 //! Every function takes its buffers from the caller and a reusable
 //! [`Scratch`]: a stream allocates nothing per frame once the buffers have
 //! grown to the frame size.
 
 pub mod graph;
+pub mod reeb;
 pub mod thinning;
 pub mod topology;
 
