@@ -164,7 +164,7 @@ pub(crate) fn build(
         pad,
         node_of,
         stack,
-        list,
+        skel: list,
         chain,
         keep,
         cluster,
@@ -173,18 +173,14 @@ pub(crate) fn build(
         ..
     } = scratch;
     loops.clear();
-    node_of.clear();
-    node_of.resize(pad.len(), NO_NODE);
-    // Skeleton pixels, in raster order.
-    list.clear();
-    for y in 0..h {
-        for x in 0..w {
-            let p = (y + 1) * pw + x + 1;
-            pad[p] &= !VISITED;
-            if pad[p] & FG != 0 {
-                list.push(p as u32);
-            }
-        }
+    // Only skeleton pixels are ever looked up (every read is behind a test
+    // of FG), so only theirs are reset.
+    if node_of.len() < pad.len() {
+        node_of.resize(pad.len(), NO_NODE);
+    }
+    for &p in list.iter() {
+        node_of[p as usize] = NO_NODE;
+        pad[p as usize] &= !VISITED;
     }
     // Nodes: ends and isolated pixels alone, junction pixels by cluster.
     for &p in list.iter() {
@@ -565,14 +561,16 @@ pub(crate) fn prune(
             removed += 1;
             for &i in &graph.pixels[e.pixels.start as usize..e.pixels.end as usize] {
                 let i = i as usize;
-                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
+                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !(FG | VISITED);
             }
             let n = graph.nodes[end as usize];
-            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !FG;
+            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !(FG | VISITED);
         }
         if !any {
             return removed;
         }
-        clean_up(w, h, dist, &offs, scratch);
+        let pad = &scratch.pad;
+        scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
+        clean_up(&offs, scratch);
     }
 }

@@ -64,6 +64,10 @@ pub(crate) fn check_len(
 #[derive(Default, Debug)]
 pub struct Scratch {
     pub(crate) pad: Vec<u8>,
+    /// The foreground of `pad` (padded indices, raster order).
+    pub(crate) skel: Vec<u32>,
+    /// Radii of the foreground of `pad`, padded like it (0 elsewhere).
+    pub(crate) rad: Vec<f32>,
     pub(crate) buckets: Vec<Vec<u32>>,
     pub(crate) list: Vec<u32>,
     pub(crate) marked: Vec<u32>,
@@ -151,8 +155,8 @@ pub fn skeletonize(
         graph.pixels.clear();
         return Ok(0);
     }
-    thinning::load_padded(mask, &mut scratch.pad);
-    thinning::thin_padded(params.method, w, h, dist, scratch);
+    thinning::load_padded(mask, dist, scratch);
+    thinning::thin_padded(params.method, w, scratch);
     let spurs = graph::prune(w, h, dist, params.prune, params.tolerance, graph, scratch);
     thinning::store_padded(&scratch.pad, w, h, out);
     Ok(spurs)
@@ -168,7 +172,7 @@ pub fn graph_of(
 ) -> Result<(), SkeletonError> {
     let (w, h) = (skeleton.width(), skeleton.height());
     check_len("distance map", w, h, dist.len())?;
-    thinning::load_padded(skeleton, &mut scratch.pad);
+    thinning::load_padded(skeleton, dist, scratch);
     graph::build(w, h, dist, tolerance, graph, scratch);
     Ok(())
 }

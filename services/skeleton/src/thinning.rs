@@ -68,6 +68,11 @@ impl std::fmt::Display for Method {
 pub(crate) const FG: u8 = 1;
 const ANCHOR: u8 = 2;
 const QUEUED: u8 = 4;
+// 8 is graph::VISITED.
+/// Whether `ANCHOR` has been decided.
+const KNOWN: u8 = 16;
+/// Foreground of the shape before thinning.
+const SHAPE: u8 = 32;
 
 /// The radius of a pixel: its distance value, or, where the shape has no
 /// background at all (distance +inf), its distance to the image border.
@@ -97,21 +102,43 @@ pub fn thin(
     if w == 0 || h == 0 {
         return Ok(());
     }
-    load_padded(mask, &mut scratch.pad);
-    thin_padded(method, w, h, dist, scratch);
+    load_padded(mask, dist, scratch);
+    thin_padded(method, w, scratch);
     store_padded(&scratch.pad, w, h, out);
     Ok(())
 }
 
-/// Copies a mask into the padded buffer (one pixel of 0 all round).
-pub(crate) fn load_padded(mask: &Mask, pad: &mut Vec<u8>) {
+/// Copies a mask into the padded buffer (one pixel of 0 all round), lists
+/// its foreground pixels (padded indices, raster order) in `skel`, and
+/// their radii in the padded `rad`, so the hot loops need no index
+/// arithmetic. `rad` is only meaningful on the foreground of the mask: it
+/// is not cleared (elsewhere it holds old values, always masked by FG).
+pub(crate) fn load_padded(mask: &Mask, dist: &[f32], scratch: &mut Scratch) {
     let (w, h) = (mask.width(), mask.height());
     let pw = w + 2;
+    let Scratch { pad, skel, rad, .. } = scratch;
     pad.clear();
     pad.resize(pw * (h + 2), 0);
+    if rad.len() < pw * (h + 2) {
+        rad.resize(pw * (h + 2), 0.0);
+    }
+    skel.clear();
     for y in 0..h {
-        for (d, &m) in pad[(y + 1) * pw + 1..][..w].iter_mut().zip(mask.row(y)) {
-            *d = (m != 0) as u8;
+        let row = mask.row(y);
+        let start = (y + 1) * pw + 1;
+        let mut x = 0;
+        while x < w {
+            // Background 16 bytes at a time.
+            if x + 16 <= w && u128::from_ne_bytes(row[x..x + 16].try_into().unwrap()) == 0 {
+                x += 16;
+                continue;
+            }
+            if row[x] != 0 {
+                pad[start + x] = FG | SHAPE;
+                rad[start + x] = radius(dist, w, h, y * w + x);
+                skel.push((start + x) as u32);
+            }
+            x += 1;
         }
     }
 }
@@ -129,14 +156,14 @@ pub(crate) fn store_padded(pad: &[u8], w: usize, h: usize, out: &mut [u8]) {
     }
 }
 
-/// Thins the shape held in `scratch.pad`.
-pub(crate) fn thin_padded(method: Method, w: usize, h: usize, dist: &[f32], scratch: &mut Scratch) {
+/// Thins the shape held in `scratch.pad` (listed in `scratch.skel`).
+pub(crate) fn thin_padded(method: Method, w: usize, scratch: &mut Scratch) {
     let offs = offsets(w + 2);
     match method {
-        Method::Medial => medial(w, h, dist, &offs, scratch),
-        Method::ZhangSuen | Method::GuoHall => parallel(method, w, h, &offs, scratch),
+        Method::Medial => medial(&offs, scratch),
+        Method::ZhangSuen | Method::GuoHall => parallel(method, &offs, scratch),
     }
-    clean_up(w, h, dist, &offs, scratch);
+    clean_up(&offs, scratch);
 }
 
 /// The neighbour offsets in the padded buffer, in bit order.
@@ -159,62 +186,58 @@ pub(crate) fn unpad(p: usize, pw: usize) -> usize {
     (p / pw - 1) * (pw - 2) + (p % pw - 1)
 }
 
-fn medial(w: usize, h: usize, dist: &[f32], offs: &[isize; 8], scratch: &mut Scratch) {
-    let pw = w + 2;
-    let Scratch { pad, buckets, .. } = scratch;
-    // Bucket keys: quarter-pixel levels of the distance value.
-    let key = |i: usize| (radius(dist, w, h, i) * 4.0) as usize;
-    let mut max_key = 0;
-    for y in 0..h {
-        for x in 0..w {
-            let p = (y + 1) * pw + x + 1;
-            if pad[p] & FG == 0 {
-                continue;
-            }
-            let i = y * w + x;
-            let d = radius(dist, w, h, i);
-            // A ridge point: no neighbour climbs by half a pixel per pixel;
-            // and, at the rim (D < 1.5), a local maximum too, so that the
-            // discretisation of a round end cap (a tip pixel at D = 1 next to
-            // one at √2) holds no branch, while a line one or two pixels
-            // thin is all ridge.
-            let (mut climbs, mut higher) = (false, false);
-            for &(dy, dx) in &OFFSETS {
-                let (ny, nx) = (y as isize + dy, x as isize + dx);
-                if ny < 0 || nx < 0 || ny >= h as isize || nx >= w as isize {
-                    continue;
-                }
-                let j = ny as usize * w + nx as usize;
-                let step = if dy != 0 && dx != 0 {
-                    std::f32::consts::SQRT_2
-                } else {
-                    1.0
-                };
-                let rise = radius(dist, w, h, j) - d;
-                climbs |= rise >= 0.5 * step;
-                higher |= rise > 0.0;
-            }
-            let ridge = !climbs && (d >= 1.5 || !higher);
-            if ridge {
-                pad[p] |= ANCHOR;
-            }
-            max_key = max_key.max(key(i));
+/// Whether p is a ridge point of the shape's distance map (decided once, on
+/// the original shape, and remembered): no neighbour climbs by half a pixel
+/// per pixel; and, at the rim (D < 1.5), a local maximum too, so that the
+/// discretisation of a round end cap (a tip pixel at D = 1 next to one at
+/// √2) holds no branch, while a line one or two pixels thin is all ridge.
+#[inline]
+fn is_anchor(pad: &mut [u8], rad: &[f32], p: usize, offs: &[isize; 8]) -> bool {
+    if pad[p] & KNOWN == 0 {
+        let d = rad[p];
+        let (mut climbs, mut higher) = (false, false);
+        for (k, &o) in offs.iter().enumerate() {
+            let step = if k % 2 == 1 {
+                std::f32::consts::SQRT_2
+            } else {
+                1.0
+            };
+            let q = p.wrapping_add_signed(o);
+            let rq = if pad[q] & SHAPE != 0 { rad[q] } else { 0.0 };
+            let rise = rq - d;
+            climbs |= rise >= 0.5 * step;
+            higher |= rise > 0.0;
         }
+        pad[p] |= KNOWN
+            | if !climbs && (d >= 1.5 || !higher) {
+                ANCHOR
+            } else {
+                0
+            };
     }
+    pad[p] & ANCHOR != 0
+}
+
+fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
+    let Scratch {
+        pad,
+        buckets,
+        skel,
+        rad,
+        ..
+    } = scratch;
+    // Bucket keys: quarter-pixel levels of the distance value.
+    let key = |p: usize| (rad[p] * 4.0) as usize;
+    let max_key = skel.iter().map(|&p| key(p as usize)).max().unwrap_or(0);
     if buckets.len() < max_key + 1 {
         buckets.resize_with(max_key + 1, Vec::new);
     }
     for b in buckets.iter_mut() {
         b.clear();
     }
-    for y in 0..h {
-        for x in 0..w {
-            let p = (y + 1) * pw + x + 1;
-            if pad[p] & FG != 0 {
-                pad[p] |= QUEUED;
-                buckets[key(y * w + x)].push(p as u32);
-            }
-        }
+    for &p in skel.iter() {
+        pad[p as usize] |= QUEUED;
+        buckets[key(p as usize)].push(p);
     }
     for k in 0..=max_key {
         let mut cursor = 0;
@@ -222,12 +245,12 @@ fn medial(w: usize, h: usize, dist: &[f32], offs: &[isize; 8], scratch: &mut Scr
             let p = buckets[k][cursor] as usize;
             cursor += 1;
             pad[p] &= !QUEUED;
-            if pad[p] & (FG | ANCHOR) != FG {
+            if pad[p] & FG == 0 {
                 continue;
             }
             // End points go too (they are simple): only anchors hold a
             // branch, so a limb's axis ends at the centre of its end cap.
-            if !SIMPLE[code(pad, p, offs) as usize] {
+            if !SIMPLE[code(pad, p, offs) as usize] || is_anchor(pad, rad, p, offs) {
                 continue;
             }
             pad[p] &= !FG;
@@ -235,30 +258,24 @@ fn medial(w: usize, h: usize, dist: &[f32], offs: &[isize; 8], scratch: &mut Scr
                 let q = p.wrapping_add_signed(o);
                 if pad[q] & (FG | QUEUED) == FG {
                     pad[q] |= QUEUED;
-                    let kq = key(unpad(q, pw)).max(k);
+                    let kq = key(q).max(k);
                     buckets[kq].push(q as u32);
                 }
             }
         }
     }
+    skel.retain(|&p| pad[p as usize] & FG != 0);
 }
 
 /// Zhang–Suen (1984) or Guo–Hall (1989, algorithm A1), two sub-iterations
 /// each, until nothing changes.
-fn parallel(method: Method, w: usize, h: usize, offs: &[isize; 8], scratch: &mut Scratch) {
-    let pw = w + 2;
+fn parallel(method: Method, offs: &[isize; 8], scratch: &mut Scratch) {
     let Scratch {
-        pad, list, marked, ..
+        pad,
+        skel: list,
+        marked,
+        ..
     } = scratch;
-    list.clear();
-    for y in 0..h {
-        for x in 0..w {
-            let p = (y + 1) * pw + x + 1;
-            if pad[p] & FG != 0 {
-                list.push(p as u32);
-            }
-        }
-    }
     loop {
         let mut changed = false;
         for iter in 0..2 {
@@ -319,30 +336,26 @@ fn parallel(method: Method, w: usize, h: usize, offs: &[isize; 8], scratch: &mut
 
 /// Removes the simple points that are not end points, smallest radius first,
 /// until there is none.
-pub(crate) fn clean_up(w: usize, h: usize, dist: &[f32], offs: &[isize; 8], scratch: &mut Scratch) {
-    let pw = w + 2;
-    let Scratch { pad, list, .. } = scratch;
+pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
+    let Scratch {
+        pad,
+        list,
+        skel,
+        rad,
+        ..
+    } = scratch;
     loop {
         list.clear();
-        for y in 0..h {
-            for x in 0..w {
-                let p = (y + 1) * pw + x + 1;
-                if pad[p] & FG != 0 {
-                    let n = code(pad, p, offs);
-                    if degree(n) >= 2 && SIMPLE[n as usize] {
-                        list.push(p as u32);
-                    }
-                }
+        for &p in skel.iter() {
+            let n = code(pad, p as usize, offs);
+            if degree(n) >= 2 && SIMPLE[n as usize] {
+                list.push(p);
             }
         }
         if list.is_empty() {
             return;
         }
-        list.sort_unstable_by(|&a, &b| {
-            let ra = radius(dist, w, h, unpad(a as usize, pw));
-            let rb = radius(dist, w, h, unpad(b as usize, pw));
-            ra.total_cmp(&rb).then(a.cmp(&b))
-        });
+        list.sort_unstable_by(|&a, &b| rad[a as usize].total_cmp(&rad[b as usize]).then(a.cmp(&b)));
         let mut removed = false;
         for &p in list.iter() {
             let p = p as usize;
@@ -352,6 +365,7 @@ pub(crate) fn clean_up(w: usize, h: usize, dist: &[f32], offs: &[isize; 8], scra
                 removed = true;
             }
         }
+        skel.retain(|&p| pad[p as usize] & FG != 0);
         if !removed {
             return;
         }
