@@ -1,5 +1,6 @@
 //! `skelstream`: a thin command line over the stage libraries.
 
+mod classify_cmd;
 mod distmap_cmd;
 mod draw;
 mod imageio;
@@ -29,6 +30,8 @@ enum Command {
     Skeleton(skeleton_cmd::Args),
     /// Reeb graph (horizontal slices) of an image file's silhouette.
     Reeb(reeb_cmd::Args),
+    /// Classify shapes by their Reeb graphs (nearest neighbour).
+    Classify(classify_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +40,7 @@ fn main() -> ExitCode {
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),
+        Command::Classify(args) => classify_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,6 @@
 //! Skeletons of binary shapes: topology-preserving extraction, spur
-//! pruning, a vectorized graph, and the Reeb graph of horizontal slices.
-//! (The Reeb-graph classifier is not written yet.)
+//! pruning, a vectorized graph, the Reeb graph of horizontal slices, and
+//! shape categories from Reeb graphs.
 //!
 //! | module | what |
 //! |---|---|
@@ -8,11 +8,13 @@
 //! | [`thinning`] | `medial`, `zhang-suen`, `guo-hall` |
 //! | [`graph`] | the skeleton graph, Ramer–Douglas–Peucker, spur pruning |
 //! | [`reeb`] | the Reeb graph of horizontal slices, and its simplification |
+//! | [`classify`] | Reeb-graph descriptors, their distance, nearest neighbour |
 //!
 //! Every function takes its buffers from the caller and a reusable
 //! [`Scratch`]: a stream allocates nothing per frame once the buffers have
 //! grown to the frame size.
 
+pub mod classify;
 pub mod graph;
 pub mod reeb;
 pub mod thinning;

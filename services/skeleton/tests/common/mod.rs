@@ -96,3 +96,63 @@ pub fn edt(px: &[u8], w: usize, h: usize) -> Vec<f32> {
     .unwrap();
     d
 }
+
+/// A shape of one of five categories, at a random scale, place and
+/// thickness: 0 ring, 1 T, 2 plus, 3 L, 4 bar.
+pub fn category_shape(rng: &mut Rng, category: usize, w: usize, h: usize) -> Vec<u8> {
+    let mut px = vec![0u8; w * h];
+    let s = 0.6 + 0.4 * rng.f();
+    let (cx, cy) = (
+        w as f64 / 2.0 + (rng.f() - 0.5) * 10.0,
+        h as f64 / 2.0 + (rng.f() - 0.5) * 10.0,
+    );
+    let (half, r) = (0.4 * s * w.min(h) as f64, 2.5 + 3.0 * rng.f());
+    match category {
+        0 => {
+            disc(&mut px, w, h, (cx, cy), half, 1);
+            disc(&mut px, w, h, (cx, cy), half - 2.0 * r, 0);
+        }
+        1 => {
+            capsule(
+                &mut px,
+                w,
+                h,
+                (cx - half, cy - half),
+                (cx + half, cy - half),
+                r,
+            );
+            capsule(&mut px, w, h, (cx, cy - half), (cx, cy + half), r);
+        }
+        2 => {
+            capsule(&mut px, w, h, (cx - half, cy), (cx + half, cy), r);
+            capsule(&mut px, w, h, (cx, cy - half), (cx, cy + half), r);
+        }
+        3 => {
+            capsule(
+                &mut px,
+                w,
+                h,
+                (cx - half, cy - half),
+                (cx - half, cy + half),
+                r,
+            );
+            capsule(
+                &mut px,
+                w,
+                h,
+                (cx - half, cy + half),
+                (cx + half, cy + half),
+                r,
+            );
+        }
+        _ => capsule(
+            &mut px,
+            w,
+            h,
+            (cx - half, cy),
+            (cx + half, cy + 0.3 * half * (rng.f() - 0.5)),
+            r + 2.0,
+        ),
+    }
+    px
+}
