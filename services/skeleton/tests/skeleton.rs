@@ -355,3 +355,42 @@ fn pruning_removes_noise_spurs_but_keeps_every_limb() {
         "pruning: {left} ends left (5 limbs x 30 runs = 150, plus noise specks) of {total_raw} before pruning"
     );
 }
+
+/// Deterministic and shift-invariant: the same shape moved by a few pixels
+/// (away from the border) gives the same skeleton moved by as much, so the
+/// skeleton of a moving object does not flicker from frame to frame.
+#[test]
+fn skeleton_moves_with_the_shape() {
+    let mut rng = Rng(99);
+    for case in 0..60 {
+        let (w, h) = (90, 90);
+        let mut a = vec![0u8; w * h];
+        for _ in 0..1 + rng.below(4) {
+            let p = (20.0 + rng.f() * 40.0, 20.0 + rng.f() * 40.0);
+            let q = (20.0 + rng.f() * 40.0, 20.0 + rng.f() * 40.0);
+            capsule(&mut a, w, h, p, q, 2.0 + rng.f() * 8.0);
+        }
+        let (dx, dy) = (1 + rng.below(7) as usize, 1 + rng.below(7) as usize);
+        let mut b = vec![0u8; w * h];
+        for y in 0..h - dy {
+            for x in 0..w - dx {
+                b[(y + dy) * w + x + dx] = a[y * w + x];
+            }
+        }
+        for m in Method::ALL {
+            let (sa, ga) = run(&a, w, h, m, Params::default().prune);
+            let (sb, gb) = run(&b, w, h, m, Params::default().prune);
+            for y in 0..h - dy {
+                for x in 0..w - dx {
+                    assert_eq!(
+                        sa[y * w + x],
+                        sb[(y + dy) * w + x + dx],
+                        "case {case} {m}: ({x}, {y})"
+                    );
+                }
+            }
+            assert_eq!(ga.nodes.len(), gb.nodes.len());
+            assert_eq!(ga.edges.len(), gb.edges.len());
+        }
+    }
+}
