@@ -1,0 +1,16 @@
+//! The tracker's core: planar articulated models, forward kinematics and
+//! inverse kinematics.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`model`] | models from TOML, validation, presets (`arm2`, `arm3`, `arm6`, `stick-figure`) |
+//! | [`kinematics`] | forward kinematics, the analytic Jacobian |
+//! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
+
+pub mod kinematics;
+pub mod model;
+pub mod solver;
+
+pub use kinematics::Point;
+pub use model::{Model, ModelError};
+pub use solver::{Config, Solution, Solver, SolverKind, Status, Target};
