@@ -65,26 +65,57 @@ pub fn skelstream(args: &[&str]) -> Output {
 /// Runs a command, killing it if it outlives `timeout`.
 pub fn run_with_timeout(cmd: &mut Command, timeout: std::time::Duration) -> Output {
     use std::process::Stdio;
-    let mut child = cmd
+    let child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawning");
+    wait_with_timeout(child, timeout)
+}
+
+/// Collects a child's output, killing it if it outlives `timeout`. The
+/// pipes are drained by threads, so a chatty child cannot block on a full
+/// pipe while we wait.
+pub fn wait_with_timeout(mut child: std::process::Child, timeout: std::time::Duration) -> Output {
+    use std::io::Read;
+    let drain = |pipe: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            if let Some(mut p) = pipe {
+                let _ = p.read_to_end(&mut v);
+            }
+            v
+        })
+    };
+    let out_t = drain(
+        child
+            .stdout
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let err_t = drain(
+        child
+            .stderr
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
     let deadline = std::time::Instant::now() + timeout;
-    loop {
-        if child.try_wait().expect("waiting").is_some() {
-            return child.wait_with_output().expect("collecting output");
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("waiting") {
+            break s;
         }
         if std::time::Instant::now() > deadline {
             let _ = child.kill();
-            let out = child.wait_with_output().expect("collecting output");
-            panic!(
-                "command timed out after {timeout:?}: {cmd:?}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            let _ = child.wait();
+            panic!("process timed out after {timeout:?}");
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    Output {
+        status,
+        stdout: out_t.join().expect("stdout reader"),
+        stderr: err_t.join().expect("stderr reader"),
     }
 }
 

@@ -3,6 +3,7 @@
 mod classify_cmd;
 mod distmap_cmd;
 mod draw;
+mod ik_cmd;
 mod imageio;
 mod reeb_cmd;
 mod skeleton_cmd;
@@ -32,6 +33,8 @@ enum Command {
     Reeb(reeb_cmd::Args),
     /// Classify shapes by their Reeb graphs (nearest neighbour).
     Classify(classify_cmd::Args),
+    /// Inverse kinematics: JSON Lines of targets in, of solutions out.
+    Ik(ik_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),
         Command::Classify(args) => classify_cmd::run(args),
+        Command::Ik(args) => ik_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
