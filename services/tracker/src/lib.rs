@@ -6,7 +6,9 @@
 //! | [`model`] | models from TOML, validation, presets (`arm2`, `arm3`, `arm6`, `stick-figure`) |
 //! | [`kinematics`] | forward kinematics, the analytic Jacobian |
 //! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
+//! | [`chains`] | generated chains and trees, for tests and benchmarks |
 
+pub mod chains;
 pub mod kinematics;
 pub mod model;
 pub mod solver;

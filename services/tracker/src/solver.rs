@@ -91,7 +91,7 @@ impl Default for Config {
             kind: SolverKind::Pinv,
             eps: 0.1,
             max_iterations: 200,
-            sv_ratio: 0.02,
+            sv_ratio: 0.005,
             max_step_deg: 2.0,
             max_step_px: 5.0,
             damping: 5.0,
@@ -155,6 +155,8 @@ pub struct Solver {
     jac: Vec<f64>,
     err: Vec<f64>,
     active: Vec<bool>,
+    /// Whether `frames` hold the forward kinematics of `q`.
+    fk_of_q: bool,
     svd: SvdBuffers,
     seed_counter: u64,
 }
@@ -216,6 +218,7 @@ impl Solver {
             jac: Vec::new(),
             err: Vec::new(),
             active: vec![true; n],
+            fk_of_q: false,
             svd: SvdBuffers::new(),
             seed_counter: 0,
             model,
@@ -262,7 +265,10 @@ impl Solver {
     /// FK, the weighted error and the Jacobian (row-major, 2 rows per target).
     fn linearise(&mut self, targets: &[Target]) -> f64 {
         let n = self.model.dof();
-        forward(&self.model, &self.q, &mut self.frames);
+        if !self.fk_of_q {
+            forward(&self.model, &self.q, &mut self.frames);
+            self.fk_of_q = true;
+        }
         let m = 2 * targets.len();
         self.jac.clear();
         self.jac.resize(m * n, 0.0);
@@ -398,14 +404,18 @@ impl Solver {
     }
 
     /// Tries `q + λ`, halving λ up to 12 times until the weighted squared
-    /// error drops below `current`; the accepted pose is left in `cand`.
+    /// error drops below `current`; then takes it into `q`.
     fn backtrack(&mut self, targets: &[Target], current: f64) -> bool {
         for _ in 0..12 {
             for ((c, q), l) in self.cand.iter_mut().zip(&self.q).zip(&self.lambda) {
                 *c = q + l;
             }
             self.model.clamp(&mut self.cand);
+            self.fk_of_q = false;
             if sse(&self.model, &mut self.frames, targets, &self.cand) < current {
+                // The frames now hold the kinematics of the pose taken.
+                self.q.copy_from_slice(&self.cand);
+                self.fk_of_q = true;
                 return true;
             }
             self.lambda.iter_mut().for_each(|l| *l *= 0.5);
@@ -512,6 +522,7 @@ impl Solver {
     /// when no target is reached. Deterministic.
     fn restart_seed(&mut self, targets: &[Target], attempt: usize) {
         forward(&self.model, &self.best, &mut self.frames);
+        self.fk_of_q = false;
         let (mut missed, mut reached) = (0u64, 0u64);
         for t in targets {
             let (p, attached) = point(&self.model, &self.frames, t.point);
@@ -548,6 +559,7 @@ impl Solver {
 
     fn iterate(&mut self, targets: &[Target], out: &mut Solution) {
         let eps = self.config.eps;
+        self.fk_of_q = false;
         self.q.copy_from_slice(&out.params);
         self.best.copy_from_slice(&out.params);
         let mut best_err = f64::INFINITY;
@@ -590,7 +602,8 @@ impl Solver {
                     // toward a target out of reach, the full step
                     // overshoots: this keeps the descent monotonic, so the
                     // pose settles on the nearest one instead of jittering.
-                    let current = sse(&self.model, &mut self.frames, targets, &self.q);
+                    // The weighted squared error at q, from the linearisation.
+                    let current: f64 = self.err.iter().map(|e| e * e).sum();
                     let mut accepted = self.backtrack(targets, current);
                     if !accepted {
                         self.linearise(targets);
@@ -604,7 +617,6 @@ impl Solver {
                         at_minimum = !singular;
                         break;
                     }
-                    self.q.copy_from_slice(&self.cand);
                 }
                 if error < last_gain_err - 1e-4 {
                     (last_gain_err, since_gain) = (error, 0);

@@ -120,11 +120,7 @@ fn solve_rates_on_random_reachable_poses() {
             100.0 * rn,
             100.0 * rs
         );
-        // The aim is 99.5 %; the stick figure (12 joints, 5 effectors, each
-        // limb with its two elbow branches and its limits) reaches 99.25 %
-        // with the default 32 restarts, and is held to 99 %.
-        let aim = if name == "stick-figure" { 0.99 } else { 0.995 };
-        assert!(rn >= aim, "{name}: {rn}");
+        assert!(rn >= 0.995, "{name}: {rn}");
         assert!(rs >= 0.999, "{name}: {rs}");
     }
 }
