@@ -29,6 +29,12 @@ pub enum Point {
     Effector(usize),
     /// A joint's pivot.
     Joint(usize),
+    /// A point of joint `joint`'s link, `permille` thousandths of the way
+    /// from the joint (after its motion) to the link's end.
+    Along {
+        joint: usize,
+        permille: u16,
+    },
 }
 
 /// The frames of every joint for `params` (joints come after their
@@ -65,6 +71,14 @@ pub fn point(model: &Model, frames: &[Frame], p: Point) -> (DVec2, Option<usize>
             (f.origin + rotate(eff.offset, f.angle), Some(eff.joint))
         }
         Point::Joint(j) => (frames[j].pivot, model.joints[j].parent),
+        Point::Along { joint, permille } => {
+            let f = &frames[joint];
+            let link = rotate(model.joints[joint].link, f.angle);
+            (
+                f.origin - link * (1.0 - permille as f64 / 1000.0),
+                Some(joint),
+            )
+        }
     }
 }
 

@@ -562,7 +562,7 @@ impl Solver {
         self.fk_of_q = false;
         self.q.copy_from_slice(&out.params);
         self.best.copy_from_slice(&out.params);
-        let mut best_err = f64::INFINITY;
+        let mut best_sse = f64::INFINITY;
         let mut total = 0;
         let mut status = Status::MaxIterations;
         let mut at_minimum = false;
@@ -581,8 +581,16 @@ impl Solver {
                 } else {
                     self.jacobian_iteration(targets)
                 };
-                if error < best_err {
-                    best_err = error;
+                // The best pose is the least-squares one (they agree once
+                // every target is reached; with targets that cannot all be,
+                // the least-squares nearest pose is the answer).
+                let wsse: f64 = if self.config.kind == SolverKind::Ccd {
+                    sse(&self.model, &mut self.frames, targets, &self.q)
+                } else {
+                    self.err.iter().map(|e| e * e).sum()
+                };
+                if wsse < best_sse {
+                    best_sse = wsse;
                     self.best.copy_from_slice(&self.q);
                 }
                 if error < eps {

@@ -79,7 +79,7 @@ fn check(m: &Model, sol: &Solution, targets: &[Target], eps: f64) -> bool {
     }
     let ok = targets.iter().all(|t| match t.point {
         Point::Effector(e) => (effector(m, &sol.params, e) - t.position).length() < eps + 1e-9,
-        Point::Joint(_) => true,
+        Point::Joint(_) | Point::Along { .. } => true,
     });
     assert_eq!(
         ok,
