@@ -222,6 +222,8 @@ pub struct Tracker {
     features: Vec<Feature>,
     hungarian: Hungarian,
     targets: Vec<Target>,
+    /// Per target: from an end or a bend (not a junction or a curve).
+    from_feature: Vec<bool>,
     solution: Solution,
     pub result: TrackResult,
 }
@@ -256,6 +258,7 @@ impl Tracker {
             features: Vec::new(),
             hungarian: Hungarian::default(),
             targets: Vec::new(),
+            from_feature: Vec::new(),
             solution: Solution {
                 params: Vec::with_capacity(n),
                 error: 0.0,
@@ -328,6 +331,7 @@ impl Tracker {
         self.hungarian
             .solve(&self.cost, rows, cols, &mut self.assignment);
         self.targets.clear();
+        self.from_feature.clear();
         self.matched.clear();
         self.matched.resize(rows, false);
         let (mut eff, mut piv) = (0, 0);
@@ -361,6 +365,7 @@ impl Tracker {
                 position: f.position,
                 weight,
             });
+            self.from_feature.push(f.kind != FeatureKind::Junction);
             self.matched[r] = true;
         }
         // Chamfer-like refinement: points along every bone, and the pivots
@@ -382,6 +387,7 @@ impl Tracker {
                         position: q,
                         weight: self.config.curve_weight,
                     });
+                    self.from_feature.push(false);
                 }
             }
             for (joint, jt) in model.joints.iter().enumerate() {
@@ -397,6 +403,7 @@ impl Tracker {
                             position: q,
                             weight: self.config.curve_weight,
                         });
+                        self.from_feature.push(false);
                     }
                 }
             }
@@ -424,6 +431,18 @@ impl Tracker {
             self.best = again;
         }
         (self.solution.error, eff, piv, self.solution.status)
+    }
+
+    /// The largest distance from an end or bend target to its point.
+    fn feature_residual(&mut self) -> Option<f64> {
+        let model = self.solver.model();
+        forward(model, &self.solution.params, &mut self.frames.0);
+        self.targets
+            .iter()
+            .zip(&self.from_feature)
+            .filter(|(_, f)| **f)
+            .map(|(t, _)| (t.position - point(model, &self.frames.0, t.point).0).length())
+            .reduce(f64::max)
     }
 
     /// Re-initialisation seed k: the last pose, the initial pose, then
@@ -489,6 +508,10 @@ impl Tracker {
             self.seed.copy_from_slice(&self.kept);
             self.fit_from_seed(features, curves, self.config.gate_px)
         };
+        // The residual that decides a loss: over the ends and bends (the
+        // junctions of a thick body sit off its pivots by design, and the
+        // curve targets only hold bones onto the axes).
+        let residual = self.feature_residual().unwrap_or(residual);
         let tracked = 2 * (eff + piv) >= self.slots.len() && residual <= self.config.lost_px;
         let jump = self
             .solution
