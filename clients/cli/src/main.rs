@@ -1,6 +1,7 @@
 //! `skelstream`: a thin command line over the stage libraries.
 
 mod classify_cmd;
+mod demo_cmd;
 mod distmap_cmd;
 mod draw;
 mod ik_cmd;
@@ -35,6 +36,9 @@ enum Command {
     Classify(classify_cmd::Args),
     /// Inverse kinematics: JSON Lines of targets in, of solutions out.
     Ik(ik_cmd::Args),
+    /// The four stages in one process on the synthetic source: latency and
+    /// accuracy against the ground truth.
+    Demo(demo_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -45,6 +49,7 @@ fn main() -> ExitCode {
         Command::Reeb(args) => reeb_cmd::run(args),
         Command::Classify(args) => classify_cmd::run(args),
         Command::Ik(args) => ik_cmd::run(args),
+        Command::Demo(args) => demo_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,165 @@
+//! `skelstream demo`: source, distance map, skeleton and tracker called in
+//! one thread on the synthetic figure, with per-stage latency and the
+//! accuracy against the ground truth. It is the in-process lower bound of
+//! the pipeline (which puts each stage in its own process).
+
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use distmap::{Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
+use skeleton::{Graph, Params, Scratch, skeletonize};
+use source::synthetic::{Style, Trajectory, radii, render};
+use tracker::kinematics::{Frame, Point, forward, point};
+use tracker::track::{TrackConfig, Tracker};
+use tracker::{Config, Solver};
+
+use crate::ik_cmd::load_model;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
+    #[arg(long, default_value = "arm3")]
+    model: String,
+    #[arg(long, default_value_t = 600)]
+    frames: usize,
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    #[arg(long, default_value_t = 480)]
+    height: usize,
+    /// Seed of the trajectory and the limb widths.
+    #[arg(long, default_value_t = 42)]
+    seed: u64,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn percentiles(v: &mut [f64]) -> serde_json::Value {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    serde_json::json!({"p50": q(0.5), "p90": q(0.9), "p99": q(0.99), "max": q(1.0)})
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.frames == 0
+        || args.width < 16
+        || args.height < 16
+        || args.width > 8192
+        || args.height > 8192
+    {
+        bail!("--frames must be >= 1 and --width/--height within 16..=8192");
+    }
+    let model = load_model(&args.model)?;
+    let (w, h, n) = (args.width, args.height, model.dof());
+    let style = Style::default();
+    let tr = Trajectory::new(&model, &style, args.seed);
+    let mut tracker = Tracker::new(
+        Solver::new(model.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
+    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
+    let (mut truth, mut r, mut fr, mut fr2) = (
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![Frame::default(); n],
+        vec![Frame::default(); n],
+    );
+    let mut times: [Vec<f64>; 5] = Default::default();
+    let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
+    for t in 0..args.frames {
+        let t0 = Instant::now();
+        tr.params(t, &mut truth);
+        radii(&model, &style, args.seed, t, &mut r);
+        render(&model, &truth, &r, &mut fr, &mut mask, w, h);
+        let t1 = Instant::now();
+        let m = Mask::packed(&mask, w, h)?;
+        distance_map(DistMethod::Edt, &m, Spacing::UNIT, &mut dist, &mut ds)?;
+        let t2 = Instant::now();
+        skeletonize(
+            &m,
+            &dist,
+            &Params::default(),
+            &mut skel,
+            &mut graph,
+            &mut sk,
+        )?;
+        let t3 = Instant::now();
+        let res = tracker.track(&graph);
+        let t4 = Instant::now();
+        for (k, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t1, t4)]
+            .into_iter()
+            .enumerate()
+        {
+            times[k].push((b - a).as_secs_f64() * 1e6);
+        }
+        tracked += res.tracked as usize;
+        for (a, b) in res.params.iter().zip(&truth) {
+            sq += (a - b) * (a - b);
+            count += 1;
+        }
+        forward(&model, &truth, &mut fr);
+        forward(&model, &res.params, &mut fr2);
+        for e in 0..model.effectors.len() {
+            eff_err.push(
+                (point(&model, &fr, Point::Effector(e)).0
+                    - point(&model, &fr2, Point::Effector(e)).0)
+                    .length(),
+            );
+        }
+    }
+    eff_err.sort_by(f64::total_cmp);
+    let summary = serde_json::json!({
+        "model": model.name,
+        "frames": args.frames,
+        "width": w,
+        "height": h,
+        "latency_us": {
+            "source": percentiles(&mut times[0]),
+            "distmap": percentiles(&mut times[1]),
+            "skeleton": percentiles(&mut times[2]),
+            "tracker": percentiles(&mut times[3]),
+            "frame_to_pose": percentiles(&mut times[4]),
+        },
+        "accuracy": {
+            "joint_rmse_deg": (sq / count as f64).sqrt(),
+            "effector_error_px": {"median": eff_err[eff_err.len() / 2], "p95": eff_err[(eff_err.len() - 1) * 95 / 100]},
+            "tracked_fraction": tracked as f64 / args.frames as f64,
+        },
+    });
+    if args.json {
+        println!("{summary}");
+        return Ok(());
+    }
+    let l = &summary["latency_us"];
+    println!(
+        "skelstream demo: {} on {}x{}, {} frames, stages in one thread (the pipeline's lower bound)",
+        model.name, w, h, args.frames
+    );
+    println!(
+        "{:<14} {:>9} {:>9} {:>9} {:>9}",
+        "latency (µs)", "p50", "p90", "p99", "max"
+    );
+    for stage in ["source", "distmap", "skeleton", "tracker", "frame_to_pose"] {
+        let s = &l[stage];
+        let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "{stage:<14} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            f("p50"),
+            f("p90"),
+            f("p99"),
+            f("max")
+        );
+    }
+    let a = &summary["accuracy"];
+    println!(
+        "accuracy: joint RMSE {:.3}°, effector error median {:.3} px (p95 {:.3}), tracked {:.1} % of frames",
+        a["joint_rmse_deg"].as_f64().unwrap_or(f64::NAN),
+        a["effector_error_px"]["median"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        a["effector_error_px"]["p95"].as_f64().unwrap_or(f64::NAN),
+        100.0 * a["tracked_fraction"].as_f64().unwrap_or(f64::NAN)
+    );
+    Ok(())
+}
