@@ -7,8 +7,9 @@
 //!    ones, as at a rounded elbow, is one bend where the straight pieces on
 //!    either side meet).
 //! 2. Slots of the model: every effector (matched with end points) and the
-//!    visible pivots (matched with junctions, bends or ends): the pivot of
-//!    every revolute joint, siblings sharing one. The pivots of prismatic
+//!    visible pivots: the pivot of every revolute joint, siblings sharing
+//!    one, matched with junctions where three or more limbs meet, with bends
+//!    or ends elsewhere. The pivots of prismatic
 //!    joints are not drawn and have no slot.
 //! 3. Association: slots and features matched by the distance between a
 //!    feature and the slot's position predicted from the previous pose, with
@@ -61,6 +62,9 @@ pub struct TrackConfig {
     /// Weight of a pivot pulled onto the nearest skeleton curve when no
     /// feature matches it (a limb nearly straight has no bend).
     pub curve_weight: f64,
+    /// A feature target further than this from its point after the fit is
+    /// taken for a wrong match and dropped.
+    pub outlier_px: f64,
 }
 
 impl Default for TrackConfig {
@@ -71,9 +75,10 @@ impl Default for TrackConfig {
             jump_deg: 25.0,
             bend_deg: 12.0,
             end_weight: 1.0,
-            junction_weight: 0.3,
+            junction_weight: 0.1,
             bend_weight: 1.0,
             curve_weight: 0.5,
+            outlier_px: 8.0,
         }
     }
 }
@@ -210,6 +215,8 @@ pub struct Tracker {
     pub config: TrackConfig,
     solver: Solver,
     slots: Vec<Slot>,
+    /// Per slot: a pivot where three or more limbs meet.
+    meeting: Vec<bool>,
     previous: Vec<f64>,
     seed: Vec<f64>,
     best: Vec<f64>,
@@ -242,9 +249,29 @@ impl Tracker {
                 slots.push(Slot::Pivot(j));
             }
         }
+        // Limbs meeting at each pivot: the joints turning about it, and the
+        // link that leads to it.
+        let meeting = slots
+            .iter()
+            .map(|s| match *s {
+                Slot::Pivot(j) => {
+                    let parent = model.joints[j].parent;
+                    let turning = model
+                        .joints
+                        .iter()
+                        .filter(|k| k.parent == parent && k.kind == JointKind::Revolute)
+                        .count();
+                    let incoming =
+                        parent.is_some_and(|p| model.joints[p].link.length() > 0.0) as usize;
+                    turning + incoming >= 3
+                }
+                Slot::Effector(_) => false,
+            })
+            .collect();
         let n = model.dof();
         Tracker {
             config,
+            meeting,
             slots,
             previous: model.initial(),
             seed: model.initial(),
@@ -309,9 +336,16 @@ impl Tracker {
                     point(model, &self.frames.0, Point::Effector(e)).0,
                     &[FeatureKind::End],
                 ),
+                // Where three or more limbs meet the skeleton has a
+                // junction; along a limb (an elbow, a knee), a bend; at the
+                // base of a lone limb, an end.
+                Slot::Pivot(j) if self.meeting[r] => (
+                    point(model, &self.frames.0, Point::Joint(j)).0,
+                    &[FeatureKind::Junction],
+                ),
                 Slot::Pivot(j) => (
                     point(model, &self.frames.0, Point::Joint(j)).0,
-                    &[FeatureKind::Junction, FeatureKind::Bend, FeatureKind::End],
+                    &[FeatureKind::Bend, FeatureKind::End],
                 ),
             };
             for (c, f) in features.iter().enumerate() {
@@ -430,7 +464,45 @@ impl Tracker {
             self.solver.solve(&self.targets, &again, &mut self.solution);
             self.best = again;
         }
+        // One round of outlier rejection: a feature target left further
+        // than `outlier_px` from its point after the fit (a wrong match: a
+        // spur's end taken for a hand, a bend on the wrong limb) is dropped
+        // and the pose solved again without it.
+        let (eff, piv) = self.reject_outliers(eff, piv);
         (self.solution.error, eff, piv, self.solution.status)
+    }
+
+    /// Drops the feature targets further than `outlier_px` from their points
+    /// at the solution and re-solves if any; returns the matches left.
+    fn reject_outliers(&mut self, mut eff: usize, mut piv: usize) -> (usize, usize) {
+        let model = self.solver.model();
+        forward(model, &self.solution.params, &mut self.frames.0);
+        let mut dropped = false;
+        for (t, f) in self.targets.iter_mut().zip(self.from_feature.iter_mut()) {
+            if *f
+                && t.weight > 0.0
+                && (t.position - point(model, &self.frames.0, t.point).0).length()
+                    > self.config.outlier_px
+            {
+                t.weight = 0.0;
+                *f = false;
+                dropped = true;
+                match t.point {
+                    Point::Effector(e) => {
+                        eff -= 1;
+                        self.result.matched_effectors[e] = false;
+                    }
+                    _ => piv -= 1,
+                }
+            }
+        }
+        if dropped {
+            self.best.copy_from_slice(&self.solution.params);
+            let from = std::mem::take(&mut self.best);
+            self.solver.solve(&self.targets, &from, &mut self.solution);
+            self.best = from;
+        }
+        (eff, piv)
     }
 
     /// The largest distance from an end or bend target to its point.

@@ -197,11 +197,13 @@ fn tracks_noisy_features_with_missing_end_points() {
     }
 }
 
-/// The stick figure (12 joints, two of them root slides) does NOT meet the
-/// issue's bounds yet: its junctions (neck, hips) sit away from the pivots
-/// they stand for, and a loss costs several frames. This holds it to what it
-/// does today, so that it can only get better: measured 6.1° joint RMSE,
-/// effector median 0.82 px, 87.5 % of 200 frames tracked.
+/// The stick figure (12 joints, two of them root slides) does not quite
+/// meet the 1° bound: its neck pivot sits in the torso's top
+/// junction, which is off the pivot by design, and a knee now and then bends
+/// the wrong way for a few frames. This holds it to what it does today, so
+/// that it can only get better: measured 1.28° joint RMSE (neck 1.6°,
+/// knees 1.7° and 2.4°), effector median 0.61 px, 100 % of 200 frames
+/// tracked.
 #[test]
 fn tracks_the_rendered_stick_figure_within_todays_bounds() {
     let st = Style {
