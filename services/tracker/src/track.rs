@@ -16,7 +16,13 @@
 //!    an optimal assignment (Hungarian) in which leaving a slot unmatched
 //!    costs `gate_px`: nothing further than the gate is matched, and a
 //!    feature without a match gives no target.
-//! 4. Solve from the previous pose; report the pose, the residual (largest
+//! 4. Points along every bone, and the pivots left unmatched, are pulled
+//!    onto the nearest point of the skeleton's polylines (a chamfer-like
+//!    refinement, by projection rather than through a distance map's
+//!    gradient), and the pose is solved twice, re-projecting in between;
+//!    feature targets left more than `outlier_px` away are then dropped
+//!    and the pose solved once more.
+//! 5. Solve from the previous pose; report the pose, the residual (largest
 //!    target distance), which slots were matched and tracked / lost. A frame
 //!    is lost when fewer than half the slots are matched or the residual
 //!    exceeds `lost_px`. After a loss, the next frame is associated
