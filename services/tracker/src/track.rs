@@ -71,6 +71,9 @@ pub struct TrackConfig {
     /// A feature target further than this from its point after the fit is
     /// taken for a wrong match and dropped.
     pub outlier_px: f64,
+    /// A bone point or pivot is pulled onto a curve only within this
+    /// distance (so not onto a neighbouring limb).
+    pub curve_gate_px: f64,
 }
 
 impl Default for TrackConfig {
@@ -85,6 +88,7 @@ impl Default for TrackConfig {
             bend_weight: 1.0,
             curve_weight: 0.5,
             outlier_px: 8.0,
+            curve_gate_px: 12.0,
         }
     }
 }
@@ -421,7 +425,9 @@ impl Tracker {
                     continue;
                 }
                 let p = point(model, &self.frames.0, Point::Joint(j)).0;
-                if let Some(q) = nearest_on_curves(g, p).filter(|q| (*q - p).length() <= gate) {
+                if let Some(q) = nearest_on_curves(g, p)
+                    .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                {
                     self.targets.push(Target {
                         point: Point::Joint(j),
                         position: q,
@@ -437,7 +443,9 @@ impl Tracker {
                 for permille in BONE_SAMPLES {
                     let at = Point::Along { joint, permille };
                     let p = point(model, &self.frames.0, at).0;
-                    if let Some(q) = nearest_on_curves(g, p).filter(|q| (*q - p).length() <= gate) {
+                    if let Some(q) = nearest_on_curves(g, p)
+                        .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                    {
                         self.targets.push(Target {
                             point: at,
                             position: q,
