@@ -218,8 +218,10 @@ pub struct TrackResult {
 /// Where bones are sampled for the refinement, in thousandths of a link.
 const BONE_SAMPLES: [u16; 3] = [250, 500, 750];
 
-/// Seeds tried when re-initialising after a loss.
+/// Seeds tried when re-initialising after a loss, and the solver's own
+/// restarts from each.
 const REINIT_SEEDS: usize = 8;
+const REINIT_RESTARTS: usize = 2;
 
 pub struct Tracker {
     pub config: TrackConfig,
@@ -579,6 +581,9 @@ impl Tracker {
             // Re-initialise: no gate, from the last pose, the initial one
             // and seeds spread inside the limits; keep the fit that matches
             // most effectors, then the smallest residual.
+            // A bounded search: the seeds, each with few restarts of its own
+            // (a re-initialisation must fit in a frame or two, not seconds).
+            let restarts = std::mem::replace(&mut self.solver.config.restarts, REINIT_RESTARTS);
             let mut best: Option<(usize, f64)> = None;
             for k in 0..REINIT_SEEDS {
                 self.reinit_seed(k);
@@ -592,7 +597,9 @@ impl Tracker {
             }
             // Then the usual fit, curves included, from the best of them.
             self.seed.copy_from_slice(&self.kept);
-            self.fit_from_seed(features, curves, self.config.gate_px)
+            let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+            self.solver.config.restarts = restarts;
+            fit
         };
         // The residual that decides a loss: over the ends and bends (the
         // junctions of a thick body sit off its pivots by design, and the
