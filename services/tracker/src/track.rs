@@ -234,7 +234,7 @@ pub struct Tracker {
     best: Vec<f64>,
     kept: Vec<f64>,
     lost: bool,
-    frames: Frame2,
+    frames: Vec<Frame>,
     cost: Vec<f64>,
     assignment: Vec<usize>,
     matched: Vec<bool>,
@@ -246,8 +246,6 @@ pub struct Tracker {
     solution: Solution,
     pub result: TrackResult,
 }
-
-struct Frame2(Vec<Frame>);
 
 impl Tracker {
     pub fn new(solver: Solver, config: TrackConfig) -> Self {
@@ -290,7 +288,7 @@ impl Tracker {
             best: model.initial(),
             kept: model.initial(),
             lost: false,
-            frames: Frame2(vec![Frame::default(); n]),
+            frames: vec![Frame::default(); n],
             cost: Vec::new(),
             assignment: Vec::new(),
             matched: Vec::new(),
@@ -337,7 +335,7 @@ impl Tracker {
         gate: f64,
     ) -> (usize, usize) {
         let model = self.solver.model();
-        forward(model, pose, &mut self.frames.0);
+        forward(model, pose, &mut self.frames);
         let (rows, cols) = (self.slots.len(), features.len() + self.slots.len());
         self.cost.clear();
         self.cost.resize(rows * cols, 0.0);
@@ -345,18 +343,18 @@ impl Tracker {
         for (r, slot) in self.slots.iter().enumerate() {
             let (pos, kinds): (DVec2, &[FeatureKind]) = match *slot {
                 Slot::Effector(e) => (
-                    point(model, &self.frames.0, Point::Effector(e)).0,
+                    point(model, &self.frames, Point::Effector(e)).0,
                     &[FeatureKind::End],
                 ),
                 // Where three or more limbs meet the skeleton has a
                 // junction; along a limb (an elbow, a knee), a bend; at the
                 // base of a lone limb, an end.
                 Slot::Pivot(j) if self.meeting[r] => (
-                    point(model, &self.frames.0, Point::Joint(j)).0,
+                    point(model, &self.frames, Point::Joint(j)).0,
                     &[FeatureKind::Junction],
                 ),
                 Slot::Pivot(j) => (
-                    point(model, &self.frames.0, Point::Joint(j)).0,
+                    point(model, &self.frames, Point::Joint(j)).0,
                     &[FeatureKind::Bend, FeatureKind::End],
                 ),
             };
@@ -426,7 +424,7 @@ impl Tracker {
                 if self.matched[r] || model.joints[j].parent.is_none() {
                     continue;
                 }
-                let p = point(model, &self.frames.0, Point::Joint(j)).0;
+                let p = point(model, &self.frames, Point::Joint(j)).0;
                 if let Some(q) = nearest_on_curves(g, p)
                     .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
                 {
@@ -444,7 +442,7 @@ impl Tracker {
                 }
                 for permille in BONE_SAMPLES {
                     let at = Point::Along { joint, permille };
-                    let p = point(model, &self.frames.0, at).0;
+                    let p = point(model, &self.frames, at).0;
                     if let Some(q) = nearest_on_curves(g, p)
                         .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
                     {
@@ -492,12 +490,12 @@ impl Tracker {
     /// at the solution and re-solves if any; returns the matches left.
     fn reject_outliers(&mut self, mut eff: usize, mut piv: usize) -> (usize, usize) {
         let model = self.solver.model();
-        forward(model, &self.solution.params, &mut self.frames.0);
+        forward(model, &self.solution.params, &mut self.frames);
         let mut dropped = false;
         for (t, f) in self.targets.iter_mut().zip(self.from_feature.iter_mut()) {
             if *f
                 && t.weight > 0.0
-                && (t.position - point(model, &self.frames.0, t.point).0).length()
+                && (t.position - point(model, &self.frames, t.point).0).length()
                     > self.config.outlier_px
             {
                 t.weight = 0.0;
@@ -524,12 +522,12 @@ impl Tracker {
     /// The largest distance from an end or bend target to its point.
     fn feature_residual(&mut self) -> Option<f64> {
         let model = self.solver.model();
-        forward(model, &self.solution.params, &mut self.frames.0);
+        forward(model, &self.solution.params, &mut self.frames);
         self.targets
             .iter()
             .zip(&self.from_feature)
             .filter(|(_, f)| **f)
-            .map(|(t, _)| (t.position - point(model, &self.frames.0, t.point).0).length())
+            .map(|(t, _)| (t.position - point(model, &self.frames, t.point).0).length())
             .reduce(f64::max)
     }
 
