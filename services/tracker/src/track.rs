@@ -412,6 +412,46 @@ impl Tracker {
             self.from_feature.push(f.kind != FeatureKind::Junction);
             self.matched[r] = true;
         }
+        // An effector left without an end point while end points are left
+        // over (a limb the last pose put on the wrong side, its end out of
+        // the gate): the nearest leftover end, whatever its distance. If it
+        // was a wrong guess, the outlier rejection after the fit drops it.
+        for r in 0..rows {
+            let Slot::Effector(e) = self.slots[r] else {
+                continue;
+            };
+            if self.matched[r] {
+                continue;
+            }
+            let pos = point(model, &self.frames, Point::Effector(e)).0;
+            let taken = |c: usize| {
+                self.assignment
+                    .iter()
+                    .enumerate()
+                    .any(|(rr, &cc)| cc == c && self.matched[rr])
+            };
+            let nearest = features
+                .iter()
+                .enumerate()
+                .filter(|(c, f)| f.kind == FeatureKind::End && !taken(*c))
+                .min_by(|a, b| {
+                    (a.1.position - pos)
+                        .length()
+                        .total_cmp(&(b.1.position - pos).length())
+                });
+            if let Some((c, f)) = nearest {
+                self.targets.push(Target {
+                    point: Point::Effector(e),
+                    position: f.position,
+                    weight: self.config.end_weight,
+                });
+                self.from_feature.push(true);
+                self.matched[r] = true;
+                self.assignment[r] = c;
+                self.result.matched_effectors[e] = true;
+                eff += 1;
+            }
+        }
         // Chamfer-like refinement: points along every bone, and the pivots
         // that matched no feature, pulled onto the nearest point of the
         // skeleton's curves within the gate (a bone lies on its limb's
