@@ -3,7 +3,8 @@
 //! the targets (the tracking case: the previous frame's pose). Each
 //! iteration of the bench is one solve, cycling through 64 problems.
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, BenchmarkId, Criterion, criterion_group, criterion_main};
 use tracker::kinematics::{Frame, forward, point};
 use tracker::{Config, Model, Point, Solution, Solver, SolverKind, Status, Target, chains};
 
@@ -33,6 +34,31 @@ fn problems(model: &Model) -> Vec<(Vec<Target>, Vec<f64>)> {
         .collect()
 }
 
+/// One solve per iteration, cycling through the model's 64 problems.
+fn bench_solver(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    id: BenchmarkId,
+    model: &Model,
+    config: Config,
+) {
+    let probs = problems(model);
+    let mut solver = Solver::new(model.clone(), config);
+    let mut sol = Solution {
+        params: Vec::new(),
+        error: 0.0,
+        iterations: 0,
+        status: Status::MaxIterations,
+    };
+    let mut k = 0;
+    group.bench_function(id, |b| {
+        b.iter(|| {
+            let (t, s) = &probs[k % probs.len()];
+            k += 1;
+            solver.solve(t, s, &mut sol);
+        })
+    });
+}
+
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("ik");
     let cases: Vec<(String, Model)> = [2, 4, 8, 16]
@@ -54,53 +80,28 @@ fn bench(c: &mut Criterion) {
             if kind != SolverKind::Pinv && name.starts_with("chain2") {
                 continue;
             }
-            let probs = problems(model);
-            let mut solver = Solver::new(
-                model.clone(),
+            bench_solver(
+                &mut group,
+                BenchmarkId::new(kind.name(), name),
+                model,
                 Config {
                     kind,
                     ..Config::default()
                 },
             );
-            let mut sol = Solution {
-                params: Vec::new(),
-                error: 0.0,
-                iterations: 0,
-                status: Status::MaxIterations,
-            };
-            let mut k = 0;
-            group.bench_function(BenchmarkId::new(kind.name(), name), |b| {
-                b.iter(|| {
-                    let (t, s) = &probs[k % probs.len()];
-                    k += 1;
-                    solver.solve(t, s, &mut sol);
-                })
-            });
         }
     }
-    let m = Model::preset("arm2").unwrap();
-    let probs = problems(&m);
-    let mut solver = Solver::new(
-        m,
-        Config {
-            kind: SolverKind::Analytic,
-            ..Config::default()
-        },
-    );
-    let mut sol = Solution {
-        params: Vec::new(),
-        error: 0.0,
-        iterations: 0,
-        status: Status::MaxIterations,
+    let arm2 = Model::preset("arm2").unwrap();
+    let config = Config {
+        kind: SolverKind::Analytic,
+        ..Config::default()
     };
-    let mut k = 0;
-    group.bench_function(BenchmarkId::new("analytic", "arm2"), |b| {
-        b.iter(|| {
-            let (t, s) = &probs[k % probs.len()];
-            k += 1;
-            solver.solve(t, s, &mut sol);
-        })
-    });
+    bench_solver(
+        &mut group,
+        BenchmarkId::new("analytic", "arm2"),
+        &arm2,
+        config,
+    );
     group.finish();
 }
 

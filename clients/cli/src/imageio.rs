@@ -122,6 +122,30 @@ pub fn write_atomically(
     result
 }
 
+/// Refuses an output path whose extension is not `.png`; `what` names it.
+pub fn require_png(path: &Path, what: &str) -> Result<()> {
+    if !path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        bail!(
+            "{what} {}: unsupported extension (expected .png)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Writes an image as PNG, atomically.
+pub fn write_png<P>(path: &Path, img: &image::ImageBuffer<P, Vec<P::Subpixel>>) -> Result<()>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
+    write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))
+}
+
 /// A float image in the format its extension names: `.npy` (little-endian
 /// float32, shape (height, width), C order), `.tiff` (32-bit float gray), or
 /// `.png` (8 bits, normalised to the largest finite value; +inf is 255).

@@ -36,16 +36,7 @@ pub fn run(args: Args) -> Result<()> {
         bail!("missing output: give -o REEB.json or --overlay OVERLAY.png");
     }
     if let Some(p) = &args.overlay {
-        if !p
-            .extension()
-            .and_then(|e| e.to_str())
-            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-        {
-            bail!(
-                "overlay {}: unsupported extension (expected .png)",
-                p.display()
-            );
-        }
+        imageio::require_png(p, "overlay")?;
     }
     let sil = imageio::load_silhouette(&args.input, args.silhouette)?;
     let mut g = reeb_graph(&sil.pixels, sil.width, sil.height)?;
@@ -58,7 +49,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(path) = &args.overlay {
         let img = overlay(&imageio::load_luma(&args.input)?, &g);
-        imageio::write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))?;
+        imageio::write_png(path, &img)?;
     }
     Ok(())
 }

@@ -61,20 +61,6 @@ pub struct Args {
     repeat: Option<u32>,
 }
 
-fn png_path(path: &std::path::Path, what: &str) -> Result<()> {
-    if !path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-    {
-        bail!(
-            "{what} {}: unsupported extension (expected .png)",
-            path.display()
-        );
-    }
-    Ok(())
-}
-
 pub fn run(args: Args) -> Result<()> {
     let method: Method = args.method.parse()?;
     let params = Params {
@@ -94,10 +80,10 @@ pub fn run(args: Args) -> Result<()> {
         bail!("missing output: give -o SKEL.png, --graph, --overlay or --repeat N");
     }
     if let Some(p) = &args.output {
-        png_path(p, "output")?;
+        imageio::require_png(p, "output")?;
     }
     if let Some(p) = &args.overlay {
-        png_path(p, "overlay")?;
+        imageio::require_png(p, "overlay")?;
     }
     if args.repeat == Some(0) {
         bail!("--repeat must be at least 1");
@@ -127,7 +113,7 @@ pub fn run(args: Args) -> Result<()> {
         let img =
             image::GrayImage::from_raw(w as u32, h as u32, skel.iter().map(|&s| s * 255).collect())
                 .expect("sizes agree");
-        imageio::write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))?;
+        imageio::write_png(path, &img)?;
     }
     if let Some(path) = &args.graph {
         let json = graph_json(&graph);
@@ -135,7 +121,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(path) = &args.overlay {
         let img = overlay(&imageio::load_luma(&args.input)?, &graph);
-        imageio::write_atomically(path, |out| Ok(img.write_to(out, image::ImageFormat::Png)?))?;
+        imageio::write_png(path, &img)?;
     }
     Ok(())
 }
