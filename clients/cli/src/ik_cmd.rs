@@ -2,7 +2,6 @@
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
-use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -45,16 +44,7 @@ struct Request {
 }
 
 pub fn load_model(spec: &str) -> Result<Model> {
-    let path = PathBuf::from(spec);
-    if path.exists() {
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read model {}", path.display()))?;
-        return Model::from_toml(&text).with_context(|| format!("model {}", path.display()));
-    }
-    if Model::PRESET_NAMES.contains(&spec) {
-        return Ok(Model::preset(spec)?);
-    }
-    bail!("model `{spec}`: no such file, and not a preset (arm2, arm3, arm6, stick-figure)")
+    Ok(Model::load(spec)?)
 }
 
 pub fn run(args: Args) -> Result<()> {

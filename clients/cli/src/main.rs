@@ -6,7 +6,9 @@ mod distmap_cmd;
 mod draw;
 mod ik_cmd;
 mod imageio;
+mod monitor;
 mod reeb_cmd;
+mod run_cmd;
 mod skeleton_cmd;
 
 use std::process::ExitCode;
@@ -26,6 +28,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the pipeline: the four stages as processes over shared memory
+    /// (by default the synthetic source until Ctrl-C, with a status line).
+    Run(run_cmd::Args),
     /// Distance map of an image file's silhouette.
     Distmap(distmap_cmd::Args),
     /// Skeleton and skeleton graph of an image file's silhouette.
@@ -44,6 +49,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run(args) => run_cmd::run(args),
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

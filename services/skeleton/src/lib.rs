@@ -7,6 +7,7 @@
 //! | [`topology`] | simple points, components and holes (8/4 connectivity) |
 //! | [`thinning`] | `medial`, `zhang-suen`, `guo-hall` |
 //! | [`graph`] | the skeleton graph, Ramer–Douglas–Peucker, spur pruning |
+//! | [`message`] | the graph to and from its shared-memory message (checked on reading) |
 //! | [`reeb`] | the Reeb graph of horizontal slices, and its simplification |
 //! | [`classify`] | Reeb-graph descriptors, their distance, nearest neighbour |
 //!
@@ -16,6 +17,7 @@
 
 pub mod classify;
 pub mod graph;
+pub mod message;
 pub mod reeb;
 pub mod thinning;
 pub mod topology;

@@ -18,6 +18,10 @@ pub enum ModelError {
     Field { field: String, why: String },
     #[error("unknown preset model `{0}` (expected arm2, arm3, arm6 or stick-figure)")]
     UnknownPreset(String),
+    #[error("model `{0}`: no such file, and not a preset (arm2, arm3, arm6, stick-figure)")]
+    NotFound(String),
+    #[error("model {path}: {why}")]
+    File { path: String, why: String },
 }
 
 fn field(field: impl Into<String>, why: impl Into<String>) -> ModelError {
@@ -124,6 +128,24 @@ impl Model {
             .find(|(n, _)| *n == name)
             .ok_or_else(|| ModelError::UnknownPreset(name.to_string()))?;
         Model::from_toml(text)
+    }
+
+    /// A model by name: a TOML file if `spec` is an existing path, else a
+    /// preset; errors in a file are prefixed with its path.
+    pub fn load(spec: &str) -> Result<Model, ModelError> {
+        let path = std::path::Path::new(spec);
+        if path.exists() {
+            let file = |why: String| ModelError::File {
+                path: spec.to_string(),
+                why,
+            };
+            let text = std::fs::read_to_string(path).map_err(|e| file(e.to_string()))?;
+            return Model::from_toml(&text).map_err(|e| file(e.to_string()));
+        }
+        if Model::PRESET_NAMES.contains(&spec) {
+            return Model::preset(spec);
+        }
+        Err(ModelError::NotFound(spec.to_string()))
     }
 
     /// Parses and validates a model: unknown keys, missing fields, NaN or

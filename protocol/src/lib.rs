@@ -1,0 +1,441 @@
+//! skelstream's shared-memory messages: the one place that fixes their
+//! layout. Every process and client (Rust or Python) reads and writes
+//! these types in iceoryx2 samples; no algorithm and no I/O lives here.
+//!
+//! Rules of the layout:
+//! - every type is `#[repr(C)]`, made of fixed-size integers and floats
+//!   only (any bit pattern is a valid value, so a reader never meets an
+//!   invalid value, only out-of-range counts, which it must check);
+//! - every type carries a versioned `#[type_name]`: bump its `/vN` when the
+//!   layout changes, so that old and new processes refuse to connect
+//!   instead of misreading each other;
+//! - sizes and field offsets are asserted at compile time below, and the
+//!   Python client checks its ctypes mirrors against the same numbers.
+//!
+//! Topics (services) of a pipeline live under its name: `<pipeline>/frames`,
+//! `<pipeline>/distmap`, ... (see [`Topic`]). Beside each publish-subscribe
+//! service an event service of the same name carries the wake-ups.
+
+use core::mem::{offset_of, size_of};
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// The stages of the pipeline, in data-flow order; also the index of a
+/// stage's stamps in a [`Trace`].
+pub mod stage {
+    pub const SOURCE: usize = 0;
+    pub const DISTMAP: usize = 1;
+    pub const SKELETON: usize = 2;
+    pub const TRACKER: usize = 3;
+    pub const COUNT: usize = 4;
+    pub const NAMES: [&str; COUNT] = ["source", "distmap", "skeleton", "tracker"];
+}
+
+/// Largest model the pose and ground-truth messages carry.
+pub const MAX_DOF: usize = 32;
+pub const MAX_EFFECTORS: usize = 16;
+/// Capacities of a skeleton message.
+pub const MAX_NODES: usize = 256;
+pub const MAX_EDGES: usize = 256;
+pub const MAX_POINTS: usize = 4096;
+/// Bytes of a model name in a pose (NUL-padded UTF-8).
+pub const MODEL_NAME_LEN: usize = 32;
+
+/// When one stage got its input and when it published its output, in
+/// nanoseconds of CLOCK_MONOTONIC (0: not yet).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::Stamp/v1")]
+#[repr(C)]
+pub struct Stamp {
+    pub received_ns: u64,
+    pub published_ns: u64,
+}
+
+/// The latency trace every message carries: the capture time of its frame
+/// and the stamps of each stage it went through. A stage copies its
+/// input's trace into its output and fills its own stamp.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::Trace/v1")]
+#[repr(C)]
+pub struct Trace {
+    pub capture_ns: u64,
+    pub stages: [Stamp; stage::COUNT],
+}
+
+/// What every message starts with.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::Head/v1")]
+#[repr(C)]
+pub struct Head {
+    /// The frame's sequence number, given by the source (from 0).
+    pub seq: u64,
+    /// How many messages this publisher sent before this one: a subscriber
+    /// that sees it jump by more than 1 counts the gap as dropped.
+    pub index: u64,
+    pub trace: Trace,
+}
+
+/// Pixel formats of a frame.
+pub mod pixel {
+    /// A binary silhouette: 0 is background, anything else foreground.
+    pub const MASK8: u32 = 1;
+    /// 8-bit gray levels (not yet thresholded).
+    pub const GRAY8: u32 = 2;
+}
+
+/// The user header of the `frames` topic; the payload is `[u8]` of
+/// `stride * height` bytes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::FrameHeader/v1")]
+#[repr(C)]
+pub struct FrameHeader {
+    pub head: Head,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from one row to the next.
+    pub stride: u32,
+    pub format: u32,
+}
+
+/// The user header of the `distmap` topic; the payload is `[f32]` of
+/// `width * height` distances (0 on background, +inf where no background
+/// exists), row-major.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::DistHeader/v1")]
+#[repr(C)]
+pub struct DistHeader {
+    pub head: Head,
+    pub width: u32,
+    pub height: u32,
+    /// The distance method's index in `distmap::Method::ALL`.
+    pub method: u32,
+    pub _reserved: u32,
+}
+
+/// Node kinds of a skeleton node.
+pub mod node_kind {
+    pub const END: u32 = 0;
+    pub const JUNCTION: u32 = 1;
+    pub const ISOLATED: u32 = 2;
+    pub const CYCLE: u32 = 3;
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::SkelNode/v1")]
+#[repr(C)]
+pub struct SkelNode {
+    pub x: f32,
+    pub y: f32,
+    pub radius: f32,
+    pub degree: u32,
+    pub kind: u32,
+}
+
+/// An edge between nodes `a` and `b`; its polyline is
+/// `points[points_start..points_end]`, from a to b.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::SkelEdge/v1")]
+#[repr(C)]
+pub struct SkelEdge {
+    pub a: u32,
+    pub b: u32,
+    pub length: f32,
+    pub points_start: u32,
+    pub points_end: u32,
+}
+
+/// A polyline vertex: column, row, and the distance-map radius there.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::SkelPoint/v1")]
+#[repr(C)]
+pub struct SkelPoint {
+    pub x: f32,
+    pub y: f32,
+    pub radius: f32,
+}
+
+/// Bits of [`Skeleton::overflow`]: which capacity was exceeded.
+pub mod overflow {
+    pub const NODES: u32 = 1;
+    pub const EDGES: u32 = 2;
+    pub const POINTS: u32 = 4;
+}
+
+/// The `skeleton` topic: the vectorised skeleton graph of one frame, in
+/// fixed-capacity arrays of which the first `*_count` entries are valid.
+/// When a capacity is exceeded the arrays hold what fits, the `*_total`
+/// fields say how much there was, and `overflow` says which overflowed:
+/// a reader is never left with a silently truncated graph.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::Skeleton/v1")]
+#[repr(C)]
+pub struct Skeleton {
+    pub head: Head,
+    pub width: u32,
+    pub height: u32,
+    pub node_count: u32,
+    pub edge_count: u32,
+    pub point_count: u32,
+    pub node_total: u32,
+    pub edge_total: u32,
+    pub point_total: u32,
+    pub overflow: u32,
+    pub _reserved: u32,
+    pub nodes: [SkelNode; MAX_NODES],
+    pub edges: [SkelEdge; MAX_EDGES],
+    pub points: [SkelPoint; MAX_POINTS],
+}
+
+/// Pose status.
+pub mod pose_status {
+    /// The model is fitted to this frame's skeleton.
+    pub const TRACKED: u32 = 1;
+    /// No acceptable fit: the parameters are the last good pose.
+    pub const LOST: u32 = 2;
+    /// Tracked after a re-initialisation (a jump from the previous pose).
+    pub const REACQUIRED: u32 = 3;
+}
+
+/// The `pose` topic: the tracker's fit of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::Pose/v1")]
+#[repr(C)]
+pub struct Pose {
+    pub head: Head,
+    /// The model's name, UTF-8, NUL-padded.
+    pub model: [u8; MODEL_NAME_LEN],
+    pub dof: u32,
+    pub effector_count: u32,
+    pub status: u32,
+    pub matched_count: u32,
+    /// RMS distance of the matched features from the fitted model, px.
+    pub residual: f64,
+    /// Joint parameters in the model's order: degrees or pixels.
+    pub params: [f64; MAX_DOF],
+    /// Effector positions (column, row) of the fitted model.
+    pub effectors: [[f64; 2]; MAX_EFFECTORS],
+    /// 1 where the effector was matched with a skeleton feature.
+    pub matched: [u8; MAX_EFFECTORS],
+}
+
+/// The `truth` topic: the synthetic source's true pose of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("skelstream::GroundTruth/v1")]
+#[repr(C)]
+pub struct GroundTruth {
+    pub seq: u64,
+    pub capture_ns: u64,
+    pub dof: u32,
+    pub effector_count: u32,
+    pub params: [f64; MAX_DOF],
+    pub effectors: [[f64; 2]; MAX_EFFECTORS],
+}
+
+/// Latency quantiles of one histogram, in nanoseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::Quantiles/v1")]
+#[repr(C)]
+pub struct Quantiles {
+    pub count: u64,
+    pub p50: u64,
+    pub p90: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub max: u64,
+}
+
+/// The `metrics` topic: one stage's cumulative counters and histograms,
+/// published a few times a second while frames flow and once more when
+/// the flow stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("skelstream::StageMetrics/v1")]
+#[repr(C)]
+pub struct StageMetrics {
+    /// Index in [`stage::NAMES`].
+    pub stage: u32,
+    pub pid: u32,
+    /// How many times the launcher restarted this stage before this run.
+    pub restarts: u32,
+    /// 1 when a finite source has sent its last frame.
+    pub done: u32,
+    /// Snapshot counter of this process (from 1).
+    pub snapshot: u64,
+    /// Inputs this stage's subscriber has accounted for: the publisher
+    /// index of its newest input + 1 (0 for the source).
+    pub inputs_seen: u64,
+    pub published: u64,
+    pub processed: u64,
+    /// Inputs lost before this stage could read them (latest-frame-wins).
+    pub dropped: u64,
+    /// Inputs refused (bad header, bad size, invalid content).
+    pub errors: u64,
+    /// Outputs that hit a capacity (reported in the message itself).
+    pub overflows: u64,
+    /// Heap allocations of the process from its warm-up frame to its last
+    /// published frame, and how many frames that window holds. iceoryx2
+    /// 0.10 allocates once per loaned sample (see ARCHITECTURE.md); the
+    /// stage's own code allocates nothing more.
+    pub steady_allocs: u64,
+    pub steady_frames: u64,
+    /// CPU time of the process and wall time since it started, ns.
+    pub cpu_ns: u64,
+    pub wall_ns: u64,
+    /// Compute time from input received to output published.
+    pub compute: Quantiles,
+    /// From the input's publication to its reception here.
+    pub hop: Quantiles,
+    /// From capture to publication here (the tracker's is end to end).
+    pub end_to_end: Quantiles,
+}
+
+/// A pipeline's topics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    Frames,
+    Distmap,
+    Skeleton,
+    Pose,
+    Truth,
+    Metrics,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 6] = [
+        Topic::Frames,
+        Topic::Distmap,
+        Topic::Skeleton,
+        Topic::Pose,
+        Topic::Truth,
+        Topic::Metrics,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Frames => "frames",
+            Topic::Distmap => "distmap",
+            Topic::Skeleton => "skeleton",
+            Topic::Pose => "pose",
+            Topic::Truth => "truth",
+            Topic::Metrics => "metrics",
+        }
+    }
+}
+
+/// Why a pipeline name is refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadPipelineName(pub String);
+
+impl core::fmt::Display for BadPipelineName {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "pipeline name {:?} must be 1 to {MAX_PIPELINE_NAME} characters of A-Z a-z 0-9 _ -",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for BadPipelineName {}
+
+pub const MAX_PIPELINE_NAME: usize = 64;
+
+/// Checks a pipeline name: it becomes a path component of every service
+/// name, so only a safe alphabet is accepted (no `/`, no spaces).
+pub fn check_pipeline_name(name: &str) -> Result<(), BadPipelineName> {
+    let ok = !name.is_empty()
+        && name.len() <= MAX_PIPELINE_NAME
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(BadPipelineName(name.to_string()))
+    }
+}
+
+/// The service name of a topic: `<pipeline>/<topic>`.
+pub fn service_name(pipeline: &str, topic: Topic) -> Result<String, BadPipelineName> {
+    check_pipeline_name(pipeline)?;
+    Ok(format!("{pipeline}/{}", topic.name()))
+}
+
+/// The model name of a pose, up to its first NUL (lossy on bad UTF-8).
+pub fn model_name(pose: &Pose) -> std::borrow::Cow<'_, str> {
+    let end = pose
+        .model
+        .iter()
+        .position(|&b| b == 0)
+        .unwrap_or(MODEL_NAME_LEN);
+    String::from_utf8_lossy(&pose.model[..end])
+}
+
+/// The layout, fixed: these numbers are what other languages mirror.
+pub mod layout {
+    use super::*;
+    pub const HEAD: usize = 88;
+    pub const FRAME_HEADER: usize = HEAD + 16;
+    pub const DIST_HEADER: usize = HEAD + 16;
+    pub const SKELETON: usize = HEAD + 40 + 20 * MAX_NODES + 20 * MAX_EDGES + 12 * MAX_POINTS;
+    pub const POSE: usize = HEAD + 32 + 16 + 8 + 8 * MAX_DOF + 16 * MAX_EFFECTORS + MAX_EFFECTORS;
+    pub const GROUND_TRUTH: usize = 24 + 8 * MAX_DOF + 16 * MAX_EFFECTORS;
+    pub const STAGE_METRICS: usize = 16 + 8 * 11 + 3 * 48;
+
+    const _: () = assert!(size_of::<Stamp>() == 16);
+    const _: () = assert!(size_of::<Trace>() == 8 + 16 * stage::COUNT);
+    const _: () = assert!(size_of::<Head>() == HEAD);
+    const _: () = assert!(offset_of!(Head, trace) == 16);
+    const _: () = assert!(size_of::<FrameHeader>() == FRAME_HEADER);
+    const _: () = assert!(offset_of!(FrameHeader, width) == HEAD);
+    const _: () = assert!(offset_of!(FrameHeader, format) == HEAD + 12);
+    const _: () = assert!(size_of::<DistHeader>() == DIST_HEADER);
+    const _: () = assert!(offset_of!(DistHeader, method) == HEAD + 8);
+    const _: () = assert!(size_of::<SkelNode>() == 20);
+    const _: () = assert!(size_of::<SkelEdge>() == 20);
+    const _: () = assert!(size_of::<SkelPoint>() == 12);
+    const _: () = assert!(offset_of!(Skeleton, nodes) == HEAD + 40);
+    const _: () = assert!(offset_of!(Skeleton, edges) == HEAD + 40 + 20 * MAX_NODES);
+    const _: () = assert!(size_of::<Skeleton>() == SKELETON);
+    const _: () = assert!(offset_of!(Pose, model) == HEAD);
+    const _: () = assert!(offset_of!(Pose, residual) == HEAD + 48);
+    const _: () = assert!(offset_of!(Pose, params) == HEAD + 56);
+    const _: () = assert!(size_of::<Pose>() == POSE);
+    const _: () = assert!(offset_of!(GroundTruth, params) == 24);
+    const _: () = assert!(size_of::<GroundTruth>() == GROUND_TRUTH);
+    const _: () = assert!(size_of::<Quantiles>() == 48);
+    const _: () = assert!(offset_of!(StageMetrics, compute) == 16 + 88);
+    const _: () = assert!(size_of::<StageMetrics>() == STAGE_METRICS);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pipeline_names_are_checked() {
+        assert_eq!(
+            service_name("cam-0_a", Topic::Pose).unwrap(),
+            "cam-0_a/pose"
+        );
+        for bad in ["", "a/b", "a b", "é", &"x".repeat(65)] {
+            assert!(check_pipeline_name(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn model_name_stops_at_nul() {
+        let mut p = Pose {
+            head: Head::default(),
+            model: [0; MODEL_NAME_LEN],
+            dof: 0,
+            effector_count: 0,
+            status: 0,
+            matched_count: 0,
+            residual: 0.0,
+            params: [0.0; MAX_DOF],
+            effectors: [[0.0; 2]; MAX_EFFECTORS],
+            matched: [0; MAX_EFFECTORS],
+        };
+        p.model[..4].copy_from_slice(b"arm3");
+        assert_eq!(model_name(&p), "arm3");
+    }
+}

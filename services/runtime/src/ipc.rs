@@ -1,0 +1,307 @@
+//! The iceoryx2 side: one node per process, and every topic's service
+//! opened by one function with one QoS, so that all processes agree (the
+//! creator of a service fixes its settings; an opener with other settings
+//! is refused).
+//!
+//! QoS: the stage topics (frames, distmap, skeleton) are latest-frame-wins:
+//! a subscriber buffer of one sample with safe overflow, so a slow stage
+//! never builds a queue and the publisher never blocks; the dropped frames
+//! are counted by the subscriber from the publisher's index. The small
+//! topics (pose, truth, metrics) keep a deeper buffer, for consumers that
+//! want every message. Each topic has an event service of the same name:
+//! a publisher notifies after each send, and a subscriber waits on its
+//! listener in a WaitSet (a subscriber itself cannot be waited on).
+//!
+//! Writing in place: a stage loans a slice sample and calls `assume_init`
+//! on it before computing into it. That is sound here because the memory
+//! is a shared-memory segment, mapped from a file and zero-filled by the
+//! kernel when created and only ever written with plain numbers since,
+//! and every payload type is a plain number type (any bit pattern valid).
+//! It spares a clear of every frame.
+
+use std::fmt::Debug;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use protocol::{
+    DistHeader, FrameHeader, GroundTruth, Pose, Skeleton, StageMetrics, Topic, service_name,
+};
+
+pub type Sv = ipc::Service;
+
+/// An iceoryx2 call that failed, with what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {why}")]
+pub struct IpcError {
+    pub what: String,
+    pub why: String,
+}
+
+macro_rules! ctx {
+    ($e:expr, $($what:tt)+) => {
+        $e.map_err(|e| IpcError { what: format!($($what)+), why: format!("{e:?}") })
+    };
+}
+
+/// Service settings of a topic.
+#[derive(Clone, Copy, Debug)]
+pub struct Qos {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub buffer: usize,
+    pub history: usize,
+}
+
+pub fn qos(topic: Topic) -> Qos {
+    match topic {
+        // The stage's worker and up to three consumers (recorder, viewer,
+        // Python); a second publisher for frame injection or a replay.
+        Topic::Frames | Topic::Distmap | Topic::Skeleton => Qos {
+            max_publishers: 2,
+            max_subscribers: 4,
+            buffer: 1,
+            history: 0,
+        },
+        Topic::Pose | Topic::Truth => Qos {
+            max_publishers: 2,
+            max_subscribers: 8,
+            buffer: 64,
+            history: 0,
+        },
+        // Every stage publishes, and a restarted stage's dead port may
+        // linger until it is cleaned up.
+        Topic::Metrics => Qos {
+            max_publishers: 12,
+            max_subscribers: 8,
+            buffer: 32,
+            history: 0,
+        },
+    }
+}
+
+/// The one QoS chain of every topic (a macro: the builders of fixed and
+/// slice payloads are different types).
+macro_rules! apply_qos {
+    ($b:expr, $q:expr) => {{
+        let q: Qos = $q;
+        $b.max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .subscriber_max_buffer_size(q.buffer)
+            .history_size(q.history)
+            // Latest-frame-wins holds the newest while it takes the next.
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .max_nodes(32)
+    }};
+}
+
+/// The iceoryx2 config of a pipeline: iceoryx2's defaults (not a config
+/// file found on the machine: the pipeline config is the one place of
+/// settings) with the pipeline's resource prefix.
+pub fn iceoryx2_config(prefix: &str) -> Result<Config, IpcError> {
+    let mut cfg = Config::default();
+    cfg.global.prefix = ctx!(FileName::new(prefix.as_bytes()), "ipc prefix {prefix:?}")?;
+    Ok(cfg)
+}
+
+/// One process's node in one pipeline.
+pub struct Ipc {
+    pub node: Node<Sv>,
+    pub pipeline: String,
+    pub config: Config,
+}
+
+pub type FramesService = publish_subscribe::PortFactory<Sv, [u8], FrameHeader>;
+pub type DistmapService = publish_subscribe::PortFactory<Sv, [f32], DistHeader>;
+pub type FixedService<T> = publish_subscribe::PortFactory<Sv, T, ()>;
+
+impl Ipc {
+    /// Creates the node `<pipeline>.<role>`; dead nodes' resources are
+    /// cleaned up on the way (iceoryx2 does it on node creation).
+    pub fn new(pipeline: &str, role: &str, prefix: &str) -> Result<Ipc, IpcError> {
+        protocol::check_pipeline_name(pipeline).map_err(|e| IpcError {
+            what: "pipeline".into(),
+            why: e.to_string(),
+        })?;
+        let config = iceoryx2_config(prefix)?;
+        let name = format!("{pipeline}.{role}");
+        let node_name: NodeName = ctx!(NodeName::new(&name), "node name {name}")?;
+        let node = ctx!(
+            NodeBuilder::new()
+                .name(&node_name)
+                .config(&config)
+                // The stop signals are ours (see `stage`), not iceoryx2's.
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<Sv>(),
+            "create node {name}"
+        )?;
+        Ok(Ipc {
+            node,
+            pipeline: pipeline.to_string(),
+            config,
+        })
+    }
+
+    fn name(&self, topic: Topic) -> Result<ServiceName, IpcError> {
+        let s = service_name(&self.pipeline, topic).map_err(|e| IpcError {
+            what: "service name".into(),
+            why: e.to_string(),
+        })?;
+        ctx!(ServiceName::new(&s), "service name {s}")
+    }
+
+    pub fn frames(&self) -> Result<FramesService, IpcError> {
+        let b = self
+            .node
+            .service_builder(&self.name(Topic::Frames)?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<FrameHeader>();
+        ctx!(
+            apply_qos!(b, qos(Topic::Frames)).open_or_create(),
+            "open {}/frames",
+            self.pipeline
+        )
+    }
+
+    pub fn distmap(&self) -> Result<DistmapService, IpcError> {
+        let b = self
+            .node
+            .service_builder(&self.name(Topic::Distmap)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<DistHeader>();
+        ctx!(
+            apply_qos!(b, qos(Topic::Distmap)).open_or_create(),
+            "open {}/distmap",
+            self.pipeline
+        )
+    }
+
+    fn fixed<T: Debug + ZeroCopySend>(&self, topic: Topic) -> Result<FixedService<T>, IpcError> {
+        let b = self
+            .node
+            .service_builder(&self.name(topic)?)
+            .publish_subscribe::<T>();
+        ctx!(
+            apply_qos!(b, qos(topic)).open_or_create(),
+            "open {}/{}",
+            self.pipeline,
+            topic.name()
+        )
+    }
+
+    pub fn skeleton(&self) -> Result<FixedService<Skeleton>, IpcError> {
+        self.fixed(Topic::Skeleton)
+    }
+    pub fn pose(&self) -> Result<FixedService<Pose>, IpcError> {
+        self.fixed(Topic::Pose)
+    }
+    pub fn truth(&self) -> Result<FixedService<GroundTruth>, IpcError> {
+        self.fixed(Topic::Truth)
+    }
+    pub fn metrics(&self) -> Result<FixedService<StageMetrics>, IpcError> {
+        self.fixed(Topic::Metrics)
+    }
+
+    /// The event service beside a topic.
+    pub fn events(&self, topic: Topic) -> Result<event::PortFactory<Sv>, IpcError> {
+        ctx!(
+            self.node
+                .service_builder(&self.name(topic)?)
+                .event()
+                .max_notifiers(16)
+                .max_listeners(16)
+                .max_nodes(32)
+                .open_or_create(),
+            "open events of {}/{}",
+            self.pipeline,
+            topic.name()
+        )
+    }
+
+    pub fn notifier(&self, topic: Topic) -> Result<Notifier<Sv>, IpcError> {
+        ctx!(
+            self.events(topic)?.notifier_builder().create(),
+            "notifier of {}",
+            topic.name()
+        )
+    }
+
+    pub fn listener(&self, topic: Topic) -> Result<Listener<Sv>, IpcError> {
+        ctx!(
+            self.events(topic)?.listener_builder().create(),
+            "listener of {}",
+            topic.name()
+        )
+    }
+
+    /// A publisher of frames of up to `max_len` bytes (one sample loaned
+    /// at a time; the segment is sized for the largest frame, not grown).
+    pub fn frames_publisher(
+        &self,
+        max_len: usize,
+    ) -> Result<Publisher<Sv, [u8], FrameHeader>, IpcError> {
+        ctx!(
+            self.frames()?
+                .publisher_builder()
+                .initial_max_slice_len(max_len)
+                .allocation_strategy(AllocationStrategy::Static)
+                .max_loaned_samples(1)
+                .create(),
+            "frames publisher"
+        )
+    }
+
+    pub fn distmap_publisher(
+        &self,
+        max_len: usize,
+    ) -> Result<Publisher<Sv, [f32], DistHeader>, IpcError> {
+        ctx!(
+            self.distmap()?
+                .publisher_builder()
+                .initial_max_slice_len(max_len)
+                .allocation_strategy(AllocationStrategy::Static)
+                .max_loaned_samples(1)
+                .create(),
+            "distmap publisher"
+        )
+    }
+
+    pub fn publisher<T: Debug + ZeroCopySend>(
+        &self,
+        service: &FixedService<T>,
+    ) -> Result<Publisher<Sv, T, ()>, IpcError> {
+        ctx!(
+            service.publisher_builder().max_loaned_samples(1).create(),
+            "publisher"
+        )
+    }
+
+    pub fn subscriber<T: Debug + ZeroCopySend, H: Debug + ZeroCopySend>(
+        &self,
+        service: &publish_subscribe::PortFactory<Sv, T, H>,
+    ) -> Result<Subscriber<Sv, T, H>, IpcError> {
+        ctx!(service.subscriber_builder().create(), "subscriber")
+    }
+
+    pub fn slice_subscriber<T: Debug + ZeroCopySend, H: Debug + ZeroCopySend>(
+        &self,
+        service: &publish_subscribe::PortFactory<Sv, [T], H>,
+    ) -> Result<Subscriber<Sv, [T], H>, IpcError> {
+        ctx!(service.subscriber_builder().create(), "subscriber")
+    }
+}
+
+/// Wakes the listeners of a topic after a send. A failed notification is
+/// not fatal (the subscriber still gets the sample on its next wake-up).
+pub fn notify(notifier: &Notifier<Sv>) {
+    let _ = notifier.notify();
+}
+
+/// Empties a listener, so that its WaitSet does not wake again at once.
+pub fn drain(listener: &Listener<Sv>) {
+    let _ = listener.try_wait(|_| {});
+}

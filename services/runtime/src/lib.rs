@@ -1,0 +1,20 @@
+//! Process plumbing shared by the four stages and the launcher, written
+//! once: the pipeline config, the iceoryx2 node and topics with their QoS,
+//! event-driven waiting and the stop signals, per-stage metrics with HDR
+//! histograms, CPU pinning and a counting allocator.
+//!
+//! A stage's `main.rs` is `Stage::start`, its ports, and `Stage::serve`
+//! with a closure that turns one input sample into one output sample.
+
+pub mod config;
+pub mod ipc;
+pub mod metrics;
+pub mod process;
+pub mod stage;
+
+/// The one iceoryx2 of the workspace, for the stages' port types.
+pub use iceoryx2;
+
+pub use config::PipelineConfig;
+pub use ipc::{Ipc, IpcError, Sv};
+pub use stage::Stage;

@@ -1,0 +1,195 @@
+//! A stage's counters and HDR histograms, and their snapshot into the
+//! `metrics` message. Recording allocates nothing.
+
+use hdrhistogram::Histogram;
+use protocol::{Quantiles, StageMetrics, Trace};
+
+use crate::process::{allocations, cpu_ns, now_ns};
+
+/// Frames processed before the allocation count starts: the first frames
+/// grow the reused buffers to their working size.
+pub const WARM_UP_FRAMES: u64 = 30;
+
+fn histogram() -> Histogram<u64> {
+    // 1 ns to 100 s, 3 significant digits: ~30 kB, allocated once.
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds")
+}
+
+pub fn quantiles(h: &Histogram<u64>) -> Quantiles {
+    if h.is_empty() {
+        return Quantiles::default();
+    }
+    Quantiles {
+        count: h.len(),
+        p50: h.value_at_quantile(0.5),
+        p90: h.value_at_quantile(0.9),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        max: h.max(),
+    }
+}
+
+pub struct StageStats {
+    pub stage: usize,
+    pub restarts: u32,
+    pub done: bool,
+    pub published: u64,
+    pub processed: u64,
+    pub dropped: u64,
+    pub errors: u64,
+    pub overflows: u64,
+    /// The publisher index of the newest input, if any.
+    last_index: Option<u64>,
+    compute: Histogram<u64>,
+    hop: Histogram<u64>,
+    end_to_end: Histogram<u64>,
+    started_ns: u64,
+    allocations_at_warm_up: u64,
+    allocations_at_last: u64,
+    snapshot: u64,
+    /// Whether anything changed since the last snapshot.
+    pub dirty: bool,
+}
+
+impl StageStats {
+    pub fn new(stage: usize, restarts: u32) -> Self {
+        StageStats {
+            stage,
+            restarts,
+            done: false,
+            published: 0,
+            processed: 0,
+            dropped: 0,
+            errors: 0,
+            overflows: 0,
+            last_index: None,
+            compute: histogram(),
+            hop: histogram(),
+            end_to_end: histogram(),
+            started_ns: now_ns(),
+            allocations_at_warm_up: 0,
+            allocations_at_last: 0,
+            snapshot: 0,
+            dirty: true,
+        }
+    }
+
+    /// Accounts for an input with publisher index `index`: a jump counts
+    /// the skipped inputs as dropped. A smaller index means the upstream
+    /// publisher restarted: its count starts again.
+    pub fn input(&mut self, index: u64) {
+        if let Some(last) = self.last_index {
+            if index > last {
+                self.dropped += index - last - 1;
+            }
+        } else {
+            // The first input of this process: what came before it was
+            // either seen by a previous incarnation of this stage or
+            // dropped; the launcher's report settles the tail.
+            self.dropped += index;
+        }
+        self.last_index = Some(index);
+        self.dirty = true;
+    }
+
+    /// Inputs accounted for: the newest input's index + 1.
+    pub fn inputs_seen(&self) -> u64 {
+        self.last_index.map_or(0, |i| i + 1)
+    }
+
+    pub fn error(&mut self) {
+        self.errors += 1;
+        self.dirty = true;
+    }
+
+    /// Records one published output: its compute time (received →
+    /// published), its hop from the input's publication, and its age since
+    /// capture. Times in ns of CLOCK_MONOTONIC.
+    pub fn published(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
+        self.processed += 1;
+        self.published += 1;
+        let _ = self
+            .compute
+            .record(published_ns.saturating_sub(received_ns).max(1));
+        if self.stage > 0 {
+            let up = trace.stages[self.stage - 1].published_ns;
+            let _ = self.hop.record(received_ns.saturating_sub(up).max(1));
+        }
+        let _ = self
+            .end_to_end
+            .record(published_ns.saturating_sub(trace.capture_ns).max(1));
+        let a = allocations();
+        if self.processed == WARM_UP_FRAMES {
+            self.allocations_at_warm_up = a;
+        }
+        self.allocations_at_last = a;
+        self.dirty = true;
+    }
+
+    /// The cumulative state, as the `metrics` message.
+    pub fn snapshot(&mut self, out: &mut StageMetrics) {
+        self.snapshot += 1;
+        self.dirty = false;
+        *out = StageMetrics {
+            stage: self.stage as u32,
+            pid: std::process::id(),
+            restarts: self.restarts,
+            done: self.done as u32,
+            snapshot: self.snapshot,
+            inputs_seen: self.inputs_seen(),
+            published: self.published,
+            processed: self.processed,
+            dropped: self.dropped,
+            errors: self.errors,
+            overflows: self.overflows,
+            steady_allocs: if self.processed > WARM_UP_FRAMES {
+                self.allocations_at_last - self.allocations_at_warm_up
+            } else {
+                0
+            },
+            steady_frames: self.processed.saturating_sub(WARM_UP_FRAMES),
+            cpu_ns: cpu_ns(),
+            wall_ns: now_ns() - self.started_ns,
+            compute: quantiles(&self.compute),
+            hop: quantiles(&self.hop),
+            end_to_end: quantiles(&self.end_to_end),
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_in_the_input_count_as_drops() {
+        let mut s = StageStats::new(1, 0);
+        for i in [0, 1, 4, 5, 9] {
+            s.input(i);
+        }
+        assert_eq!(s.dropped, 5);
+        assert_eq!(s.inputs_seen(), 10);
+        // An upstream restart starts its index again: no negative gap.
+        s.input(0);
+        assert_eq!(s.dropped, 5);
+    }
+
+    #[test]
+    fn quantiles_of_recorded_latencies() {
+        let mut s = StageStats::new(1, 0);
+        let mut t = Trace::default();
+        for i in 1..=1000u64 {
+            t.capture_ns = 0;
+            t.stages[0].published_ns = 10;
+            s.published(&t, 10 + i, 10 + 2 * i);
+        }
+        let mut m = StageMetrics::default();
+        s.snapshot(&mut m);
+        assert_eq!(m.processed, 1000);
+        assert_eq!(m.compute.count, 1000);
+        let p50 = m.compute.p50 as f64;
+        assert!((p50 - 500.0).abs() < 2.0, "{p50}");
+        assert!((m.compute.max as f64 - 1000.0).abs() < 2.0);
+        assert!((m.end_to_end.max as f64 - 2010.0).abs() < 3.0);
+    }
+}

@@ -1,0 +1,237 @@
+//! The process loop every stage shares: its arguments, its node, waiting
+//! for input without polling, the stop signals, and the metrics it
+//! publishes.
+//!
+//! Waiting is poll(2) on the file descriptors of iceoryx2 listeners:
+//! event-driven like a WaitSet, but it allocates nothing per wake-up
+//! (iceoryx2 0.10's WaitSet collects the triggered descriptors in a fresh
+//! Vec each time), and it sees SIGINT/SIGTERM as EINTR.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::FileDescriptorBased;
+use protocol::{StageMetrics, Topic};
+
+use crate::config::{ConfigError, PipelineConfig};
+use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
+use crate::metrics::StageStats;
+use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Makes SIGINT and SIGTERM set the stop flag (without SA_RESTART, so a
+/// blocked poll, sleep or read returns EINTR and the loop sees the flag).
+pub fn install_stop_handlers() {
+    // SAFETY: the handler only stores to an atomic, which is
+    // async-signal-safe; the sigaction struct is fully initialised.
+    unsafe {
+        let mut sa: libc::sigaction = std::mem::zeroed();
+        sa.sa_sigaction = on_stop_signal as *const () as usize;
+        libc::sigemptyset(&mut sa.sa_mask);
+        sa.sa_flags = 0;
+        libc::sigaction(libc::SIGINT, &sa, std::ptr::null_mut());
+        libc::sigaction(libc::SIGTERM, &sa, std::ptr::null_mut());
+    }
+}
+
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
+}
+
+/// Requests a stop from inside the process (as a signal would).
+pub fn request_stop() {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Blocks until one of `listeners` has an event, the timeout passes, or a
+/// signal arrives. Returns a bit per listener that is readable.
+pub fn wait(listeners: &[&Listener<Sv>], timeout: Duration) -> u32 {
+    const MAX: usize = 8;
+    assert!(listeners.len() <= MAX, "at most {MAX} listeners");
+    let mut fds = [libc::pollfd {
+        fd: -1,
+        events: 0,
+        revents: 0,
+    }; MAX];
+    for (p, l) in fds.iter_mut().zip(listeners) {
+        // SAFETY: the descriptor belongs to the listener, alive for the call.
+        p.fd = unsafe { l.file_descriptor().native_handle() };
+        p.events = libc::POLLIN;
+    }
+    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: `fds` holds `listeners.len()` initialised entries.
+    let n = unsafe { libc::poll(fds.as_mut_ptr(), listeners.len() as libc::nfds_t, ms) };
+    if n <= 0 {
+        return 0;
+    }
+    let mut ready = 0;
+    for (i, p) in fds[..listeners.len()].iter().enumerate() {
+        if p.revents != 0 {
+            ready |= 1 << i;
+        }
+    }
+    ready
+}
+
+/// Sleeps until `deadline_ns` of CLOCK_MONOTONIC, or until a stop signal.
+/// Returns false if a stop was requested.
+pub fn sleep_until(deadline_ns: u64) -> bool {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        if stop_requested() {
+            return false;
+        }
+        // SAFETY: `ts` is valid; the remaining-time pointer may be null
+        // with TIMER_ABSTIME.
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if r != libc::EINTR {
+            return !stop_requested();
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("usage: {0} --config FILE [--restarts N] [--parent PID]")]
+    Usage(String),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("the launcher (pid {0}) is gone")]
+    Orphan(u32),
+}
+
+/// A running stage: its config, node, counters and metrics port.
+pub struct Stage {
+    pub config: PipelineConfig,
+    pub ipc: Ipc,
+    pub stats: StageStats,
+    metrics: Publisher<Sv, StageMetrics, ()>,
+    metrics_notifier: Notifier<Sv>,
+    interval_ns: u64,
+    last_metrics_ns: u64,
+    errors_logged: u64,
+}
+
+impl Stage {
+    /// Parses `--config FILE [--restarts N] [--parent PID]`, validates the
+    /// config, pins the process to the stage's CPU, installs the stop
+    /// handlers and opens the node and the metrics topic.
+    pub fn start(stage: usize) -> Result<Stage, StartError> {
+        let name = protocol::stage::NAMES[stage];
+        let usage = || StartError::Usage(format!("skelstream-{name}"));
+        let mut args = std::env::args().skip(1);
+        let (mut path, mut restarts, mut parent) = (None, 0u32, None);
+        while let Some(a) = args.next() {
+            let mut value = || args.next().ok_or_else(usage);
+            match a.as_str() {
+                "--config" => path = Some(value()?),
+                "--restarts" => restarts = value()?.parse().map_err(|_| usage())?,
+                "--parent" => parent = Some(value()?.parse::<u32>().map_err(|_| usage())?),
+                _ => return Err(usage()),
+            }
+        }
+        let path = path.ok_or_else(usage)?;
+        if let Some(p) = parent {
+            if !terminate_with_parent(p) {
+                return Err(StartError::Orphan(p));
+            }
+        }
+        let mut config = PipelineConfig::read(&path)?;
+        config.validate()?;
+        install_stop_handlers();
+        let cpu = config.launcher.cpus[stage];
+        if cpu >= 0 {
+            if let Err(e) = pin_to_cpu(cpu as usize) {
+                eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
+            }
+        }
+        let ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
+        let metrics = ipc.publisher(&ipc.metrics()?)?;
+        let metrics_notifier = ipc.notifier(Topic::Metrics)?;
+        Ok(Stage {
+            interval_ns: config.metrics.interval_ms * 1_000_000,
+            config,
+            stats: StageStats::new(stage, restarts),
+            metrics,
+            metrics_notifier,
+            ipc,
+            last_metrics_ns: 0,
+            errors_logged: 0,
+        })
+    }
+
+    pub fn name(&self) -> &'static str {
+        protocol::stage::NAMES[self.stats.stage]
+    }
+
+    /// Publishes the metrics now.
+    pub fn publish_metrics(&mut self) {
+        if let Ok(sample) = self.metrics.loan_uninit() {
+            let mut m = StageMetrics::default();
+            self.stats.snapshot(&mut m);
+            if sample.write_payload(m).send().is_ok() {
+                notify(&self.metrics_notifier);
+            }
+        }
+        self.last_metrics_ns = now_ns();
+    }
+
+    /// Publishes the metrics if they changed and the interval has passed.
+    pub fn tick(&mut self) {
+        if self.stats.dirty && now_ns() >= self.last_metrics_ns + self.interval_ns {
+            self.publish_metrics();
+        }
+    }
+
+    /// Counts an input refused and logs it: every one of the first ten,
+    /// then one in a thousand (with the count).
+    pub fn refuse(&mut self, why: std::fmt::Arguments) {
+        self.stats.error();
+        self.errors_logged += 1;
+        if self.errors_logged <= 10 || self.errors_logged % 1000 == 0 {
+            eprintln!(
+                "skelstream-{}: input refused ({} so far): {why}",
+                self.name(),
+                self.stats.errors
+            );
+        }
+    }
+
+    /// The worker loop: waits on `listener` and calls `on_input` at each
+    /// wake-up (after draining the listener) until a stop signal; metrics
+    /// go out while it runs and once more at the end.
+    pub fn serve(&mut self, listener: &Listener<Sv>, mut on_input: impl FnMut(&mut Stage)) {
+        let timeout = Duration::from_nanos(self.interval_ns);
+        // The first snapshot says the ports are up: the launcher starts the
+        // source only when every worker has said so.
+        self.publish_metrics();
+        while !stop_requested() {
+            if wait(&[listener], timeout) != 0 {
+                drain(listener);
+                on_input(self);
+            }
+            self.tick();
+        }
+        self.publish_metrics();
+    }
+}

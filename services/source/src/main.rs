@@ -1,0 +1,293 @@
+//! `skelstream-source`: the frame-source process. It renders (synthetic),
+//! reads (images, y4m on stdin) and thresholds each frame straight into a
+//! loaned `frames` sample, publishes the ground truth of synthetic frames,
+//! and keeps to the configured rate by sleeping until each frame's time.
+//! Bad input is reported, counted and skipped.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use protocol::{
+    FrameHeader, GroundTruth, Head, MAX_DOF, MAX_EFFECTORS, Topic, Trace, pixel, stage,
+};
+use runtime::iceoryx2::port::notifier::Notifier;
+use runtime::iceoryx2::port::publisher::Publisher;
+use runtime::ipc::{Sv, notify};
+use runtime::process::{CountingAlloc, now_ns};
+use runtime::stage::{sleep_until, stop_requested};
+use runtime::{Stage, config::SourceKind};
+use source::silhouette::{binarize, histogram, otsu};
+use source::synthetic::{Style, Trajectory, boundary_noise, radii, render};
+use tracker::Model;
+use tracker::kinematics::{Frame, Point, point};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+fn main() -> ExitCode {
+    let mut stage = match Stage::start(stage::SOURCE) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("skelstream-source: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let r = run(&mut stage);
+    stage.publish_metrics();
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skelstream-source: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// The frame publisher and the frame counter.
+struct Out {
+    frames: Publisher<Sv, [u8], FrameHeader>,
+    notifier: Notifier<Sv>,
+    max_pixels: usize,
+    seq: u64,
+}
+
+impl Out {
+    /// Loans a `w × h` mask sample, lets `fill` write it (returning false
+    /// to refuse the frame) and publishes it with its trace.
+    fn publish(
+        &mut self,
+        stage: &mut Stage,
+        (w, h): (usize, usize),
+        capture_ns: u64,
+        fill: impl FnOnce(&mut [u8]) -> bool,
+    ) -> Result<()> {
+        if w == 0 || h == 0 || w * h > self.max_pixels {
+            stage.refuse(format_args!(
+                "frame {w}x{h} is empty or larger than the configured maximum of {} pixels",
+                self.max_pixels
+            ));
+            return Ok(());
+        }
+        let received_ns = now_ns();
+        let sample = self
+            .frames
+            .loan_slice_uninit(w * h)
+            .map_err(|e| anyhow::anyhow!("loan a frame: {e:?}"))?;
+        // SAFETY: shared memory is always initialised and u8 has no invalid
+        // values (see runtime::ipc); `fill` writes every byte.
+        let mut sample = unsafe { sample.assume_init() };
+        if !fill(sample.payload_mut()) {
+            return Ok(());
+        }
+        let mut trace = Trace {
+            capture_ns,
+            ..Trace::default()
+        };
+        trace.stages[stage::SOURCE].received_ns = received_ns;
+        *sample.user_header_mut() = FrameHeader {
+            head: Head {
+                seq: self.seq,
+                index: self.seq,
+                trace,
+            },
+            width: w as u32,
+            height: h as u32,
+            stride: w as u32,
+            format: pixel::MASK8,
+        };
+        let published_ns = now_ns();
+        sample.user_header_mut().head.trace.stages[stage::SOURCE].published_ns = published_ns;
+        sample
+            .send()
+            .map_err(|e| anyhow::anyhow!("send a frame: {e:?}"))?;
+        notify(&self.notifier);
+        stage.stats.published(&trace, received_ns, published_ns);
+        self.seq += 1;
+        Ok(())
+    }
+}
+
+fn run(stage: &mut Stage) -> Result<()> {
+    let cfg = stage.config.clone();
+    let mut out = Out {
+        frames: stage.ipc.frames_publisher(cfg.max_frame_pixels())?,
+        notifier: stage.ipc.notifier(Topic::Frames)?,
+        max_pixels: cfg.max_frame_pixels(),
+        seq: 0,
+    };
+    let limit = if cfg.pipeline.frames == 0 {
+        u64::MAX
+    } else {
+        cfg.pipeline.frames
+    };
+    let period_ns = (1e9 / cfg.pipeline.fps) as u64;
+    match cfg.source.kind {
+        SourceKind::Synthetic => synthetic(stage, &mut out, limit, period_ns)?,
+        SourceKind::Images => images(stage, &mut out, limit, period_ns)?,
+        SourceKind::Y4m => y4m(stage, &mut out, limit, period_ns)?,
+    }
+    // A finite source is done: say so, then idle until stopped (the
+    // launcher stops the pipeline once the last frame went through).
+    stage.stats.done = true;
+    stage.publish_metrics();
+    while sleep_until(now_ns() + 3_600_000_000_000) {}
+    Ok(())
+}
+
+fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    let cfg = stage.config.clone();
+    let model = Model::load(&cfg.pipeline.model)?;
+    let (dof, ne) = (model.dof(), model.effectors.len());
+    anyhow::ensure!(
+        dof <= MAX_DOF && ne <= MAX_EFFECTORS,
+        "model {}: {dof} parameters and {ne} effectors exceed the messages' {MAX_DOF} and {MAX_EFFECTORS}",
+        model.name
+    );
+    let style = Style {
+        radius: cfg.source.radius,
+        width_variation: cfg.source.width_variation,
+        boundary_noise: cfg.source.boundary_noise,
+        ..Style::default()
+    };
+    let seed = cfg.source.seed;
+    let trajectory = Trajectory::new(&model, &style, seed);
+    let truth_service = stage.ipc.truth()?;
+    let truth = stage.ipc.publisher(&truth_service)?;
+    let truth_notifier = stage.ipc.notifier(Topic::Truth)?;
+    let (w, h) = (cfg.pipeline.width as usize, cfg.pipeline.height as usize);
+    let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
+    let mut frames = vec![Frame::default(); dof];
+    let mut scratch = Vec::with_capacity(w * h);
+    let start = now_ns();
+    for t in 0..limit {
+        let capture_ns = start + t * period_ns;
+        if !sleep_until(capture_ns) {
+            break;
+        }
+        trajectory.params(t as usize, &mut q);
+        radii(&model, &style, seed, t as usize, &mut r);
+        let mut gt = GroundTruth {
+            seq: out.seq,
+            capture_ns,
+            dof: dof as u32,
+            effector_count: ne as u32,
+            params: [0.0; MAX_DOF],
+            effectors: [[0.0; 2]; MAX_EFFECTORS],
+        };
+        gt.params[..dof].copy_from_slice(&q);
+        out.publish(stage, (w, h), capture_ns, |mask| {
+            render(&model, &q, &r, &mut frames, mask, w, h);
+            boundary_noise(
+                mask,
+                w,
+                h,
+                style.boundary_noise,
+                seed,
+                t as usize,
+                &mut scratch,
+            );
+            true
+        })?;
+        for e in 0..ne {
+            let p = point(&model, &frames, Point::Effector(e)).0;
+            gt.effectors[e] = [p.x, p.y];
+        }
+        if truth.send_copy(gt).is_ok() {
+            notify(&truth_notifier);
+        }
+        stage.tick();
+    }
+    Ok(())
+}
+
+/// Thresholds a gray frame into a mask, by the configured level or Otsu's.
+fn silhouette(level: Option<u8>, invert: bool, gray: &[u8], w: usize, h: usize, mask: &mut [u8]) {
+    let level = level.unwrap_or_else(|| otsu(&histogram(gray, w, h, w)));
+    binarize(gray, w, h, w, level, invert, mask);
+}
+
+fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    let files = source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
+    let start = now_ns();
+    let mut t = 0u64;
+    'outer: loop {
+        for f in &files {
+            if t >= limit {
+                break 'outer;
+            }
+            let capture_ns = start + t * period_ns;
+            if !sleep_until(capture_ns) {
+                break 'outer;
+            }
+            t += 1;
+            // Decoding allocates (the image crate owns its buffers); the
+            // silhouette is then written straight into the sample.
+            let gray = match image::open(f) {
+                Ok(img) => img.into_luma8(),
+                Err(e) => {
+                    stage.refuse(format_args!("{}: {e}", f.display()));
+                    continue;
+                }
+            };
+            let (w, h) = (gray.width() as usize, gray.height() as usize);
+            let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+            out.publish(stage, (w, h), now_ns(), |mask| {
+                silhouette(level, invert, gray.as_raw(), w, h, mask);
+                true
+            })?;
+            stage.tick();
+        }
+        if !stage.config.source.looped {
+            break;
+        }
+    }
+    Ok(())
+}
+
+fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    let stdin = std::io::stdin();
+    let mut reader = match source::y4m::Reader::new(stdin.lock()) {
+        Ok(r) => r,
+        Err(e) => {
+            stage.refuse(format_args!("stdin: {e}"));
+            return Ok(());
+        }
+    };
+    let (w, h) = (reader.header.width, reader.header.height);
+    if w * h > out.max_pixels {
+        let (mw, mh) = (
+            stage.config.pipeline.max_width,
+            stage.config.pipeline.max_height,
+        );
+        stage.refuse(format_args!(
+            "stdin: y4m frames of {w}x{h} exceed the configured maximum {mw}x{mh}"
+        ));
+        return Ok(());
+    }
+    let mut gray = vec![0u8; w * h];
+    let start = now_ns();
+    for t in 0..limit {
+        if stage.config.source.pace && !sleep_until(start + t * period_ns) {
+            break;
+        }
+        match reader.next_frame(&mut gray) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(_) if stop_requested() => break,
+            Err(e) => {
+                // A stream cut or garbled in mid-frame cannot be resynchronised.
+                stage.refuse(format_args!("stdin: {e}"));
+                break;
+            }
+        }
+        let capture_ns = now_ns();
+        let cfg = &stage.config.source;
+        let (level, invert) = (cfg.level(), cfg.invert);
+        out.publish(stage, (w, h), capture_ns, |mask| {
+            silhouette(level, invert, &gray, w, h, mask);
+            true
+        })?;
+        stage.tick();
+    }
+    Ok(())
+}

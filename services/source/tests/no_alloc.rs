@@ -1,0 +1,40 @@
+//! Rendering a synthetic frame and its ground truth allocates nothing once
+//! the buffers exist.
+
+use runtime::process::{CountingAlloc, allocations};
+use source::synthetic::{Style, Trajectory, boundary_noise, radii, render};
+use tracker::Model;
+use tracker::kinematics::{Frame, Point, point};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+#[test]
+fn synthetic_frames_allocate_nothing() {
+    for name in Model::PRESET_NAMES {
+        let model = Model::preset(name).unwrap();
+        let style = Style {
+            boundary_noise: 0.05,
+            ..Style::default()
+        };
+        let tr = Trajectory::new(&model, &style, 3);
+        let (w, h) = (320, 240);
+        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
+        let mut frames = vec![Frame::default(); model.dof()];
+        let mut mask = vec![0u8; w * h];
+        let mut scratch = Vec::with_capacity(w * h);
+        let mut effectors = [[0.0f64; 2]; 16];
+        let before = allocations();
+        for t in 0..50 {
+            tr.params(t, &mut q);
+            radii(&model, &style, 3, t, &mut r);
+            render(&model, &q, &r, &mut frames, &mut mask, w, h);
+            boundary_noise(&mut mask, w, h, style.boundary_noise, 3, t, &mut scratch);
+            for (e, o) in effectors.iter_mut().enumerate().take(model.effectors.len()) {
+                let p = point(&model, &frames, Point::Effector(e)).0;
+                *o = [p.x, p.y];
+            }
+        }
+        assert_eq!(allocations() - before, 0, "{name}");
+    }
+}
