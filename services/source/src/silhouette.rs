@@ -102,8 +102,8 @@ mod tests {
         let gray = [10, 200, 99, 100, 250, 0, 0, 0];
         let mut out = [9u8; 4];
         binarize(&gray, 2, 2, 4, 100, false, &mut out);
-        assert_eq!(out, [0, 1, 0, 1]);
+        assert_eq!(out, [0, 1, 1, 0]);
         binarize(&gray, 2, 2, 4, 100, true, &mut out);
-        assert_eq!(out, [1, 0, 1, 0]);
+        assert_eq!(out, [1, 0, 0, 1]);
     }
 }

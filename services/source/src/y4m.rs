@@ -101,19 +101,14 @@ fn dim(v: &str, tag: &str) -> Result<usize, Y4mError> {
 }
 
 /// Reads up to and including `\n` into `line` (without it). Returns false
-/// at a clean end of stream (no byte read).
+/// at the end of the stream with no byte read.
 fn read_line(r: &mut impl Read, line: &mut Vec<u8>, max: usize) -> Result<bool, Y4mError> {
     line.clear();
     let mut b = [0u8; 1];
     loop {
         match r.read(&mut b) {
-            Ok(0) => {
-                return if line.is_empty() {
-                    Ok(false)
-                } else {
-                    Err(Y4mError::HeaderTooLong)
-                };
-            }
+            // A last line without its newline is judged by its content.
+            Ok(0) => return Ok(!line.is_empty()),
             Ok(_) if b[0] == b'\n' => return Ok(true),
             Ok(_) => {
                 if line.len() >= max {
