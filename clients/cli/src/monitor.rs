@@ -221,6 +221,14 @@ impl Monitor {
             },
             "latency_us": latency,
             "accuracy": self.accuracy_json(),
+            "tracking": {
+                "poses": self.accuracy.poses,
+                "tracked_fraction": if self.accuracy.poses > 0 {
+                    self.accuracy.tracked as f64 / self.accuracy.poses as f64
+                } else {
+                    0.0
+                },
+            },
             "restarts": restarts,
             "stages": stages,
         })

@@ -1,0 +1,423 @@
+//! The pipeline as its users run it: `skelstream run` spawning the four
+//! stage processes over real iceoryx2 shared memory. Every test has its own
+//! pipeline name and iceoryx2 resource prefix, so they run in parallel.
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use skelstream_tests::{bin, scratch_dir, stderr, wait_with_timeout};
+use source::synthetic::{Style, Trajectory, radii, render};
+use tracker::Model;
+use tracker::kinematics::Frame;
+
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// A unique pipeline name and resource prefix for one test.
+fn names(test: &str) -> (String, String) {
+    let id = std::process::id();
+    (format!("{test}-{id}"), format!("sk{id}{}_", &test[..3]))
+}
+
+fn run_args<'a>(name: &'a str, prefix: &'a str, report: &'a Path) -> Vec<String> {
+    vec![
+        "run".into(),
+        "--quiet".into(),
+        "--pipeline".into(),
+        name.into(),
+        "--ipc-prefix".into(),
+        prefix.into(),
+        "--report".into(),
+        report.display().to_string(),
+    ]
+}
+
+fn read_report(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).expect("the report was written");
+    serde_json::from_str(&text).expect("the report is JSON")
+}
+
+/// Every frame is accounted for at every stage: what the stage upstream
+/// published was processed, dropped or refused.
+fn assert_accounted(r: &Value) {
+    let stages = &r["stages"];
+    for s in ["distmap", "skeleton", "tracker"] {
+        let st = &stages[s];
+        let got = st["processed"].as_u64().unwrap()
+            + st["dropped"].as_u64().unwrap()
+            + st["errors"].as_u64().unwrap();
+        assert_eq!(st["received"].as_u64().unwrap(), got, "{s}: {st}");
+    }
+}
+
+/// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
+/// iceoryx2's persistent node counter (`*.global_mgmt`, kept by design).
+fn leftovers(prefix: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    fn walk(dir: &Path, prefix: &str, found: &mut Vec<String>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, prefix, found);
+            } else {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(prefix) && !name.ends_with(".global_mgmt") {
+                    found.push(p.display().to_string());
+                }
+            }
+        }
+    }
+    walk(Path::new("/dev/shm"), prefix, &mut found);
+    walk(Path::new("/tmp/iceoryx2"), prefix, &mut found);
+    found
+}
+
+#[test]
+fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame() {
+    let dir = scratch_dir("pipeline-synthetic");
+    let (name, prefix) = names("synthetic");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "300", "--fps", "100", "--model", "arm3"].map(String::from));
+    let out = wait_with_timeout(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+        TIMEOUT,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 300, "{r}");
+    assert_accounted(&r);
+    let processed = r["frames"]["processed"].as_u64().unwrap();
+    assert!(processed >= 270, "most frames reach the tracker: {r}");
+    let a = &r["accuracy"];
+    assert!(a["joint_rmse_deg"].as_f64().unwrap() <= 1.0, "{a}");
+    assert!(
+        a["effector_error_px"]["median"].as_f64().unwrap() <= 1.0,
+        "{a}"
+    );
+    assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.97, "{a}");
+    for s in ["source", "distmap", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0);
+        // iceoryx2 allocates once per loaned sample (the source loans a
+        // frame and a ground truth); the stages' code adds nothing per
+        // frame beyond the metrics snapshots (a few a second).
+        let st = &r["stages"][s]["steady_state"];
+        let loans = if s == "source" { 2.0 } else { 1.0 };
+        let per_frame = st["allocations_per_frame"].as_f64().unwrap();
+        assert!(per_frame <= loans + 0.25, "{s}: {st}");
+    }
+    let l = &r["latency_us"];
+    assert_eq!(l["end_to_end"]["count"].as_u64().unwrap(), processed);
+    assert!(l["end_to_end"]["p50"].as_f64().unwrap() > 0.0);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+#[test]
+fn two_pipelines_run_side_by_side_without_interfering() {
+    let dir = scratch_dir("pipeline-two");
+    // One resource prefix, two pipeline names: the service names keep them
+    // apart.
+    let (name, prefix) = names("twopipes");
+    let spawn = |which: &str, model: &str| {
+        let report = dir.join(format!("{which}.json"));
+        let name = format!("{name}-{which}");
+        let mut args = run_args(&name, &prefix, &report);
+        args.extend(["--frames", "200", "--fps", "60", "--model", model].map(String::from));
+        let child = Command::new(bin("skelstream"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        (child, report)
+    };
+    let (a, ra) = spawn("a", "arm2");
+    let (b, rb) = spawn("b", "arm3");
+    let (oa, ob) = (wait_with_timeout(a, TIMEOUT), wait_with_timeout(b, TIMEOUT));
+    assert!(oa.status.success(), "{}", stderr(&oa));
+    assert!(ob.status.success(), "{}", stderr(&ob));
+    for (report, dof) in [(ra, 2), (rb, 3)] {
+        let r = read_report(&report);
+        assert_eq!(r["frames"]["published"], 200, "{r}");
+        assert_accounted(&r);
+        // Each tracked its own figure: a pose of the other model would
+        // not match this pipeline's ground truth.
+        let a = &r["accuracy"];
+        assert!(
+            a["joint_rmse_deg"].as_f64().unwrap() <= 1.5,
+            "dof {dof}: {a}"
+        );
+        assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.95, "{a}");
+    }
+}
+
+/// The pids of a process's children.
+fn children(pid: u32) -> Vec<u32> {
+    let path = format!("/proc/{pid}/task/{pid}/children");
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie is not alive: it has exited and waits for its parent.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            !s.rsplit(')')
+                .next()
+                .unwrap_or("")
+                .trim_start()
+                .starts_with('Z')
+        })
+        .unwrap_or(false)
+}
+
+fn http_get(port: u16) -> Option<String> {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+        .ok()?;
+    let mut text = String::new();
+    s.read_to_string(&mut text).ok()?;
+    Some(text)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
+    let dir = scratch_dir("pipeline-sigterm");
+    let (name, prefix) = names("sigterm");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut stages = Vec::new();
+    loop {
+        assert!(Instant::now() < deadline, "no poses within 60 s");
+        if let Some(text) = http_get(port) {
+            let poses = text
+                .lines()
+                .find(|l| {
+                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
+                })
+                .and_then(|l| l.rsplit(' ').next())
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0);
+            if poses >= 20 {
+                assert!(text.contains("skelstream_latency_seconds"), "{text}");
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    stages.extend(children(pid));
+    assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", stderr(&out));
+    for s in &stages {
+        assert!(!alive(*s), "stage {s} outlived the launcher");
+    }
+    let r = read_report(&report);
+    assert!(r["frames"]["published"].as_u64().unwrap() >= 20, "{r}");
+    assert_accounted(&r);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+/// Frames of arm2 along its trajectory, as gray images: figure 200 on 40.
+fn gray_frames(n: usize, w: usize, h: usize) -> Vec<Vec<u8>> {
+    let model = Model::preset("arm2").unwrap();
+    let style = Style::default();
+    let tr = Trajectory::new(&model, &style, 42);
+    let (mut q, mut r) = (vec![0.0; 2], vec![0.0; 2]);
+    let mut frames = vec![Frame::default(); 2];
+    let mut mask = vec![0u8; w * h];
+    (0..n)
+        .map(|t| {
+            tr.params(t, &mut q);
+            radii(&model, &style, 42, t, &mut r);
+            render(&model, &q, &r, &mut frames, &mut mask, w, h);
+            mask.iter()
+                .map(|&m| if m != 0 { 200 } else { 40 })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn an_image_directory_runs_end_to_end_and_a_corrupt_file_is_counted() {
+    let dir = scratch_dir("pipeline-images");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (i, g) in gray_frames(24, 640, 480).into_iter().enumerate() {
+        image::GrayImage::from_raw(640, 480, g)
+            .unwrap()
+            .save(frames.join(format!("f{i:04}.png")))
+            .unwrap();
+    }
+    std::fs::write(frames.join("f0010b.png"), b"not a png at all").unwrap();
+    let (name, prefix) = names("images");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--source",
+            "images",
+            "--path",
+            frames.to_str().unwrap(),
+            "--model",
+            "arm2",
+            "--fps",
+            "50",
+        ]
+        .map(String::from),
+    );
+    let out = wait_with_timeout(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+        TIMEOUT,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 24, "{r}");
+    assert_eq!(r["stages"]["source"]["errors"], 1, "the corrupt file: {r}");
+    assert!(stderr(&out).contains("f0010b.png"), "{}", stderr(&out));
+    assert_accounted(&r);
+    assert!(r["accuracy"].is_null(), "no ground truth for image files");
+    assert!(
+        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
+        "{r}"
+    );
+}
+
+fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
+    let mut s = format!("YUV4MPEG2 W{w} H{h} F30:1 Ip A1:1 C420jpeg\n").into_bytes();
+    for f in frames {
+        s.extend_from_slice(b"FRAME\n");
+        s.extend_from_slice(f);
+        s.extend(std::iter::repeat_n(
+            128u8,
+            2 * w.div_ceil(2) * h.div_ceil(2),
+        ));
+    }
+    s
+}
+
+fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
+    let dir = scratch_dir(test);
+    let (name, prefix) = names(test);
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    let mut child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(&stream);
+    });
+    let out = wait_with_timeout(child, TIMEOUT);
+    writer.join().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    (read_report(&report), stderr(&out))
+}
+
+#[test]
+fn a_y4m_stream_on_stdin_runs_end_to_end() {
+    let (w, h) = (640, 480);
+    let frames = gray_frames(30, w, h);
+    let (r, _) = run_y4m("y4m", y4m(&frames, w, h));
+    assert_eq!(r["frames"]["published"], 30, "{r}");
+    assert_eq!(r["frames"]["errors"], 0, "{r}");
+    assert_accounted(&r);
+    assert!(
+        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
+        "{r}"
+    );
+}
+
+#[test]
+fn a_y4m_stream_cut_in_mid_frame_is_reported_and_the_rest_goes_through() {
+    let (w, h) = (640, 480);
+    let frames = gray_frames(10, w, h);
+    let mut stream = y4m(&frames, w, h);
+    stream.truncate(stream.len() - 1000);
+    let (r, err) = run_y4m("y4mcut", stream);
+    assert_eq!(r["frames"]["published"], 9, "{r}");
+    assert_eq!(r["stages"]["source"]["errors"], 1, "{r}");
+    assert!(
+        err.contains("frame 9") && err.contains("ends after"),
+        "{err}"
+    );
+    assert_accounted(&r);
+}
+
+#[test]
+fn bad_configs_are_refused_with_the_field_named() {
+    let dir = scratch_dir("pipeline-badconfig");
+    let cases = [
+        ("[pipeline]\nfsp = 60.0\n", "fsp"),
+        ("[pipeline]\nfps = -3.0\n", "pipeline.fps"),
+        ("[pipeline]\nwidth = 100000\n", "pipeline.width"),
+        ("[pipeline]\nname = \"a b\"\n", "pipeline.name"),
+        ("[pipeline]\nmodel = \"no-such-model\"\n", "pipeline.model"),
+        ("[distmap]\nmethod = \"fastest\"\n", "distmap.method"),
+        ("[skeleton]\nmethod = \"fastest\"\n", "skeleton.method"),
+        (
+            "[source]\nkind = \"images\"\npath = \"/nonexistent/frames\"\n",
+            "source.path",
+        ),
+        ("[launcher]\ncpus = [0, 0, 0, 4096]\n", "launcher.cpus"),
+        ("[metrics]\naddr = \"everywhere\"\n", "metrics.addr"),
+        ("[pipeline\n", "TOML"),
+    ];
+    for (i, (text, field)) in cases.iter().enumerate() {
+        let path = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = skelstream_tests::skelstream(&["run", "--config", path.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2), "{text}");
+        let err = stderr(&out);
+        assert!(err.contains(field), "{text:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "one line: {err}");
+    }
+    let out = skelstream_tests::skelstream(&["run", "--fps", "nan"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("pipeline.fps"), "{}", stderr(&out));
+}
