@@ -52,6 +52,15 @@ fn assert_accounted(r: &Value) {
     }
 }
 
+/// Without a restart, every drop was seen by the stage itself (as a gap
+/// in its input): none was lost in flight.
+fn assert_every_drop_seen(r: &Value) {
+    for s in ["distmap", "skeleton", "tracker"] {
+        let st = &r["stages"][s];
+        assert_eq!(st["dropped"], st["dropped_seen"], "{s}: {st}");
+    }
+}
+
 /// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
 /// iceoryx2's persistent node counter (`*.global_mgmt`, kept by design).
 fn leftovers(prefix: &str) -> Vec<String> {
@@ -97,6 +106,7 @@ fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame()
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 300, "{r}");
     assert_accounted(&r);
+    assert_every_drop_seen(&r);
     let processed = r["frames"]["processed"].as_u64().unwrap();
     assert!(processed >= 270, "most frames reach the tracker: {r}");
     let a = &r["accuracy"];
@@ -150,6 +160,7 @@ fn two_pipelines_run_side_by_side_without_interfering() {
         let r = read_report(&report);
         assert_eq!(r["frames"]["published"], 200, "{r}");
         assert_accounted(&r);
+        assert_every_drop_seen(&r);
         // Each tracked its own figure: a pose of the other model would
         // not match this pipeline's ground truth.
         let a = &r["accuracy"];
@@ -219,25 +230,13 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let pid = child.id();
     // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
     let deadline = Instant::now() + Duration::from_secs(60);
-    let mut stages = Vec::new();
-    loop {
+    while poses(port) < 20 {
         assert!(Instant::now() < deadline, "no poses within 60 s");
-        if let Some(text) = http_get(port) {
-            let poses = text
-                .lines()
-                .find(|l| {
-                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
-                })
-                .and_then(|l| l.rsplit(' ').next())
-                .and_then(|v| v.parse::<u64>().ok())
-                .unwrap_or(0);
-            if poses >= 20 {
-                assert!(text.contains("skelstream_latency_seconds"), "{text}");
-                break;
-            }
-        }
         std::thread::sleep(Duration::from_millis(100));
     }
+    let text = http_get(port).unwrap();
+    assert!(text.contains("skelstream_latency_seconds{"), "{text}");
+    let mut stages = Vec::new();
     stages.extend(children(pid));
     assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
     // SAFETY: kill has no memory effects.
@@ -420,4 +419,83 @@ fn bad_configs_are_refused_with_the_field_named() {
     let out = skelstream_tests::skelstream(&["run", "--fps", "nan"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("pipeline.fps"), "{}", stderr(&out));
+}
+
+/// The pid of the launcher's child running `binary`.
+fn child_running(launcher: u32, binary: &str) -> Option<u32> {
+    children(launcher).into_iter().find(|c| {
+        std::fs::read_to_string(format!("/proc/{c}/cmdline"))
+            .unwrap_or_default()
+            .split('\0')
+            .next()
+            .is_some_and(|exe| exe.ends_with(binary))
+    })
+}
+
+/// Poses published so far, from the Prometheus endpoint.
+fn poses(port: u16) -> u64 {
+    http_get(port)
+        .and_then(|text| {
+            text.lines()
+                .find(|l| {
+                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
+                })
+                .and_then(|l| l.rsplit(' ').next())
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
+    let dir = scratch_dir("pipeline-restart");
+    let (name, prefix) = names("restart");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        ["--frames", "900", "--fps", "100", "--metrics-addr"]
+            .map(String::from)
+            .into_iter()
+            .chain([format!("127.0.0.1:{port}")]),
+    );
+    let child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while poses(port) < 100 {
+        assert!(Instant::now() < deadline, "no poses within 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let victim = child_running(child.id(), "skelstream-distmap").expect("a distmap child");
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stage distmap exited"),
+        "{}",
+        stderr(&out)
+    );
+    let r = read_report(&report);
+    let err = stderr(&out);
+    assert_eq!(r["restarts"]["distmap"], 1, "{err}\n{r}");
+    for s in ["source", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s}: {err}\n{r}");
+    }
+    assert_eq!(r["frames"]["published"], 900, "{r}");
+    assert_accounted(&r);
+    // Only what was in flight while distmap was down is lost: the backoff
+    // is 100 ms, the restart well under a second at 100 fps.
+    let lost = r["stages"]["distmap"]["dropped"].as_u64().unwrap();
+    assert!(lost < 300, "{r}");
+    assert!(r["frames"]["processed"].as_u64().unwrap() >= 600, "{r}");
+    assert!(
+        r["accuracy"]["tracked_fraction"].as_f64().unwrap() >= 0.95,
+        "{r}"
+    );
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }

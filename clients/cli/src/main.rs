@@ -10,6 +10,7 @@ mod monitor;
 mod reeb_cmd;
 mod run_cmd;
 mod skeleton_cmd;
+mod top_cmd;
 
 use std::process::ExitCode;
 
@@ -31,6 +32,8 @@ enum Command {
     /// Run the pipeline: the four stages as processes over shared memory
     /// (by default the synthetic source until Ctrl-C, with a status line).
     Run(run_cmd::Args),
+    /// A live view of a running pipeline's metrics.
+    Top(top_cmd::Args),
     /// Distance map of an image file's silhouette.
     Distmap(distmap_cmd::Args),
     /// Skeleton and skeleton graph of an image file's silhouette.
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run_cmd::run(args),
+        Command::Top(args) => top_cmd::run(args),
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

@@ -25,8 +25,20 @@ pub struct Accuracy {
     effector: Option<Histogram<u64>>,
 }
 
+/// Counters of a stage summed over the incarnations that came before its
+/// current process (a restarted stage starts its counters again).
+#[derive(Clone, Copy, Default)]
+pub struct Carried {
+    pub published: u64,
+    pub processed: u64,
+    pub dropped: u64,
+    pub errors: u64,
+    pub overflows: u64,
+}
+
 pub struct Monitor {
     pub latest: [Option<StageMetrics>; stage::COUNT],
+    pub carried: [Carried; stage::COUNT],
     pub restarts: [u32; stage::COUNT],
     /// Which parameters are angles (the others are lengths).
     revolute: Vec<bool>,
@@ -50,6 +62,7 @@ impl Monitor {
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; stage::COUNT],
+            carried: [Carried::default(); stage::COUNT],
             restarts: [0; stage::COUNT],
             revolute,
             truths: VecDeque::with_capacity(256),
@@ -68,8 +81,17 @@ impl Monitor {
             if old.pid == m.pid && old.snapshot >= m.snapshot {
                 return;
             }
-            if old.pid != m.pid && m.restarts < old.restarts {
-                return;
+            if old.pid != m.pid {
+                if m.restarts < old.restarts {
+                    return;
+                }
+                // A new incarnation: keep what the last one counted.
+                let c = &mut self.carried[s];
+                c.published += old.published;
+                c.processed += old.processed;
+                c.dropped += old.dropped;
+                c.errors += old.errors;
+                c.overflows += old.overflows;
             }
         }
         self.latest[s] = Some(*m);
@@ -136,20 +158,37 @@ impl Monitor {
         })
     }
 
+    /// A stage's counters over all its incarnations.
+    pub fn total(&self, s: usize) -> Carried {
+        let (c, m) = (self.carried[s], self.latest[s].unwrap_or_default());
+        Carried {
+            published: c.published + m.published,
+            processed: c.processed + m.processed,
+            dropped: c.dropped + m.dropped,
+            errors: c.errors + m.errors,
+            overflows: c.overflows + m.overflows,
+        }
+    }
+
     /// Frames published by the stage upstream of `s` (0 for the source).
+    /// A killed upstream process may have published more after its last
+    /// snapshot: what this stage saw is then the better count.
     fn upstream_published(&self, s: usize) -> u64 {
         if s == 0 {
             return 0;
         }
-        self.latest[s - 1].map_or(0, |m| m.published)
+        let t = self.total(s);
+        self.total(s - 1)
+            .published
+            .max(t.processed + t.errors + t.dropped)
     }
 
-    /// Inputs of stage `s` not yet accounted for (in flight, or lost at the
-    /// end of the run).
+    /// Inputs of stage `s` not accounted for by the stage itself: in
+    /// flight, lost while it restarted, or lost at the end of the run.
     pub fn unaccounted(&self, s: usize) -> u64 {
-        let m = self.latest[s].unwrap_or_default();
+        let t = self.total(s);
         self.upstream_published(s)
-            .saturating_sub(m.processed + m.errors + m.dropped)
+            .saturating_sub(t.processed + t.errors + t.dropped)
     }
 
     /// Whether a finite source is done and every frame it sent has been
@@ -163,11 +202,11 @@ impl Monitor {
     }
 
     pub fn dropped(&self) -> u64 {
-        self.latest.iter().flatten().map(|m| m.dropped).sum()
+        (0..stage::COUNT).map(|s| self.total(s).dropped).sum()
     }
 
     pub fn errors(&self) -> u64 {
-        self.latest.iter().flatten().map(|m| m.errors).sum()
+        (0..stage::COUNT).map(|s| self.total(s).errors).sum()
     }
 
     /// The `--report` JSON. `final_run`: the inputs still unaccounted for
@@ -179,18 +218,23 @@ impl Monitor {
         for s in 0..stage::COUNT {
             let name = stage::NAMES[s];
             let m = self.latest[s].unwrap_or_default();
-            let tail = if final_run { self.unaccounted(s) } else { 0 };
-            dropped += m.dropped + tail;
-            errors += m.errors;
+            let t = self.total(s);
+            let lost = if final_run { self.unaccounted(s) } else { 0 };
+            dropped += t.dropped + lost;
+            errors += t.errors;
             stages.insert(
                 name.into(),
                 json!({
                     "received": if s == 0 { Value::Null } else { json!(self.upstream_published(s)) },
-                    "processed": m.processed,
-                    "published": m.published,
-                    "dropped": m.dropped + tail,
-                    "errors": m.errors,
-                    "overflows": m.overflows,
+                    "processed": t.processed,
+                    "published": t.published,
+                    // Overwritten before the stage could read them (seen by
+                    // the stage as gaps), plus those lost in flight when a
+                    // stage restarted or the run ended.
+                    "dropped": t.dropped + lost,
+                    "dropped_seen": t.dropped,
+                    "errors": t.errors,
+                    "overflows": t.overflows,
                     "steady_state": {
                         "frames": m.steady_frames,
                         "allocations": m.steady_allocs,
@@ -205,12 +249,13 @@ impl Monitor {
                 latency.insert(HOPS[s - 1].into(), quantiles_json(&m.hop));
             }
         }
-        let tracker = self.latest[stage::TRACKER].unwrap_or_default();
-        latency.insert("end_to_end".into(), quantiles_json(&tracker.end_to_end));
+        let tracker = self.total(stage::TRACKER);
+        let e2e = self.latest[stage::TRACKER].unwrap_or_default().end_to_end;
+        latency.insert("end_to_end".into(), quantiles_json(&e2e));
         let restarts: serde_json::Map<String, Value> = (0..stage::COUNT)
             .map(|s| (stage::NAMES[s].to_string(), json!(self.restarts[s])))
             .collect();
-        let source = self.latest[stage::SOURCE].unwrap_or_default();
+        let source = self.total(stage::SOURCE);
         json!({
             "pipeline": pipeline,
             "frames": {
@@ -249,7 +294,7 @@ impl Monitor {
             let _ = writeln!(o, "# HELP skelstream_{c}_total {help}");
             let _ = writeln!(o, "# TYPE skelstream_{c}_total counter");
             for s in 0..stage::COUNT {
-                let m = self.latest[s].unwrap_or_default();
+                let m = self.total(s);
                 let v = match c {
                     "published" => m.published,
                     "processed" => m.processed,

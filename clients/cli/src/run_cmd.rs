@@ -213,7 +213,7 @@ fn status_line(m: &Monitor, fps: f64) -> String {
         "{fps:6.1} fps | end to end p50 {:7.0} µs p99 {:7.0} µs | poses {} | dropped {} | errors {} | restarts {} | joint RMSE {rmse}",
         t.end_to_end.p50 as f64 / 1e3,
         t.end_to_end.p99 as f64 / 1e3,
-        t.processed,
+        m.total(stage::TRACKER).processed,
         m.dropped(),
         m.errors(),
         m.restarts.iter().sum::<u32>(),
@@ -437,7 +437,10 @@ fn supervise(
         // nothing moved for 3 s after the source finished (the frames
         // still missing were lost in flight).
         let seen: u64 = (0..stage::COUNT)
-            .map(|s| monitor.latest[s].map_or(0, |m| m.processed + m.errors + m.dropped))
+            .map(|s| {
+                let t = monitor.total(s);
+                t.processed + t.errors + t.dropped
+            })
             .sum();
         if seen != last_progress.1 {
             last_progress = (Instant::now(), seen);
@@ -448,7 +451,7 @@ fn supervise(
             break;
         }
         if !args.quiet && last_status.elapsed() >= Duration::from_secs(1) {
-            let poses = monitor.latest[stage::TRACKER].map_or(0, |m| m.processed);
+            let poses = monitor.total(stage::TRACKER).processed;
             let fps = (poses - last_poses.min(poses)) as f64 / last_status.elapsed().as_secs_f64();
             let line = status_line(monitor, fps);
             if tty {

@@ -212,8 +212,11 @@ impl Default for Tracker {
 #[serde(deny_unknown_fields, default)]
 pub struct Launcher {
     /// The CPU of each stage (source, distmap, skeleton, tracker); -1 leaves
-    /// a stage unpinned.
-    pub cpus: [i32; 4],
+    /// a stage unpinned. Absent: every stage on the last CPU. The stages
+    /// work one after the other on each frame, and a wake-up on the same
+    /// core is cheaper than across cores (measured in bench/README.md),
+    /// which leaves the other cores to the launcher and the consumers.
+    pub cpus: Option<[i32; 4]>,
     /// First restart delay after a crash, doubled on each crash in a row
     /// up to `restart_max_ms`.
     pub restart_backoff_ms: u64,
@@ -225,7 +228,7 @@ pub struct Launcher {
 impl Default for Launcher {
     fn default() -> Self {
         Launcher {
-            cpus: [0, 1, 1, 0],
+            cpus: None,
             restart_backoff_ms: 100,
             restart_max_ms: 3000,
             stop_timeout_ms: 2000,
@@ -370,7 +373,7 @@ impl PipelineConfig {
             return Err(bad("tracker.gate_px", "must be finite and > 0"));
         }
         let cores = crate::process::cpu_count() as i32;
-        for &c in &self.launcher.cpus {
+        for &c in self.launcher.cpus.iter().flatten() {
             if c < -1 || c >= cores {
                 return Err(bad(
                     "launcher.cpus",
@@ -403,6 +406,14 @@ impl PipelineConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The CPU a stage is pinned to, if any.
+    pub fn cpu_of(&self, stage: usize) -> Option<usize> {
+        match self.launcher.cpus {
+            Some(c) => usize::try_from(c[stage]).ok(),
+            None => Some(crate::process::cpu_count() - 1),
+        }
     }
 
     /// Bytes of the largest frame.

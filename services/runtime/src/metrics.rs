@@ -78,15 +78,13 @@ impl StageStats {
     /// the skipped inputs as dropped. A smaller index means the upstream
     /// publisher restarted: its count starts again.
     pub fn input(&mut self, index: u64) {
+        // Before the first input of this process, frames were either seen
+        // by an earlier incarnation of this stage or lost in between: the
+        // launcher, which sees every incarnation, settles those.
         if let Some(last) = self.last_index {
             if index > last {
                 self.dropped += index - last - 1;
             }
-        } else {
-            // The first input of this process: what came before it was
-            // either seen by a previous incarnation of this stage or
-            // dropped; the launcher's report settles the tail.
-            self.dropped += index;
         }
         self.last_index = Some(index);
         self.dirty = true;
@@ -164,11 +162,11 @@ mod tests {
     #[test]
     fn gaps_in_the_input_count_as_drops() {
         let mut s = StageStats::new(1, 0);
-        for i in [0, 1, 4, 5, 9] {
+        for i in [1, 2, 5, 6, 10] {
             s.input(i);
         }
-        assert_eq!(s.dropped, 5);
-        assert_eq!(s.inputs_seen(), 10);
+        assert_eq!(s.dropped, 5, "gaps after the first input");
+        assert_eq!(s.inputs_seen(), 11);
         // An upstream restart starts its index again: no negative gap.
         s.input(0);
         assert_eq!(s.dropped, 5);

@@ -159,9 +159,8 @@ impl Stage {
         let mut config = PipelineConfig::read(&path)?;
         config.validate()?;
         install_stop_handlers();
-        let cpu = config.launcher.cpus[stage];
-        if cpu >= 0 {
-            if let Err(e) = pin_to_cpu(cpu as usize) {
+        if let Some(cpu) = config.cpu_of(stage) {
+            if let Err(e) = pin_to_cpu(cpu) {
                 eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
             }
         }

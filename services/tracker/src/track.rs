@@ -508,13 +508,15 @@ impl Tracker {
         gate: f64,
     ) -> (f64, usize, usize, Status) {
         let seed = std::mem::take(&mut self.seed);
-        let (eff, piv) = self.associate(features, curves, &seed, gate);
+        let (mut eff, mut piv) = self.associate(features, curves, &seed, gate);
         self.solver.solve(&self.targets, &seed, &mut self.solution);
         self.seed = seed;
         if curves.is_some() {
             self.best.copy_from_slice(&self.solution.params);
             let again = std::mem::take(&mut self.best);
-            self.associate(features, curves, &again, gate);
+            // The counts are those of the targets solved for: this
+            // association's, not the first one's.
+            (eff, piv) = self.associate(features, curves, &again, gate);
             self.solver.solve(&self.targets, &again, &mut self.solution);
             self.best = again;
         }

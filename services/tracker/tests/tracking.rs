@@ -17,6 +17,19 @@ struct Run {
 }
 
 fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) -> Run {
+    run_with_gaps(model_name, frames_n, lose_at, style, None)
+}
+
+/// `gaps: Some((every, skip))`: after every `every` frames, `skip` frames
+/// of the sequence are never shown (a pipeline dropping frames, or a stage
+/// restarting).
+fn run_with_gaps(
+    model_name: &str,
+    frames_n: usize,
+    lose_at: Option<usize>,
+    style: Style,
+    gaps: Option<(usize, usize)>,
+) -> Run {
     let m = Model::preset(model_name).unwrap();
     let (w, h) = (640, 480);
     let n = m.dof();
@@ -32,7 +45,8 @@ fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) 
     let (mut sq, mut count, mut tracked) = (0.0, 0usize, 0usize);
     let mut eff_err = Vec::new();
     let mut recovered_after = None;
-    for t in 0..frames_n {
+    for k in 0..frames_n {
+        let t = gaps.map_or(k, |(every, skip)| k + skip * (k / every));
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
         render(&m, &truth, &r, &mut fr, &mut mask, w, h);
@@ -48,7 +62,7 @@ fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) 
         )
         .unwrap();
         tracker::track::features(&graph, tracker.config.bend_deg, &mut feats);
-        if Some(t) == lose_at {
+        if Some(k) == lose_at {
             // A forced loss: the tracker believes a wrong pose.
             let wrong: Vec<f64> = m
                 .joints
@@ -60,14 +74,14 @@ fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) 
         let res = tracker.track(&graph).clone();
         let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
         if let Some(l) = lose_at {
-            if t >= l && recovered_after.is_none() && res.tracked && within(&res.params) {
-                recovered_after = Some(t - l);
+            if k >= l && recovered_after.is_none() && res.tracked && within(&res.params) {
+                recovered_after = Some(k - l);
             }
         }
         if res.tracked {
             tracked += 1;
         }
-        if lose_at.is_some_and(|l| t >= l && t < l + 5) {
+        if lose_at.is_some_and(|l| k >= l && k < l + 5) {
             continue; // the recovery frames are not scored
         }
         for (a, b) in res.params.iter().zip(&truth) {
@@ -105,6 +119,22 @@ fn tracks_rendered_arms_within_the_accuracy_bounds() {
         assert!(r.rmse_deg <= 1.0, "{name}: RMSE {}", r.rmse_deg);
         assert!(r.median_px <= 1.0, "{name}: median {}", r.median_px);
         assert!(r.tracked >= 0.99, "{name}: tracked {}", r.tracked);
+    }
+}
+
+/// Frames missing from the sequence (20 shown, 25 skipped, over and over):
+/// the motion between two frames is then large, and tracking must hold.
+#[test]
+fn tracks_across_gaps_in_the_sequence() {
+    for name in ["arm2", "arm3"] {
+        let r = run_with_gaps(name, 200, None, Style::default(), Some((20, 25)));
+        println!(
+            "{name} with gaps: RMSE {:.3}°, tracked {:.1} %",
+            r.rmse_deg,
+            100.0 * r.tracked
+        );
+        assert!(r.rmse_deg <= 2.0, "{name}: RMSE {}", r.rmse_deg);
+        assert!(r.tracked >= 0.95, "{name}: tracked {}", r.tracked);
     }
 }
 
