@@ -499,3 +499,90 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     );
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
+
+/// CPU time (user + system) of a process so far, in clock ticks.
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    // After the command: state is field 3, utime 14 and stime 15 (1-based).
+    let get = |i: usize| {
+        fields
+            .get(i - 3)
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    get(14) + get(15)
+}
+
+/// An idle pipeline (a y4m source waiting for its first byte) sleeps: the
+/// workers block on their listeners and wake only for the metrics timer.
+/// A busy-polling stage would use a whole core; the bound is a tenth.
+#[test]
+fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
+    let (name, prefix) = names("idle");
+    let mut child = Command::new(bin("skelstream"))
+        .args([
+            "run",
+            "--quiet",
+            "--source",
+            "y4m",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while children(child.id()).len() < 4 {
+        assert!(Instant::now() < deadline, "the stages did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let top = Command::new(bin("skelstream"))
+        .args([
+            "top",
+            "--once",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--timeout",
+            "30",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let top = wait_with_timeout(top, Duration::from_secs(60));
+    assert!(top.status.success(), "{}", stderr(&top));
+    let view = String::from_utf8_lossy(&top.stdout);
+    for s in ["source", "distmap", "skeleton", "tracker", "end to end"] {
+        assert!(view.contains(s), "{view}");
+    }
+    let stages = children(child.id());
+    let before: Vec<u64> = stages.iter().map(|&p| cpu_ticks(p)).collect();
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(2));
+    let window_ticks = t0.elapsed().as_secs_f64() * 100.0; // USER_HZ = 100
+    for (p, b) in stages.iter().zip(before) {
+        let used = cpu_ticks(*p) - b;
+        assert!(
+            (used as f64) < window_ticks / 10.0,
+            "stage {p} used {used} ticks of {window_ticks:.0} while idle"
+        );
+    }
+    drop(stdin);
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", stderr(&out));
+}

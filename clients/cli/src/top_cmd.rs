@@ -55,7 +55,7 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
         "hop p99",
         "cpu %"
     );
-    for s in 0..stage::COUNT {
+    for (s, rate) in rates.iter().enumerate() {
         let Some(x) = m.latest[s] else {
             o += &format!("{:<9} (no metrics yet)\n", stage::NAMES[s]);
             continue;
@@ -72,7 +72,7 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
             stage::NAMES[s],
             x.pid,
             x.restarts,
-            rates[s].0,
+            rate.0,
             x.processed,
             x.dropped,
             x.errors,
@@ -80,7 +80,7 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
             ms(x.compute.p99),
             hop(x.hop.p50),
             hop(x.hop.p99),
-            rates[s].1,
+            rate.1,
         );
     }
     let t = m.latest[stage::TRACKER].unwrap_or_default().end_to_end;

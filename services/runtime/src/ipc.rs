@@ -74,11 +74,13 @@ pub fn qos(topic: Topic) -> Qos {
         },
         // Every stage publishes, and a restarted stage's dead port may
         // linger until it is cleaned up.
+        // A late subscriber (`skelstream top`) gets each stage's last
+        // snapshot at once.
         Topic::Metrics => Qos {
             max_publishers: 12,
             max_subscribers: 8,
             buffer: 32,
-            history: 0,
+            history: 1,
         },
     }
 }

@@ -21,6 +21,9 @@ use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
 use crate::metrics::StageStats;
 use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
 
+/// An idle stage still publishes its metrics this often: a sign of life.
+pub const HEARTBEAT_NS: u64 = 5_000_000_000;
+
 static STOP: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_stop_signal(_: libc::c_int) {
@@ -195,9 +198,13 @@ impl Stage {
         self.last_metrics_ns = now_ns();
     }
 
-    /// Publishes the metrics if they changed and the interval has passed.
+    /// Publishes the metrics if they changed and the interval has passed,
+    /// or as a heartbeat every [`HEARTBEAT_NS`] when idle.
     pub fn tick(&mut self) {
-        if self.stats.dirty && now_ns() >= self.last_metrics_ns + self.interval_ns {
+        let now = now_ns();
+        if (self.stats.dirty && now >= self.last_metrics_ns + self.interval_ns)
+            || now >= self.last_metrics_ns + HEARTBEAT_NS
+        {
             self.publish_metrics();
         }
     }

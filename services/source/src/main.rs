@@ -121,6 +121,8 @@ fn run(stage: &mut Stage) -> Result<()> {
         cfg.pipeline.frames
     };
     let period_ns = (1e9 / cfg.pipeline.fps) as u64;
+    // Up: the first snapshot (a y4m source may wait long for its input).
+    stage.publish_metrics();
     match cfg.source.kind {
         SourceKind::Synthetic => synthetic(stage, &mut out, limit, period_ns)?,
         SourceKind::Images => images(stage, &mut out, limit, period_ns)?,
@@ -244,50 +246,97 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
     Ok(())
 }
 
-fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
-    let stdin = std::io::stdin();
-    let mut reader = match source::y4m::Reader::new(stdin.lock()) {
+/// What the stdin reader thread hands over.
+enum Y4mEvent {
+    Header(usize, usize),
+    Frame(Vec<u8>),
+    Failed(source::y4m::Y4mError),
+    End,
+}
+
+/// Reads y4m frames from stdin on a thread of its own, so that the
+/// process keeps publishing its metrics and sees a stop while stdin is
+/// silent. Frame buffers go round between the two threads: none is
+/// allocated per frame.
+fn y4m_reader(
+    events: std::sync::mpsc::SyncSender<Y4mEvent>,
+    buffers: std::sync::mpsc::Receiver<Vec<u8>>,
+) {
+    let mut reader = match source::y4m::Reader::new(std::io::stdin().lock()) {
         Ok(r) => r,
-        Err(e) => {
-            stage.refuse(format_args!("stdin: {e}"));
-            return Ok(());
-        }
+        Err(e) => return drop(events.send(Y4mEvent::Failed(e))),
     };
     let (w, h) = (reader.header.width, reader.header.height);
-    if w * h > out.max_pixels {
-        let (mw, mh) = (
-            stage.config.pipeline.max_width,
-            stage.config.pipeline.max_height,
-        );
-        stage.refuse(format_args!(
-            "stdin: y4m frames of {w}x{h} exceed the configured maximum {mw}x{mh}"
-        ));
-        return Ok(());
+    if events.send(Y4mEvent::Header(w, h)).is_err() {
+        return;
     }
-    let mut gray = vec![0u8; w * h];
-    let start = now_ns();
-    for t in 0..limit {
-        if stage.config.source.pace && !sleep_until(start + t * period_ns) {
-            break;
+    while let Ok(mut buf) = buffers.recv() {
+        buf.resize(w * h, 0);
+        let event = match reader.next_frame(&mut buf) {
+            Ok(true) => Y4mEvent::Frame(buf),
+            Ok(false) => Y4mEvent::End,
+            Err(e) => Y4mEvent::Failed(e),
+        };
+        let last = !matches!(event, Y4mEvent::Frame(_));
+        if events.send(event).is_err() || last {
+            return;
         }
-        match reader.next_frame(&mut gray) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(_) if stop_requested() => break,
-            Err(e) => {
-                // A stream cut or garbled in mid-frame cannot be resynchronised.
+    }
+}
+
+fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    use std::sync::mpsc::{RecvTimeoutError, sync_channel};
+    let (events_tx, events) = sync_channel(2);
+    let (buffers, buffers_rx) = sync_channel(3);
+    for _ in 0..3 {
+        buffers.send(Vec::with_capacity(out.max_pixels))?;
+    }
+    std::thread::spawn(move || y4m_reader(events_tx, buffers_rx));
+    let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
+    let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+    let (mut size, mut t) = (None, 0u64);
+    let start = now_ns();
+    while t < limit && !stop_requested() {
+        let event = match events.recv_timeout(tick) {
+            Ok(e) => e,
+            Err(RecvTimeoutError::Timeout) => {
+                stage.tick();
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        match event {
+            Y4mEvent::Header(w, h) if w * h > out.max_pixels => {
+                let (mw, mh) = (
+                    stage.config.pipeline.max_width,
+                    stage.config.pipeline.max_height,
+                );
+                stage.refuse(format_args!(
+                    "stdin: y4m frames of {w}x{h} exceed the configured maximum {mw}x{mh}"
+                ));
+                break;
+            }
+            Y4mEvent::Header(w, h) => size = Some((w, h)),
+            Y4mEvent::Frame(gray) => {
+                let Some((w, h)) = size else { break };
+                if stage.config.source.pace && !sleep_until(start + t * period_ns) {
+                    break;
+                }
+                t += 1;
+                out.publish(stage, (w, h), now_ns(), |mask| {
+                    silhouette(level, invert, &gray, w, h, mask);
+                    true
+                })?;
+                let _ = buffers.send(gray);
+                stage.tick();
+            }
+            // A stream cut or garbled in mid-frame cannot be resynchronised.
+            Y4mEvent::Failed(e) => {
                 stage.refuse(format_args!("stdin: {e}"));
                 break;
             }
+            Y4mEvent::End => break,
         }
-        let capture_ns = now_ns();
-        let cfg = &stage.config.source;
-        let (level, invert) = (cfg.level(), cfg.invert);
-        out.publish(stage, (w, h), capture_ns, |mask| {
-            silhouette(level, invert, &gray, w, h, mask);
-            true
-        })?;
-        stage.tick();
     }
     Ok(())
 }
