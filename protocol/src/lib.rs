@@ -271,6 +271,9 @@ pub struct StageMetrics {
     pub errors: u64,
     /// Outputs that hit a capacity (reported in the message itself).
     pub overflows: u64,
+    /// Source: frames made later than one period after their time (the
+    /// process did not run); its clock is then re-anchored.
+    pub late: u64,
     /// Heap allocations of the process from its warm-up frame to its last
     /// published frame, and how many frames that window holds. iceoryx2
     /// 0.10 allocates once per loaned sample (see ARCHITECTURE.md); the
@@ -378,7 +381,7 @@ pub mod layout {
     pub const SKELETON: usize = HEAD + 40 + 20 * MAX_NODES + 20 * MAX_EDGES + 12 * MAX_POINTS;
     pub const POSE: usize = HEAD + 32 + 16 + 8 + 8 * MAX_DOF + 16 * MAX_EFFECTORS + MAX_EFFECTORS;
     pub const GROUND_TRUTH: usize = 24 + 8 * MAX_DOF + 16 * MAX_EFFECTORS;
-    pub const STAGE_METRICS: usize = 16 + 8 * 11 + 3 * 48;
+    pub const STAGE_METRICS: usize = 16 + 8 * 12 + 3 * 48;
 
     const _: () = assert!(size_of::<Stamp>() == 16);
     const _: () = assert!(size_of::<Trace>() == 8 + 16 * stage::COUNT);
@@ -402,7 +405,7 @@ pub mod layout {
     const _: () = assert!(offset_of!(GroundTruth, params) == 24);
     const _: () = assert!(size_of::<GroundTruth>() == GROUND_TRUTH);
     const _: () = assert!(size_of::<Quantiles>() == 48);
-    const _: () = assert!(offset_of!(StageMetrics, compute) == 16 + 88);
+    const _: () = assert!(offset_of!(StageMetrics, compute) == 16 + 96);
     const _: () = assert!(size_of::<StageMetrics>() == STAGE_METRICS);
 }
 

@@ -235,6 +235,7 @@ impl Monitor {
                     "dropped_seen": t.dropped,
                     "errors": t.errors,
                     "overflows": t.overflows,
+                    "late": m.late,
                     "steady_state": {
                         "frames": m.steady_frames,
                         "allocations": m.steady_allocs,

@@ -38,6 +38,7 @@ pub struct StageStats {
     pub dropped: u64,
     pub errors: u64,
     pub overflows: u64,
+    pub late: u64,
     /// The publisher index of the newest input, if any.
     last_index: Option<u64>,
     compute: Histogram<u64>,
@@ -62,6 +63,7 @@ impl StageStats {
             dropped: 0,
             errors: 0,
             overflows: 0,
+            late: 0,
             last_index: None,
             compute: histogram(),
             hop: histogram(),
@@ -140,6 +142,7 @@ impl StageStats {
             dropped: self.dropped,
             errors: self.errors,
             overflows: self.overflows,
+            late: self.late,
             steady_allocs: if self.processed > WARM_UP_FRAMES {
                 self.allocations_at_last - self.allocations_at_warm_up
             } else {

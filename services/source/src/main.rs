@@ -107,6 +107,42 @@ impl Out {
     }
 }
 
+/// Frame times at a fixed rate, like a camera's clock. A frame that
+/// cannot be made on time (the process did not run: a stall of the
+/// machine) is made at once and the clock re-anchored there, so that a
+/// stall makes one late frame, counted, instead of a burst of frames that
+/// the latest-frame-wins stages downstream would drop.
+struct Pacer {
+    anchor_ns: u64,
+    anchor_frame: u64,
+    period_ns: u64,
+}
+
+impl Pacer {
+    fn new(period_ns: u64) -> Self {
+        Pacer {
+            anchor_ns: now_ns(),
+            anchor_frame: 0,
+            period_ns,
+        }
+    }
+
+    /// Sleeps until frame `t`'s time and returns it; None on a stop.
+    fn wait(&mut self, t: u64, stage: &mut Stage) -> Option<u64> {
+        let due = self.anchor_ns + (t - self.anchor_frame) * self.period_ns;
+        if !sleep_until(due) {
+            return None;
+        }
+        let now = now_ns();
+        if now > due + self.period_ns {
+            stage.stats.late += 1;
+            (self.anchor_ns, self.anchor_frame) = (now, t);
+            return Some(now);
+        }
+        Some(due)
+    }
+}
+
 fn run(stage: &mut Stage) -> Result<()> {
     let cfg = stage.config.clone();
     let mut out = Out {
@@ -160,12 +196,11 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
     let mut frames = vec![Frame::default(); dof];
     let mut scratch = Vec::with_capacity(w * h);
-    let start = now_ns();
+    let mut pacer = Pacer::new(period_ns);
     for t in 0..limit {
-        let capture_ns = start + t * period_ns;
-        if !sleep_until(capture_ns) {
+        let Some(capture_ns) = pacer.wait(t, stage) else {
             break;
-        }
+        };
         trajectory.params(t as usize, &mut q);
         radii(&model, &style, seed, t as usize, &mut r);
         let mut gt = GroundTruth {
@@ -210,15 +245,14 @@ fn silhouette(level: Option<u8>, invert: bool, gray: &[u8], w: usize, h: usize, 
 
 fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
     let files = source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
-    let start = now_ns();
+    let mut pacer = Pacer::new(period_ns);
     let mut t = 0u64;
     'outer: loop {
         for f in &files {
             if t >= limit {
                 break 'outer;
             }
-            let capture_ns = start + t * period_ns;
-            if !sleep_until(capture_ns) {
+            if pacer.wait(t, stage).is_none() {
                 break 'outer;
             }
             t += 1;
@@ -295,7 +329,7 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
     let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
     let (mut size, mut t) = (None, 0u64);
-    let start = now_ns();
+    let mut pacer = Pacer::new(period_ns);
     while t < limit && !stop_requested() {
         let event = match events.recv_timeout(tick) {
             Ok(e) => e,
@@ -319,7 +353,7 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
             Y4mEvent::Header(w, h) => size = Some((w, h)),
             Y4mEvent::Frame(gray) => {
                 let Some((w, h)) = size else { break };
-                if stage.config.source.pace && !sleep_until(start + t * period_ns) {
+                if stage.config.source.pace && pacer.wait(t, stage).is_none() {
                     break;
                 }
                 t += 1;
