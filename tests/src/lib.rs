@@ -1,9 +1,13 @@
 //! Helpers for the integration tests: the real binaries, built once per
 //! test run, and scratch directories.
 
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
+use std::time::Duration;
+
+use serde_json::Value;
 
 /// The workspace's target directory for this profile (`target/debug`),
 /// found from the test executable (`target/debug/deps/<test>`).
@@ -122,4 +126,162 @@ pub fn wait_with_timeout(mut child: std::process::Child, timeout: std::time::Dur
 /// A process's stderr as text.
 pub fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+// Helpers for the pipeline tests (`skelstream run` and its processes).
+
+pub const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// A unique pipeline name and resource prefix for one test.
+pub fn names(test: &str) -> (String, String) {
+    let id = std::process::id();
+    (format!("{test}-{id}"), format!("sk{id}{}_", &test[..3]))
+}
+
+pub fn run_args<'a>(name: &'a str, prefix: &'a str, report: &'a Path) -> Vec<String> {
+    vec![
+        "run".into(),
+        "--quiet".into(),
+        "--pipeline".into(),
+        name.into(),
+        "--ipc-prefix".into(),
+        prefix.into(),
+        "--report".into(),
+        report.display().to_string(),
+    ]
+}
+
+/// Starts `skelstream` with `args`, its output piped.
+pub fn spawn(args: &[String]) -> std::process::Child {
+    Command::new(bin("skelstream"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawning skelstream")
+}
+
+/// Runs `skelstream` with `args` to its end (bounded), which must succeed.
+pub fn run_ok(args: &[String]) -> std::process::Output {
+    let out = wait_with_timeout(spawn(args), TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    out
+}
+
+pub fn read_report(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).expect("the report was written");
+    serde_json::from_str(&text).expect("the report is JSON")
+}
+
+/// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
+/// iceoryx2's persistent node counter (`*.global_mgmt`, kept by design).
+pub fn leftovers(prefix: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    fn walk(dir: &Path, prefix: &str, found: &mut Vec<String>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, prefix, found);
+            } else {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(prefix) && !name.ends_with(".global_mgmt") {
+                    found.push(p.display().to_string());
+                }
+            }
+        }
+    }
+    walk(Path::new("/dev/shm"), prefix, &mut found);
+    walk(Path::new("/tmp/iceoryx2"), prefix, &mut found);
+    found
+}
+
+/// The pids of a process's children.
+pub fn children(pid: u32) -> Vec<u32> {
+    let path = format!("/proc/{pid}/task/{pid}/children");
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+pub fn alive(pid: u32) -> bool {
+    // A zombie is not alive: it has exited and waits for its parent.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            !s.rsplit(')')
+                .next()
+                .unwrap_or("")
+                .trim_start()
+                .starts_with('Z')
+        })
+        .unwrap_or(false)
+}
+
+pub fn http_get(port: u16) -> Option<String> {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+        .ok()?;
+    let mut text = String::new();
+    s.read_to_string(&mut text).ok()?;
+    Some(text)
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The pid of the launcher's child running `binary`.
+pub fn child_running(launcher: u32, binary: &str) -> Option<u32> {
+    children(launcher).into_iter().find(|c| {
+        std::fs::read_to_string(format!("/proc/{c}/cmdline"))
+            .unwrap_or_default()
+            .split('\0')
+            .next()
+            .is_some_and(|exe| exe.ends_with(binary))
+    })
+}
+
+/// Poses published so far, from the Prometheus endpoint.
+pub fn poses(port: u16) -> u64 {
+    http_get(port)
+        .and_then(|text| {
+            text.lines()
+                .find(|l| {
+                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
+                })
+                .and_then(|l| l.rsplit(' ').next())
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+/// Every frame is accounted for at every stage: what the stage upstream
+/// published was processed, dropped or refused.
+pub fn assert_accounted(r: &Value) {
+    let stages = &r["stages"];
+    for s in ["distmap", "skeleton", "tracker"] {
+        let st = &stages[s];
+        let got = st["processed"].as_u64().unwrap()
+            + st["dropped"].as_u64().unwrap()
+            + st["errors"].as_u64().unwrap();
+        assert_eq!(st["received"].as_u64().unwrap(), got, "{s}: {st}");
+    }
+}
+
+/// Without a restart, every drop was seen by the stage itself (as a gap
+/// in its input): none was lost in flight.
+pub fn assert_every_drop_seen(r: &Value) {
+    for s in ["distmap", "skeleton", "tracker"] {
+        let st = &r["stages"][s];
+        assert_eq!(st["dropped"], st["dropped_seen"], "{s}: {st}");
+    }
 }

@@ -2,89 +2,15 @@
 //! stage processes over real iceoryx2 shared memory. Every test has its own
 //! pipeline name and iceoryx2 resource prefix, so they run in parallel.
 
-use std::io::{Read, Write};
-use std::path::Path;
+use std::io::Write;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use skelstream_tests::{bin, scratch_dir, stderr, wait_with_timeout};
+use skelstream_tests::*;
 use source::synthetic::{Style, Trajectory, radii, render};
 use tracker::Model;
 use tracker::kinematics::Frame;
-
-const TIMEOUT: Duration = Duration::from_secs(120);
-
-/// A unique pipeline name and resource prefix for one test.
-fn names(test: &str) -> (String, String) {
-    let id = std::process::id();
-    (format!("{test}-{id}"), format!("sk{id}{}_", &test[..3]))
-}
-
-fn run_args<'a>(name: &'a str, prefix: &'a str, report: &'a Path) -> Vec<String> {
-    vec![
-        "run".into(),
-        "--quiet".into(),
-        "--pipeline".into(),
-        name.into(),
-        "--ipc-prefix".into(),
-        prefix.into(),
-        "--report".into(),
-        report.display().to_string(),
-    ]
-}
-
-fn read_report(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).expect("the report was written");
-    serde_json::from_str(&text).expect("the report is JSON")
-}
-
-/// Every frame is accounted for at every stage: what the stage upstream
-/// published was processed, dropped or refused.
-fn assert_accounted(r: &Value) {
-    let stages = &r["stages"];
-    for s in ["distmap", "skeleton", "tracker"] {
-        let st = &stages[s];
-        let got = st["processed"].as_u64().unwrap()
-            + st["dropped"].as_u64().unwrap()
-            + st["errors"].as_u64().unwrap();
-        assert_eq!(st["received"].as_u64().unwrap(), got, "{s}: {st}");
-    }
-}
-
-/// Without a restart, every drop was seen by the stage itself (as a gap
-/// in its input): none was lost in flight.
-fn assert_every_drop_seen(r: &Value) {
-    for s in ["distmap", "skeleton", "tracker"] {
-        let st = &r["stages"][s];
-        assert_eq!(st["dropped"], st["dropped_seen"], "{s}: {st}");
-    }
-}
-
-/// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
-/// iceoryx2's persistent node counter (`*.global_mgmt`, kept by design).
-fn leftovers(prefix: &str) -> Vec<String> {
-    let mut found = Vec::new();
-    fn walk(dir: &Path, prefix: &str, found: &mut Vec<String>) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, prefix, found);
-            } else {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(prefix) && !name.ends_with(".global_mgmt") {
-                    found.push(p.display().to_string());
-                }
-            }
-        }
-    }
-    walk(Path::new("/dev/shm"), prefix, &mut found);
-    walk(Path::new("/tmp/iceoryx2"), prefix, &mut found);
-    found
-}
 
 #[test]
 fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame() {
@@ -93,16 +19,7 @@ fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame()
     let report = dir.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--frames", "300", "--fps", "100", "--model", "arm3"].map(String::from));
-    let out = wait_with_timeout(
-        Command::new(bin("skelstream"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-        TIMEOUT,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    run_ok(&args);
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 300, "{r}");
     assert_accounted(&r);
@@ -138,21 +55,15 @@ fn two_pipelines_run_side_by_side_without_interfering() {
     // One resource prefix, two pipeline names: the service names keep them
     // apart.
     let (name, prefix) = names("twopipes");
-    let spawn = |which: &str, model: &str| {
+    let start = |which: &str, model: &str| {
         let report = dir.join(format!("{which}.json"));
         let name = format!("{name}-{which}");
         let mut args = run_args(&name, &prefix, &report);
         args.extend(["--frames", "200", "--fps", "60", "--model", model].map(String::from));
-        let child = Command::new(bin("skelstream"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        (child, report)
+        (spawn(&args), report)
     };
-    let (a, ra) = spawn("a", "arm2");
-    let (b, rb) = spawn("b", "arm3");
+    let (a, ra) = start("a", "arm2");
+    let (b, rb) = start("b", "arm3");
     let (oa, ob) = (wait_with_timeout(a, TIMEOUT), wait_with_timeout(b, TIMEOUT));
     assert!(oa.status.success(), "{}", stderr(&oa));
     assert!(ob.status.success(), "{}", stderr(&ob));
@@ -172,47 +83,6 @@ fn two_pipelines_run_side_by_side_without_interfering() {
     }
 }
 
-/// The pids of a process's children.
-fn children(pid: u32) -> Vec<u32> {
-    let path = format!("/proc/{pid}/task/{pid}/children");
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .split_whitespace()
-        .filter_map(|p| p.parse().ok())
-        .collect()
-}
-
-fn alive(pid: u32) -> bool {
-    // A zombie is not alive: it has exited and waits for its parent.
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .map(|s| {
-            !s.rsplit(')')
-                .next()
-                .unwrap_or("")
-                .trim_start()
-                .starts_with('Z')
-        })
-        .unwrap_or(false)
-}
-
-fn http_get(port: u16) -> Option<String> {
-    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
-    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
-        .ok()?;
-    let mut text = String::new();
-    s.read_to_string(&mut text).ok()?;
-    Some(text)
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let dir = scratch_dir("pipeline-sigterm");
@@ -221,12 +91,7 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
-    let child = Command::new(bin("skelstream"))
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn(&args);
     let pid = child.id();
     // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -300,16 +165,7 @@ fn an_image_directory_runs_end_to_end_and_a_corrupt_file_is_counted() {
         ]
         .map(String::from),
     );
-    let out = wait_with_timeout(
-        Command::new(bin("skelstream"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-        TIMEOUT,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = run_ok(&args);
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 24, "{r}");
     assert_eq!(r["stages"]["source"]["errors"], 1, "the corrupt file: {r}");
@@ -421,31 +277,6 @@ fn bad_configs_are_refused_with_the_field_named() {
     assert!(stderr(&out).contains("pipeline.fps"), "{}", stderr(&out));
 }
 
-/// The pid of the launcher's child running `binary`.
-fn child_running(launcher: u32, binary: &str) -> Option<u32> {
-    children(launcher).into_iter().find(|c| {
-        std::fs::read_to_string(format!("/proc/{c}/cmdline"))
-            .unwrap_or_default()
-            .split('\0')
-            .next()
-            .is_some_and(|exe| exe.ends_with(binary))
-    })
-}
-
-/// Poses published so far, from the Prometheus endpoint.
-fn poses(port: u16) -> u64 {
-    http_get(port)
-        .and_then(|text| {
-            text.lines()
-                .find(|l| {
-                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
-                })
-                .and_then(|l| l.rsplit(' ').next())
-                .and_then(|v| v.parse().ok())
-        })
-        .unwrap_or(0)
-}
-
 #[test]
 fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     let dir = scratch_dir("pipeline-restart");
@@ -459,12 +290,7 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
             .into_iter()
             .chain([format!("127.0.0.1:{port}")]),
     );
-    let child = Command::new(bin("skelstream"))
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn(&args);
     let deadline = Instant::now() + Duration::from_secs(60);
     while poses(port) < 100 {
         assert!(Instant::now() < deadline, "no poses within 60 s");

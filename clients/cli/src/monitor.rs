@@ -38,6 +38,10 @@ pub struct Carried {
 
 pub struct Monitor {
     pub latest: [Option<StageMetrics>; stage::COUNT],
+    /// When each stage's newest snapshot arrived, and from which process.
+    pub seen_at: [Option<(std::time::Instant, u32)>; stage::COUNT],
+    /// Stages found hung and killed, per stage.
+    pub hangs: [u32; stage::COUNT],
     pub carried: [Carried; stage::COUNT],
     pub restarts: [u32; stage::COUNT],
     /// Which parameters are angles (the others are lengths).
@@ -62,6 +66,8 @@ impl Monitor {
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; stage::COUNT],
+            seen_at: [None; stage::COUNT],
+            hangs: [0; stage::COUNT],
             carried: [Carried::default(); stage::COUNT],
             restarts: [0; stage::COUNT],
             revolute,
@@ -95,6 +101,7 @@ impl Monitor {
             }
         }
         self.latest[s] = Some(*m);
+        self.seen_at[s] = Some((std::time::Instant::now(), m.pid));
     }
 
     pub fn on_truth(&mut self, t: &GroundTruth) {
@@ -253,9 +260,12 @@ impl Monitor {
         let tracker = self.total(stage::TRACKER);
         let e2e = self.latest[stage::TRACKER].unwrap_or_default().end_to_end;
         latency.insert("end_to_end".into(), quantiles_json(&e2e));
-        let restarts: serde_json::Map<String, Value> = (0..stage::COUNT)
-            .map(|s| (stage::NAMES[s].to_string(), json!(self.restarts[s])))
-            .collect();
+        let per_stage = |v: &[u32; stage::COUNT]| -> serde_json::Map<String, Value> {
+            (0..stage::COUNT)
+                .map(|s| (stage::NAMES[s].to_string(), json!(v[s])))
+                .collect()
+        };
+        let (restarts, hangs) = (per_stage(&self.restarts), per_stage(&self.hangs));
         let source = self.total(stage::SOURCE);
         json!({
             "pipeline": pipeline,
@@ -276,6 +286,7 @@ impl Monitor {
                 },
             },
             "restarts": restarts,
+            "hangs": hangs,
             "stages": stages,
         })
     }

@@ -136,10 +136,18 @@ struct Supervised {
     respawn_at: Option<Instant>,
 }
 
-fn stage_binary(stage: usize) -> Result<PathBuf> {
+fn stage_binary(stage: usize, config: &PipelineConfig) -> Result<PathBuf> {
+    let name = stage::NAMES[stage];
+    if let Some(custom) = config.launcher.binaries.get(name) {
+        let bin = PathBuf::from(custom);
+        if !bin.is_file() {
+            bail!("config field `launcher.binaries`: {name} binary {custom} does not exist");
+        }
+        return Ok(bin);
+    }
     let exe = std::env::current_exe().context("locate the skelstream binary")?;
     let dir = exe.parent().unwrap_or(Path::new("."));
-    let bin = dir.join(format!("skelstream-{}", stage::NAMES[stage]));
+    let bin = dir.join(format!("skelstream-{name}"));
     if !bin.exists() {
         bail!(
             "the stage binary {} is missing (build the workspace: cargo build --release --workspace --bins)",
@@ -273,7 +281,7 @@ fn launch(
         .map(|s| {
             Ok(Supervised {
                 stage: s,
-                binary: stage_binary(s)?,
+                binary: stage_binary(s, config)?,
                 child: None,
                 restarts: 0,
                 streak: 0,
@@ -400,6 +408,27 @@ fn supervise(
     while !stop_requested() {
         poll(monitor, Duration::from_millis(100));
         monitor.restarts = std::array::from_fn(|s| stages[s].restarts);
+        // A live stage without a sign of life for the hang timeout is
+        // hung: kill it, and supervision restarts it.
+        let hang = Duration::from_millis(l.hang_timeout_ms);
+        for st in stages.iter_mut() {
+            let Some(pid) = st.pid() else { continue };
+            let last = match monitor.seen_at[st.stage] {
+                Some((t, p)) if p == pid => t.max(st.started),
+                _ => st.started,
+            };
+            if last.elapsed() > hang {
+                eprintln!(
+                    "skelstream: stage {} (pid {pid}) hung: no sign of life for {} ms; killing it",
+                    stage::NAMES[st.stage],
+                    last.elapsed().as_millis()
+                );
+                signal(pid, libc::SIGKILL);
+                monitor.hangs[st.stage] += 1;
+                // Not again before it has had the time to die.
+                st.started = Instant::now();
+            }
+        }
         // Supervision.
         for st in stages.iter_mut() {
             if let Some(c) = st.child.as_mut() {

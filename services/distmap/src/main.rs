@@ -14,20 +14,7 @@ use runtime::process::{CountingAlloc, now_ns};
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    let mut stage = match Stage::start(stage::DISTMAP) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("skelstream-distmap: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&mut stage) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skelstream-distmap: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    runtime::stage::main(stage::DISTMAP, run)
 }
 
 /// Why a frame is refused, if it is.
@@ -67,18 +54,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut failure = None;
     stage.serve(&listener, |stage| {
         // Latest frame wins: older ones still queued count as dropped.
-        let mut latest = None;
-        loop {
-            match input.receive() {
-                Ok(Some(s)) => latest = Some(s),
-                Ok(None) => break,
-                Err(e) => {
-                    stage.refuse(format_args!("receive: {e:?}"));
-                    break;
-                }
-            }
-        }
-        let Some(frame) = latest else { return };
+        let Some(frame) = runtime::latest!(input, stage) else {
+            return;
+        };
         let received_ns = now_ns();
         let h = *frame.user_header();
         stage.stats.input(h.head.index);

@@ -223,6 +223,14 @@ pub struct Launcher {
     pub restart_max_ms: u64,
     /// How long a stage gets to exit after SIGTERM before SIGKILL.
     pub stop_timeout_ms: u64,
+    /// A stage that shows no sign of life (no metrics, not even its
+    /// heartbeat, sent every quarter of this) for this long is hung: it is
+    /// killed and restarted.
+    pub hang_timeout_ms: u64,
+    /// Another binary for a stage (stage name → path), e.g. a build of
+    /// your own or a test fixture; by default `skelstream-<stage>` beside
+    /// the `skelstream` binary.
+    pub binaries: std::collections::BTreeMap<String, String>,
 }
 
 impl Default for Launcher {
@@ -232,6 +240,8 @@ impl Default for Launcher {
             restart_backoff_ms: 100,
             restart_max_ms: 3000,
             stop_timeout_ms: 2000,
+            hang_timeout_ms: 5000,
+            binaries: Default::default(),
         }
     }
 }
@@ -391,6 +401,24 @@ impl PipelineConfig {
         if l.stop_timeout_ms == 0 {
             return Err(bad("launcher.stop_timeout_ms", "must be > 0"));
         }
+        if !(1000..=3_600_000).contains(&l.hang_timeout_ms)
+            || l.hang_timeout_ms < 4 * self.metrics.interval_ms
+        {
+            return Err(bad(
+                "launcher.hang_timeout_ms",
+                "must be in 1000..=3600000 and at least 4 × metrics.interval_ms",
+            ));
+        }
+        if let Some(k) = l
+            .binaries
+            .keys()
+            .find(|k| !protocol::stage::NAMES.contains(&k.as_str()))
+        {
+            return Err(bad(
+                "launcher.binaries",
+                format!("`{k}` is not a stage (source, distmap, skeleton, tracker)"),
+            ));
+        }
         if !(10..=60_000).contains(&self.metrics.interval_ms) {
             return Err(bad("metrics.interval_ms", "must be in 10..=60000"));
         }
@@ -406,6 +434,11 @@ impl PipelineConfig {
             ));
         }
         Ok(())
+    }
+
+    /// How often an idle stage publishes its metrics, as a sign of life.
+    pub fn heartbeat_ns(&self) -> u64 {
+        self.launcher.hang_timeout_ms * 1_000_000 / 4
     }
 
     /// The CPU a stage is pinned to, if any.

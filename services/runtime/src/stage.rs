@@ -21,9 +21,6 @@ use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
 use crate::metrics::StageStats;
 use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
 
-/// An idle stage still publishes its metrics this often: a sign of life.
-pub const HEARTBEAT_NS: u64 = 5_000_000_000;
-
 static STOP: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_stop_signal(_: libc::c_int) {
@@ -84,6 +81,23 @@ pub fn wait(listeners: &[&Listener<Sv>], timeout: Duration) -> u32 {
     ready
 }
 
+impl Stage {
+    /// Sleeps until `deadline_ns`, publishing metrics (heartbeats) on the
+    /// way; false if a stop was requested.
+    pub fn sleep_until(&mut self, deadline_ns: u64) -> bool {
+        loop {
+            let next = deadline_ns.min(now_ns() + self.interval_ns);
+            if !sleep_until(next) {
+                return false;
+            }
+            if next >= deadline_ns {
+                return true;
+            }
+            self.tick();
+        }
+    }
+}
+
 /// Sleeps until `deadline_ns` of CLOCK_MONOTONIC, or until a stop signal.
 /// Returns false if a stop was requested.
 pub fn sleep_until(deadline_ns: u64) -> bool {
@@ -121,6 +135,52 @@ pub enum StartError {
     Ipc(#[from] IpcError),
     #[error("the launcher (pid {0}) is gone")]
     Orphan(u32),
+}
+
+/// The `main` of a stage process: starts the stage (exit code 2 on a bad
+/// command line or config), runs it, publishes its last metrics, and maps
+/// an error to one line on stderr and exit code 1.
+pub fn main<E: std::fmt::Display>(
+    stage: usize,
+    run: impl FnOnce(&mut Stage) -> Result<(), E>,
+) -> std::process::ExitCode {
+    let name = protocol::stage::NAMES[stage];
+    let mut s = match Stage::start(stage) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("skelstream-{name}: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let result = run(&mut s);
+    s.publish_metrics();
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skelstream-{name}: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+/// The newest sample a subscriber holds (older ones are released: latest
+/// frame wins), or None; a receive error is counted as a refused input.
+#[macro_export]
+macro_rules! latest {
+    ($subscriber:expr, $stage:expr) => {{
+        let mut latest = None;
+        loop {
+            match $subscriber.receive() {
+                Ok(Some(s)) => latest = Some(s),
+                Ok(None) => break,
+                Err(e) => {
+                    $stage.refuse(format_args!("receive: {e:?}"));
+                    break;
+                }
+            }
+        }
+        latest
+    }};
 }
 
 /// A running stage: its config, node, counters and metrics port.
@@ -199,11 +259,11 @@ impl Stage {
     }
 
     /// Publishes the metrics if they changed and the interval has passed,
-    /// or as a heartbeat every [`HEARTBEAT_NS`] when idle.
+    /// or as a heartbeat (`PipelineConfig::heartbeat_ns`) when idle.
     pub fn tick(&mut self) {
         let now = now_ns();
         if (self.stats.dirty && now >= self.last_metrics_ns + self.interval_ns)
-            || now >= self.last_metrics_ns + HEARTBEAT_NS
+            || now >= self.last_metrics_ns + self.config.heartbeat_ns()
         {
             self.publish_metrics();
         }

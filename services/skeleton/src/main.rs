@@ -17,20 +17,7 @@ use skeleton::{Graph, Method, Params, Prune, Scratch, skeletonize};
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    let mut stage = match Stage::start(stage::SKELETON) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("skelstream-skeleton: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&mut stage) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skelstream-skeleton: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    runtime::stage::main(stage::SKELETON, run)
 }
 
 fn run(stage: &mut Stage) -> anyhow::Result<()> {
@@ -54,18 +41,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let (mut graph, mut scratch) = (Graph::default(), Scratch::new());
     let mut failure = None;
     stage.serve(&listener, |stage| {
-        let mut latest = None;
-        loop {
-            match input.receive() {
-                Ok(Some(s)) => latest = Some(s),
-                Ok(None) => break,
-                Err(e) => {
-                    stage.refuse(format_args!("receive: {e:?}"));
-                    break;
-                }
-            }
-        }
-        let Some(dist) = latest else { return };
+        let Some(dist) = runtime::latest!(input, stage) else {
+            return;
+        };
         let received_ns = now_ns();
         let h = *dist.user_header();
         stage.stats.input(h.head.index);

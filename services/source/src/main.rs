@@ -14,7 +14,7 @@ use runtime::iceoryx2::port::notifier::Notifier;
 use runtime::iceoryx2::port::publisher::Publisher;
 use runtime::ipc::{Sv, notify};
 use runtime::process::{CountingAlloc, now_ns};
-use runtime::stage::{sleep_until, stop_requested};
+use runtime::stage::stop_requested;
 use runtime::{Stage, config::SourceKind};
 use source::silhouette::{binarize, histogram, otsu};
 use source::synthetic::{Style, Trajectory, boundary_noise, radii, render};
@@ -25,22 +25,7 @@ use tracker::kinematics::{Frame, Point, point};
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    let mut stage = match Stage::start(stage::SOURCE) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("skelstream-source: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let r = run(&mut stage);
-    stage.publish_metrics();
-    match r {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skelstream-source: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    runtime::stage::main(stage::SOURCE, run)
 }
 
 /// The frame publisher and the frame counter.
@@ -130,7 +115,7 @@ impl Pacer {
     /// Sleeps until frame `t`'s time and returns it; None on a stop.
     fn wait(&mut self, t: u64, stage: &mut Stage) -> Option<u64> {
         let due = self.anchor_ns + (t - self.anchor_frame) * self.period_ns;
-        if !sleep_until(due) {
+        if !stage.sleep_until(due) {
             return None;
         }
         let now = now_ns();
@@ -168,7 +153,7 @@ fn run(stage: &mut Stage) -> Result<()> {
     // launcher stops the pipeline once the last frame went through).
     stage.stats.done = true;
     stage.publish_metrics();
-    while sleep_until(now_ns() + 3_600_000_000_000) {}
+    while stage.sleep_until(now_ns() + 3_600_000_000_000) {}
     Ok(())
 }
 

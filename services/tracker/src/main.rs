@@ -19,20 +19,7 @@ use tracker::{Config, Model, Solver};
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    let mut stage = match Stage::start(stage::TRACKER) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("skelstream-tracker: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&mut stage) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skelstream-tracker: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    runtime::stage::main(stage::TRACKER, run)
 }
 
 fn run(stage: &mut Stage) -> anyhow::Result<()> {
@@ -60,18 +47,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut graph = Graph::default();
     let mut frames = vec![Frame::default(); dof];
     stage.serve(&listener, |stage| {
-        let mut latest = None;
-        loop {
-            match input.receive() {
-                Ok(Some(s)) => latest = Some(s),
-                Ok(None) => break,
-                Err(e) => {
-                    stage.refuse(format_args!("receive: {e:?}"));
-                    break;
-                }
-            }
-        }
-        let Some(msg) = latest else { return };
+        let Some(msg) = runtime::latest!(input, stage) else {
+            return;
+        };
         let received_ns = now_ns();
         let mut head = msg.head;
         stage.stats.input(head.index);

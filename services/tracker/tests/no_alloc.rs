@@ -1,30 +1,13 @@
 //! No heap allocation per solve, once the solver's buffers have grown:
 //! counted by a global allocator wrapper (this test binary only).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use glam::DVec2;
+use runtime::process::{CountingAlloc, allocations};
 use tracker::kinematics::{Frame, forward, point};
 use tracker::{Config, Point, Solution, Solver, Status, Target, chains};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn solves_allocate_nothing() {
@@ -66,11 +49,11 @@ fn solves_allocate_nothing() {
         for (t, s) in &problems {
             solver.solve(t, s, &mut sol);
         }
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let before = allocations() as usize;
         for (t, s) in &problems {
             solver.solve(t, s, &mut sol);
         }
-        let after = ALLOCS.load(Ordering::Relaxed);
+        let after = allocations() as usize;
         assert_eq!(
             after - before,
             0,

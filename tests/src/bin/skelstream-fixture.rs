@@ -1,0 +1,50 @@
+//! A fixture stage for the fault tests, in the role of the distance-map
+//! worker: it takes frames like the real one (and publishes nothing), and
+//! after `N` frames, as `SKELSTREAM_FIXTURE` says, it either hangs for good
+//! (`hang-after=N`: no more metrics, deaf to SIGTERM) or aborts
+//! (`crash-after=N`).
+
+use std::process::ExitCode;
+
+use protocol::{Topic, stage};
+use runtime::Stage;
+
+fn run(stage: &mut Stage) -> Result<(), String> {
+    let spec = std::env::var("SKELSTREAM_FIXTURE").unwrap_or_default();
+    let (mode, n) = spec
+        .split_once('=')
+        .and_then(|(m, n)| Some((m.to_string(), n.parse::<u64>().ok()?)))
+        .ok_or_else(|| {
+            format!("SKELSTREAM_FIXTURE={spec:?}: expected hang-after=N or crash-after=N")
+        })?;
+    let frames = stage.ipc.frames().map_err(|e| e.to_string())?;
+    let input = stage
+        .ipc
+        .slice_subscriber(&frames)
+        .map_err(|e| e.to_string())?;
+    let listener = stage
+        .ipc
+        .listener(Topic::Frames)
+        .map_err(|e| e.to_string())?;
+    stage.serve(&listener, |stage| {
+        if let Some(f) = runtime::latest!(input, stage) {
+            stage.stats.input(f.user_header().head.index);
+            stage.stats.processed += 1;
+            stage.stats.dirty = true;
+        }
+        if stage.stats.processed >= n {
+            match mode.as_str() {
+                "crash-after" => std::process::abort(),
+                _ => loop {
+                    // Hung: no metrics, no exit, whatever the signals.
+                    std::thread::sleep(std::time::Duration::from_secs(3600));
+                },
+            }
+        }
+    });
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    runtime::stage::main(stage::DISTMAP, run)
+}
