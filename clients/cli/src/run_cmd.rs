@@ -431,28 +431,28 @@ fn supervise(
         }
         // Supervision.
         for st in stages.iter_mut() {
-            if let Some(c) = st.child.as_mut() {
-                if let Ok(Some(status)) = c.try_wait() {
-                    st.child = None;
-                    if st.started.elapsed() > Duration::from_secs(10) {
-                        st.streak = 0;
-                    }
-                    st.streak += 1;
-                    if st.streak > 8 {
-                        bail!(
-                            "stage {} crashed {} times in a row ({status}); giving up",
-                            stage::NAMES[st.stage],
-                            st.streak
-                        );
-                    }
-                    let backoff =
-                        (l.restart_backoff_ms << (st.streak - 1).min(16)).min(l.restart_max_ms);
-                    eprintln!(
-                        "skelstream: stage {} exited ({status}); restarting in {backoff} ms",
-                        stage::NAMES[st.stage]
-                    );
-                    st.respawn_at = Some(Instant::now() + Duration::from_millis(backoff));
+            if let Some(c) = st.child.as_mut()
+                && let Ok(Some(status)) = c.try_wait()
+            {
+                st.child = None;
+                if st.started.elapsed() > Duration::from_secs(10) {
+                    st.streak = 0;
                 }
+                st.streak += 1;
+                if st.streak > 8 {
+                    bail!(
+                        "stage {} crashed {} times in a row ({status}); giving up",
+                        stage::NAMES[st.stage],
+                        st.streak
+                    );
+                }
+                let backoff =
+                    (l.restart_backoff_ms << (st.streak - 1).min(16)).min(l.restart_max_ms);
+                eprintln!(
+                    "skelstream: stage {} exited ({status}); restarting in {backoff} ms",
+                    stage::NAMES[st.stage]
+                );
+                st.respawn_at = Some(Instant::now() + Duration::from_millis(backoff));
             }
             if st.child.is_none() && st.respawn_at.is_some_and(|t| Instant::now() >= t) {
                 st.restarts += 1;

@@ -281,7 +281,9 @@ fn custom_chamfer_mask_matches_its_shortest_paths() {
             .wrapping_add(1442695040888963407);
         let (w, h) = (1 + (rng >> 33) as usize % 30, 1 + (rng >> 45) as usize % 30);
         let px: Vec<u8> = (0..w * h)
-            .map(|i| ((rng.rotate_left(i as u32 % 64) ^ (i as u64 * 0x9e37)) % 17 != 0) as u8)
+            .map(|i| {
+                !(rng.rotate_left(i as u32 % 64) ^ (i as u64 * 0x9e37)).is_multiple_of(17) as u8
+            })
             .collect();
         let m = Mask::packed(&px, w, h).unwrap();
         let mut out = vec![0u32; w * h];

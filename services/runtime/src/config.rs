@@ -349,13 +349,13 @@ impl PipelineConfig {
                 ));
             }
         }
-        if let Threshold::Named(n) = &s.threshold {
-            if n != "otsu" {
-                return Err(bad(
-                    "source.threshold",
-                    format!("{n:?}: expected a level 0-255 or \"otsu\""),
-                ));
-            }
+        if let Threshold::Named(n) = &s.threshold
+            && n != "otsu"
+        {
+            return Err(bad(
+                "source.threshold",
+                format!("{n:?}: expected a level 0-255 or \"otsu\""),
+            ));
         }
         if s.kind == SourceKind::Images && s.path.is_empty() {
             return Err(bad(

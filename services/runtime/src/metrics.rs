@@ -83,10 +83,10 @@ impl StageStats {
         // Before the first input of this process, frames were either seen
         // by an earlier incarnation of this stage or lost in between: the
         // launcher, which sees every incarnation, settles those.
-        if let Some(last) = self.last_index {
-            if index > last {
-                self.dropped += index - last - 1;
-            }
+        if let Some(last) = self.last_index
+            && index > last
+        {
+            self.dropped += index - last - 1;
         }
         self.last_index = Some(index);
         self.dirty = true;

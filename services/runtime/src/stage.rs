@@ -214,18 +214,18 @@ impl Stage {
             }
         }
         let path = path.ok_or_else(usage)?;
-        if let Some(p) = parent {
-            if !terminate_with_parent(p) {
-                return Err(StartError::Orphan(p));
-            }
+        if let Some(p) = parent
+            && !terminate_with_parent(p)
+        {
+            return Err(StartError::Orphan(p));
         }
         let mut config = PipelineConfig::read(&path)?;
         config.validate()?;
         install_stop_handlers();
-        if let Some(cpu) = config.cpu_of(stage) {
-            if let Err(e) = pin_to_cpu(cpu) {
-                eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
-            }
+        if let Some(cpu) = config.cpu_of(stage)
+            && let Err(e) = pin_to_cpu(cpu)
+        {
+            eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
         }
         let ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
         let metrics = ipc.publisher(&ipc.metrics()?)?;
@@ -274,7 +274,7 @@ impl Stage {
     pub fn refuse(&mut self, why: std::fmt::Arguments) {
         self.stats.error();
         self.errors_logged += 1;
-        if self.errors_logged <= 10 || self.errors_logged % 1000 == 0 {
+        if self.errors_logged <= 10 || self.errors_logged.is_multiple_of(1000) {
             eprintln!(
                 "skelstream-{}: input refused ({} so far): {why}",
                 self.name(),

@@ -40,8 +40,8 @@ proptest! {
         lines in proptest::collection::vec(line(), 0..10)
     ) {
         let text: String = lines.concat();
-        if let Ok(mut c) = PipelineConfig::from_toml(&text) {
-            if c.validate().is_ok() {
+        if let Ok(mut c) = PipelineConfig::from_toml(&text)
+            && c.validate().is_ok() {
                 let p = &c.pipeline;
                 prop_assert!(p.fps.is_finite() && p.fps > 0.0);
                 prop_assert!((16..=8192).contains(&p.width) && (16..=8192).contains(&p.height));
@@ -49,6 +49,5 @@ proptest! {
                 prop_assert!(protocol::check_pipeline_name(&p.name).is_ok());
                 prop_assert!(c.source.radius.is_finite() && c.source.radius > 0.0);
             }
-        }
     }
 }

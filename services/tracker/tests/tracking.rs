@@ -73,10 +73,13 @@ fn run_with_gaps(
         }
         let res = tracker.track(&graph).clone();
         let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
-        if let Some(l) = lose_at {
-            if k >= l && recovered_after.is_none() && res.tracked && within(&res.params) {
-                recovered_after = Some(k - l);
-            }
+        if let Some(l) = lose_at
+            && k >= l
+            && recovered_after.is_none()
+            && res.tracked
+            && within(&res.params)
+        {
+            recovered_after = Some(k - l);
         }
         if res.tracked {
             tracked += 1;
