@@ -101,6 +101,9 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     }
     let text = http_get(port).unwrap();
     assert!(text.contains("skelstream_latency_seconds{"), "{text}");
+    // Shared memory and sockets are the user's alone (iceoryx2's node
+    // counter excepted, by its design).
+    assert_eq!(world_writable(&prefix), Vec::<String>::new());
     let mut stages = Vec::new();
     stages.extend(children(pid));
     assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
@@ -411,4 +414,100 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let out = wait_with_timeout(child, Duration::from_secs(30));
     assert!(out.status.success(), "{}", stderr(&out));
+}
+
+/// Files of this prefix that group or others may write, except iceoryx2's
+/// node counter (`*.global_mgmt`, world-writable by its design).
+fn world_writable(prefix: &str) -> Vec<String> {
+    use std::os::unix::fs::PermissionsExt;
+    let mut found = Vec::new();
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/services",
+        "/tmp/iceoryx2/nodes",
+    ] {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mode = e.metadata().map(|m| m.permissions().mode()).unwrap_or(0);
+            if name.starts_with(prefix) && !name.ends_with(".global_mgmt") && mode & 0o022 != 0 {
+                found.push(format!("{dir}/{name} {mode:o}"));
+            }
+        }
+    }
+    found
+}
+
+/// Resident memory of a process, kB.
+fn rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+fn open_fds(pid: u32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
+}
+
+/// Overload: frames come five times faster than the distance map can go
+/// (Danielsson's, ~4 ms a frame, at 1000 fps). Latest frame wins: the
+/// drops are counted, latency stays bounded (no queue grows), and neither
+/// memory nor descriptors grow from the middle of the run to its end.
+#[test]
+fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
+    let dir = scratch_dir("pipeline-overload");
+    let (name, prefix) = names("overload");
+    let config = dir.join("pipeline.toml");
+    std::fs::write(&config, "[distmap]\nmethod = \"danielsson\"\n").unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--config",
+            config.to_str().unwrap(),
+            "--frames",
+            "5000",
+            "--fps",
+            "1000",
+        ]
+        .map(String::from),
+    );
+    let child = spawn(&args);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while children(child.id()).len() < 4 {
+        assert!(Instant::now() < deadline, "the stages did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Mid-run, then near the end (5 s of frames).
+    std::thread::sleep(Duration::from_millis(1500));
+    let stages = children(child.id());
+    let mid: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    std::thread::sleep(Duration::from_millis(2500));
+    let end: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for ((p, a), b) in stages.iter().zip(&mid).zip(&end) {
+        if b.0 == 0 {
+            continue; // already gone
+        }
+        assert!(
+            b.0 <= a.0 + 2048,
+            "stage {p}: RSS {} kB then {} kB",
+            a.0,
+            b.0
+        );
+        assert_eq!(a.1, b.1, "stage {p}: open descriptors");
+    }
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 5000, "{r}");
+    assert_accounted(&r);
+    let d = &r["stages"]["distmap"];
+    assert!(d["dropped"].as_u64().unwrap() > 1000, "overloaded: {d}");
+    assert!(d["processed"].as_u64().unwrap() > 100, "{d}");
+    // Bounded: a frame waits at most for the frame in progress.
+    let p99 = r["latency_us"]["end_to_end"]["p99"].as_f64().unwrap();
+    assert!(p99 < 100_000.0, "end-to-end p99 {p99} µs");
 }

@@ -5,7 +5,7 @@
 use std::process::ExitCode;
 
 use distmap::{Mask, Method, Scratch, Spacing, distance_map};
-use protocol::{DistHeader, FrameHeader, Topic, pixel, stage};
+use protocol::{DistHeader, Topic, stage};
 use runtime::Stage;
 use runtime::ipc::notify;
 use runtime::process::{CountingAlloc, now_ns};
@@ -15,30 +15,6 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
     runtime::stage::main(stage::DISTMAP, run)
-}
-
-/// Why a frame is refused, if it is.
-pub fn check_frame(h: &FrameHeader, payload_len: usize, max_pixels: usize) -> Result<(), String> {
-    let (w, ht, stride) = (h.width as usize, h.height as usize, h.stride as usize);
-    if h.format != pixel::MASK8 && h.format != pixel::GRAY8 {
-        return Err(format!(
-            "frame {}: unknown pixel format {}",
-            h.head.seq, h.format
-        ));
-    }
-    if w == 0 || ht == 0 || w * ht > max_pixels {
-        return Err(format!(
-            "frame {}: size {w}x{ht} is empty or beyond the configured maximum of {max_pixels} pixels",
-            h.head.seq
-        ));
-    }
-    if stride < w || stride.checked_mul(ht) != Some(payload_len) {
-        return Err(format!(
-            "frame {}: header says {w}x{ht} with stride {stride}, payload has {payload_len} bytes",
-            h.head.seq
-        ));
-    }
-    Ok(())
 }
 
 fn run(stage: &mut Stage) -> anyhow::Result<()> {
@@ -61,7 +37,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         let h = *frame.user_header();
         stage.stats.input(h.head.index);
         let payload = frame.payload();
-        if let Err(why) = check_frame(&h, payload.len(), max_pixels) {
+        if let Err(why) = runtime::validate::frame(&h, payload.len(), max_pixels) {
             stage.refuse(format_args!("{why}"));
             return;
         }

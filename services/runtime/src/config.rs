@@ -249,7 +249,8 @@ impl Default for Launcher {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Metrics {
-    /// Prometheus text over HTTP on this address (empty: off).
+    /// Prometheus text over HTTP on this address (empty: off; a bare port
+    /// means 127.0.0.1).
     pub addr: String,
     /// How often a busy stage publishes its metrics.
     pub interval_ms: u64,
@@ -421,6 +422,11 @@ impl PipelineConfig {
         }
         if !(10..=60_000).contains(&self.metrics.interval_ms) {
             return Err(bad("metrics.interval_ms", "must be in 10..=60000"));
+        }
+        // A bare port means loopback: nothing listens beyond the host
+        // unless an address says so.
+        if let Ok(port) = self.metrics.addr.parse::<u16>() {
+            self.metrics.addr = format!("127.0.0.1:{port}");
         }
         if !self.metrics.addr.is_empty()
             && self.metrics.addr.parse::<std::net::SocketAddr>().is_err()

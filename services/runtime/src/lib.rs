@@ -11,6 +11,7 @@ pub mod ipc;
 pub mod metrics;
 pub mod process;
 pub mod stage;
+pub mod validate;
 
 /// The one iceoryx2 of the workspace, for the stages' port types.
 pub use iceoryx2;

@@ -49,12 +49,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         stage.stats.input(h.head.index);
         let (w, ht) = (h.width as usize, h.height as usize);
         let d = dist.payload();
-        if w == 0 || ht == 0 || w * ht > max_pixels || d.len() != w * ht {
-            return stage.refuse(format_args!(
-                "distance map {}: header says {w}x{ht}, payload has {} values (maximum {max_pixels})",
-                h.head.seq,
-                d.len()
-            ));
+        if let Err(why) = runtime::validate::distmap(&h, d.len(), max_pixels) {
+            return stage.refuse(format_args!("{why}"));
         }
         let m = &mut mask[..w * ht];
         for (o, &v) in m.iter_mut().zip(d) {
@@ -63,7 +59,14 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         let Ok(m) = distmap::Mask::packed(m, w, ht) else {
             return stage.refuse(format_args!("distance map {}: bad size", h.head.seq));
         };
-        if let Err(e) = skeletonize(&m, d, &params, &mut pixels[..w * ht], &mut graph, &mut scratch) {
+        if let Err(e) = skeletonize(
+            &m,
+            d,
+            &params,
+            &mut pixels[..w * ht],
+            &mut graph,
+            &mut scratch,
+        ) {
             return stage.refuse(format_args!("distance map {}: {e}", h.head.seq));
         }
         drop(dist);
@@ -90,7 +93,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         match sample.send() {
             Ok(_) => {
                 notify(&notifier);
-                stage.stats.published(&head.trace, received_ns, published_ns);
+                stage
+                    .stats
+                    .published(&head.trace, received_ns, published_ns);
             }
             Err(e) => stage.refuse(format_args!("send: {e:?}")),
         }
