@@ -1,0 +1,347 @@
+//! The pipeline latency harness: the real four-process pipeline over
+//! iceoryx2 at several resolutions, measured in the same run against the
+//! in-process lower bound (`skelstream demo`: the same stages in one
+//! thread), a copying transport (`uds_pipeline`: the same processes over
+//! Unix domain sockets) and the floor of a cross-process wake-up
+//! (`wakeup`); then the highest sustainable frame rate per resolution and
+//! latency under overload. Writes `pipeline.json`, `pipeline.md` and
+//! `pipeline.svg` into the output directory.
+//!
+//! `cargo build --release --workspace --bins && target/release/pipeline_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+
+struct Opts {
+    frames: u64,
+    fps: f64,
+    sizes: Vec<(u32, u32)>,
+    out: PathBuf,
+    bin: PathBuf,
+}
+
+fn opts() -> Result<Opts> {
+    let exe = std::env::current_exe()?;
+    let mut o = Opts {
+        frames: 2000,
+        fps: 60.0,
+        sizes: vec![(640, 480), (1280, 720), (1920, 1080), (3840, 2160)],
+        out: PathBuf::from("bench/out"),
+        bin: exe.parent().context("binary directory")?.to_path_buf(),
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let v = it.next().with_context(|| format!("{k} needs a value"))?;
+        match k.as_str() {
+            "--frames" => o.frames = v.parse()?,
+            "--fps" => o.fps = v.parse()?,
+            "--out" => o.out = v.into(),
+            "--sizes" => {
+                o.sizes = v
+                    .split(',')
+                    .map(|s| {
+                        let (w, h) = s.split_once('x').context("WxH")?;
+                        Ok((w.parse()?, h.parse()?))
+                    })
+                    .collect::<Result<_>>()?
+            }
+            _ => bail!("unknown argument {k}"),
+        }
+    }
+    Ok(o)
+}
+
+fn run_json(cmd: &mut Command) -> Result<Value> {
+    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
+    if !out.status.success() {
+        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .context("no JSON output")?;
+    Ok(serde_json::from_str(line)?)
+}
+
+/// One run of the real pipeline; its report.
+fn pipeline(o: &Opts, (w, h): (u32, u32), fps: f64, frames: u64, tag: &str) -> Result<Value> {
+    let report =
+        std::env::temp_dir().join(format!("skel-harness-{}-{tag}.json", std::process::id()));
+    let status = Command::new(o.bin.join("skelstream"))
+        .args([
+            "run",
+            "--quiet",
+            "--pipeline",
+            &format!("harness-{tag}"),
+            "--ipc-prefix",
+            "harness_",
+        ])
+        .args(["--width", &w.to_string(), "--height", &h.to_string()])
+        .args([
+            "--fps",
+            &fps.to_string(),
+            "--frames",
+            &frames.to_string(),
+            "--report",
+        ])
+        .arg(&report)
+        .status()?;
+    if !status.success() {
+        bail!("skelstream run failed at {w}x{h}");
+    }
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+    let _ = std::fs::remove_file(&report);
+    Ok(r)
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("model name")
+                .map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{cpu}, {} cores", runtime::process::cpu_count())
+}
+
+/// The highest rate (of a doubling then bisecting search) at which a short
+/// run drops under 0.5 % of its frames and makes under 1 % late.
+fn sustainable(o: &Opts, size: (u32, u32), start: f64) -> Result<(f64, Value)> {
+    let ok = |r: &Value| {
+        let published = f(&r["frames"]["published"]).max(1.0);
+        f(&r["frames"]["dropped"]) / published < 0.005
+            && f(&r["stages"]["source"]["late"]) / published < 0.01
+    };
+    let frames_for = |fps: f64| ((fps * 3.0) as u64).clamp(200, 3000);
+    let (mut good, mut bad) = (0.0f64, None::<f64>);
+    let mut fps = start;
+    let mut last_good = Value::Null;
+    for _ in 0..7 {
+        let r = pipeline(o, size, fps, frames_for(fps), &format!("max{}", size.0))?;
+        if ok(&r) {
+            good = fps;
+            last_good = r;
+        } else {
+            bad = Some(fps);
+        }
+        fps = match bad {
+            None => fps * 2.0,
+            Some(b) => (good + b) / 2.0,
+        };
+        if bad.is_some_and(|b| b - good < 0.1 * b) {
+            break;
+        }
+    }
+    Ok((good, last_good))
+}
+
+fn svg(rows: &[(String, [f64; 6])]) -> String {
+    // Grouped bars: end-to-end p50 and p99 (µs, log scale) per resolution,
+    // for in-process, iceoryx2 and sockets.
+    let (w, h, left, bottom) = (760.0, 360.0, 70.0, 40.0);
+    let max = rows
+        .iter()
+        .flat_map(|r| r.1)
+        .filter(|v| v.is_finite())
+        .fold(10.0f64, f64::max);
+    let y = |v: f64| h - bottom - (v.max(1.0).log10() / max.log10()) * (h - bottom - 20.0);
+    let colors = [
+        "#4c78a8", "#9ecae9", "#f58518", "#ffbf79", "#54a24b", "#88d27a",
+    ];
+    let labels = [
+        "in-process p50",
+        "in-process p99",
+        "iceoryx2 p50",
+        "iceoryx2 p99",
+        "sockets p50",
+        "sockets p99",
+    ];
+    let mut s = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">"#
+    );
+    s += &format!(r#"<text x="{left}" y="14">end-to-end latency, µs (log scale)</text>"#);
+    let group = (w - left - 10.0) / rows.len().max(1) as f64;
+    for (i, (name, vals)) in rows.iter().enumerate() {
+        let x0 = left + i as f64 * group + 8.0;
+        let bw = (group - 16.0) / 6.0;
+        for (k, v) in vals.iter().enumerate() {
+            if v.is_finite() {
+                let top = y(*v);
+                s += &format!(
+                    r#"<rect x="{:.1}" y="{top:.1}" width="{:.1}" height="{:.1}" fill="{}"><title>{} {v:.0}</title></rect>"#,
+                    x0 + k as f64 * bw,
+                    bw - 1.0,
+                    h - bottom - top,
+                    colors[k],
+                    labels[k]
+                );
+            }
+        }
+        s += &format!(
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{name}</text>"#,
+            x0 + 3.0 * bw,
+            h - bottom + 14.0
+        );
+    }
+    for d in 0..=(max.log10().ceil() as i32) {
+        let v = 10f64.powi(d);
+        s += &format!(
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{v}</text>"#,
+            left - 4.0,
+            y(v) + 4.0
+        );
+    }
+    for (k, l) in labels.iter().enumerate() {
+        s += &format!(
+            r#"<rect x="{}" y="{}" width="10" height="10" fill="{}"/><text x="{}" y="{}">{l}</text>"#,
+            left + k as f64 * 112.0,
+            h - 14.0,
+            colors[k],
+            left + k as f64 * 112.0 + 13.0,
+            h - 5.0
+        );
+    }
+    s + "</svg>\n"
+}
+
+fn main() -> Result<()> {
+    let o = opts()?;
+    std::fs::create_dir_all(&o.out)?;
+    let bin = |n: &str| o.bin.join(n);
+    for n in ["skelstream", "skelstream-source", "uds_pipeline", "wakeup"] {
+        if !bin(n).exists() {
+            bail!(
+                "{} is missing: cargo build --release --workspace --bins",
+                bin(n).display()
+            );
+        }
+    }
+    eprintln!("wake-up floor ...");
+    let wake =
+        run_json(Command::new(bin("wakeup")).args(["--rounds", "2000", "--gap-us", "10000"]))?;
+    let mut results = Vec::new();
+    let mut rows = Vec::new();
+    let last_cpu = (runtime::process::cpu_count() - 1).to_string();
+    for &(w, h) in &o.sizes {
+        eprintln!("{w}x{h}: in process ...");
+        let (ws, hs) = (w.to_string(), h.to_string());
+        let inproc = run_json(Command::new(bin("skelstream")).args([
+            "demo",
+            "--json",
+            "--frames",
+            &o.frames.min(300).to_string(),
+            "--width",
+            &ws,
+            "--height",
+            &hs,
+        ]))?;
+        // At most half the machine's time per frame: the rate the
+        // transports are compared at.
+        let per_frame_s = f(&inproc["latency_us"]["frame_to_pose"]["p50"]) / 1e6;
+        let fps = o.fps.min((0.5 / per_frame_s).floor()).max(1.0);
+        // At most 15 s of frames per run.
+        let frames = o.frames.min((fps * 15.0) as u64).max(100);
+        eprintln!("{w}x{h}: iceoryx2 pipeline, {frames} frames at {fps} fps ...");
+        let ipc = pipeline(&o, (w, h), fps, frames, &format!("{w}"))?;
+        eprintln!("{w}x{h}: socket pipeline at {fps} fps ...");
+        let uds = run_json(Command::new(bin("uds_pipeline")).args([
+            "--frames",
+            &frames.to_string(),
+            "--fps",
+            &fps.to_string(),
+            "--width",
+            &ws,
+            "--height",
+            &hs,
+            "--cpu",
+            &last_cpu,
+        ]))?;
+        eprintln!("{w}x{h}: highest sustainable rate ...");
+        let (max_fps, _) = sustainable(&o, (w, h), fps)?;
+        eprintln!("{w}x{h}: overload at {} fps ...", 2.0 * max_fps);
+        let over = pipeline(
+            &o,
+            (w, h),
+            2.0 * max_fps.max(1.0),
+            ((6.0 * max_fps) as u64).clamp(200, 4000),
+            &format!("over{w}"),
+        )?;
+        let e = |v: &Value| [f(&v["p50"]), f(&v["p99"])];
+        let (a, b, c) = (
+            e(&inproc["latency_us"]["frame_to_pose"]),
+            e(&ipc["latency_us"]["end_to_end"]),
+            e(&uds["latency_us"]["end_to_end"]),
+        );
+        rows.push((format!("{w}×{h}"), [a[0], a[1], b[0], b[1], c[0], c[1]]));
+        results.push(json!({
+            "width": w, "height": h, "fps": fps,
+            "in_process": inproc["latency_us"],
+            "iceoryx2": {"latency_us": ipc["latency_us"], "frames": ipc["frames"], "stages": ipc["stages"]},
+            "sockets": uds["latency_us"],
+            "max_sustainable_fps": max_fps,
+            "overload": {"fps": 2.0 * max_fps, "frames": over["frames"], "end_to_end": over["latency_us"]["end_to_end"]},
+        }));
+    }
+    let report = json!({
+        "machine": machine(),
+        "note": "one run on a possibly shared machine: compare the ratios measured side by side, not the absolute times",
+        "wakeup_floor_us": wake,
+        "resolutions": results,
+    });
+    std::fs::write(
+        o.out.join("pipeline.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )?;
+    std::fs::write(o.out.join("pipeline.svg"), svg(&rows))?;
+    let mut md = format!(
+        "Machine: {}. One run on a possibly shared machine: read the ratios.\n\n\
+         Wake-up floor (pipe ping-pong, one way, µs): {}\n\n\
+         | resolution | fps | in-process p50 / p99 | iceoryx2 p50 / p99 | sockets p50 / p99 | sockets / iceoryx2 (p50) | hops p50 (iceoryx2) | dropped | max sustainable fps | overload: fps, dropped, e2e p99 |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        machine(),
+        wake
+    );
+    for r in &results {
+        let l = &r["iceoryx2"]["latency_us"];
+        let hops: Vec<String> = [
+            "source_to_distmap",
+            "distmap_to_skeleton",
+            "skeleton_to_tracker",
+        ]
+        .iter()
+        .map(|k| format!("{:.0}", f(&l[k]["p50"])))
+        .collect();
+        md += &format!(
+            "| {}×{} | {} | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.2}× | {} µs | {} | {:.0} | {:.0}, {}, {:.0} µs |\n",
+            r["width"],
+            r["height"],
+            r["fps"],
+            f(&r["in_process"]["frame_to_pose"]["p50"]),
+            f(&r["in_process"]["frame_to_pose"]["p99"]),
+            f(&l["end_to_end"]["p50"]),
+            f(&l["end_to_end"]["p99"]),
+            f(&r["sockets"]["end_to_end"]["p50"]),
+            f(&r["sockets"]["end_to_end"]["p99"]),
+            f(&r["sockets"]["end_to_end"]["p50"]) / f(&l["end_to_end"]["p50"]),
+            hops.join(", "),
+            r["iceoryx2"]["frames"]["dropped"],
+            f(&r["max_sustainable_fps"]),
+            f(&r["overload"]["fps"]),
+            r["overload"]["frames"]["dropped"],
+            f(&r["overload"]["end_to_end"]["p99"]),
+        );
+    }
+    std::fs::write(o.out.join("pipeline.md"), &md)?;
+    print!("{md}");
+    Ok(())
+}
