@@ -54,6 +54,11 @@ pub struct Pipeline {
     pub fps: f64,
     /// Stop after this many frames (0: run until stopped).
     pub frames: u64,
+    /// Subscribers beside the next stage that each stage topic admits
+    /// (recorders, viewers, Python clients reading frames, distance maps or
+    /// skeletons). Each costs three frames of shared memory per topic; 0
+    /// is the fastest at large frames.
+    pub consumers: u32,
     /// The iceoryx2 resource prefix (files in /dev/shm and /tmp/iceoryx2):
     /// a test or a deployment isolates its shared memory by changing it.
     pub ipc_prefix: String,
@@ -70,6 +75,7 @@ impl Default for Pipeline {
             max_height: 0,
             fps: 60.0,
             frames: 0,
+            consumers: 3,
             ipc_prefix: "iox2_".into(),
         }
     }
@@ -321,6 +327,12 @@ impl PipelineConfig {
             return Err(bad(
                 "pipeline.fps",
                 format!("{} must be finite and in (0, 10000]", p.fps),
+            ));
+        }
+        if p.consumers > 16 {
+            return Err(bad(
+                "pipeline.consumers",
+                format!("{} is more than 16", p.consumers),
             ));
         }
         let prefix_ok = !p.ipc_prefix.is_empty()

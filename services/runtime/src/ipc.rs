@@ -56,13 +56,19 @@ pub struct Qos {
     pub history: usize,
 }
 
-pub fn qos(topic: Topic) -> Qos {
+/// `consumers`: how many subscribers beside the next stage a stage topic
+/// admits (the pipeline's `pipeline.consumers`; a client asks for 0, which
+/// any existing service satisfies).
+pub fn qos(topic: Topic, consumers: usize) -> Qos {
     match topic {
-        // The stage's worker and up to three consumers (recorder, viewer,
-        // Python); a second publisher for frame injection or a replay.
+        // The stage's worker and the consumers (recorder, viewer, Python);
+        // a second publisher for frame injection or a replay. Every
+        // subscriber slot costs samples: (1 + consumers) × 3 + 1 per
+        // publisher, each a whole frame, and more samples in rotation
+        // means colder memory per frame (measured in bench/README.md).
         Topic::Frames | Topic::Distmap | Topic::Skeleton => Qos {
             max_publishers: 2,
-            max_subscribers: 4,
+            max_subscribers: 1 + consumers,
             buffer: 1,
             history: 0,
         },
@@ -115,6 +121,9 @@ pub struct Ipc {
     pub node: Node<Sv>,
     pub pipeline: String,
     pub config: Config,
+    /// Subscribers beside the next stage that the stage topics this node
+    /// creates admit (0 for a client: it only asks for its own slot).
+    pub consumers: usize,
 }
 
 pub type FramesService = publish_subscribe::PortFactory<Sv, [u8], FrameHeader>;
@@ -145,6 +154,7 @@ impl Ipc {
             node,
             pipeline: pipeline.to_string(),
             config,
+            consumers: 0,
         })
     }
 
@@ -163,7 +173,7 @@ impl Ipc {
             .publish_subscribe::<[u8]>()
             .user_header::<FrameHeader>();
         ctx!(
-            apply_qos!(b, qos(Topic::Frames)).open_or_create(),
+            apply_qos!(b, qos(Topic::Frames, self.consumers)).open_or_create(),
             "open {}/frames",
             self.pipeline
         )
@@ -176,7 +186,7 @@ impl Ipc {
             .publish_subscribe::<[f32]>()
             .user_header::<DistHeader>();
         ctx!(
-            apply_qos!(b, qos(Topic::Distmap)).open_or_create(),
+            apply_qos!(b, qos(Topic::Distmap, self.consumers)).open_or_create(),
             "open {}/distmap",
             self.pipeline
         )
@@ -188,7 +198,7 @@ impl Ipc {
             .service_builder(&self.name(topic)?)
             .publish_subscribe::<T>();
         ctx!(
-            apply_qos!(b, qos(topic)).open_or_create(),
+            apply_qos!(b, qos(topic, self.consumers)).open_or_create(),
             "open {}/{}",
             self.pipeline,
             topic.name()

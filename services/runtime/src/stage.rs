@@ -227,7 +227,8 @@ impl Stage {
         {
             eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
         }
-        let ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
+        let mut ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
+        ipc.consumers = config.pipeline.consumers as usize;
         let metrics = ipc.publisher(&ipc.metrics()?)?;
         let metrics_notifier = ipc.notifier(Topic::Metrics)?;
         Ok(Stage {
