@@ -283,6 +283,9 @@ pub struct StageMetrics {
     /// CPU time of the process and wall time since it started, ns.
     pub cpu_ns: u64,
     pub wall_ns: u64,
+    /// When this snapshot was taken (CLOCK_MONOTONIC ns): its age is how
+    /// long ago the stage last showed a sign of life.
+    pub time_ns: u64,
     /// Compute time from input received to output published.
     pub compute: Quantiles,
     /// From the input's publication to its reception here.
@@ -381,7 +384,7 @@ pub mod layout {
     pub const SKELETON: usize = HEAD + 40 + 20 * MAX_NODES + 20 * MAX_EDGES + 12 * MAX_POINTS;
     pub const POSE: usize = HEAD + 32 + 16 + 8 + 8 * MAX_DOF + 16 * MAX_EFFECTORS + MAX_EFFECTORS;
     pub const GROUND_TRUTH: usize = 24 + 8 * MAX_DOF + 16 * MAX_EFFECTORS;
-    pub const STAGE_METRICS: usize = 16 + 8 * 12 + 3 * 48;
+    pub const STAGE_METRICS: usize = 16 + 8 * 13 + 3 * 48;
 
     const _: () = assert!(size_of::<Stamp>() == 16);
     const _: () = assert!(size_of::<Trace>() == 8 + 16 * stage::COUNT);
@@ -405,7 +408,7 @@ pub mod layout {
     const _: () = assert!(offset_of!(GroundTruth, params) == 24);
     const _: () = assert!(size_of::<GroundTruth>() == GROUND_TRUTH);
     const _: () = assert!(size_of::<Quantiles>() == 48);
-    const _: () = assert!(offset_of!(StageMetrics, compute) == 16 + 96);
+    const _: () = assert!(offset_of!(StageMetrics, compute) == 16 + 104);
     const _: () = assert!(size_of::<StageMetrics>() == STAGE_METRICS);
 }
 

@@ -397,6 +397,42 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
     for s in ["source", "distmap", "skeleton", "tracker", "end to end"] {
         assert!(view.contains(s), "{view}");
     }
+    // inspect sees the pipeline: its services, its four stages alive.
+    let inspect = Command::new(bin("skelstream"))
+        .args([
+            "inspect",
+            "--json",
+            "--window-ms",
+            "2000",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let inspect = wait_with_timeout(inspect, Duration::from_secs(60));
+    assert!(inspect.status.success(), "{}", stderr(&inspect));
+    let v: Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let p = &v[&name];
+    let frames = p["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["topic"] == "frames")
+        .unwrap();
+    assert_eq!(frames["publishers"], 1, "{p}");
+    assert!(frames["subscribers"].as_u64().unwrap() >= 1, "{p}");
+    let alive = p["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|n| n["state"] == "alive")
+        .count();
+    assert_eq!(alive, 5, "four stages and the launcher: {p}");
+    assert_eq!(p["stages"].as_array().unwrap().len(), 4, "{p}");
     let stages = children(child.id());
     let before: Vec<u64> = stages.iter().map(|&p| cpu_ticks(p)).collect();
     let t0 = Instant::now();

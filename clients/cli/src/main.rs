@@ -6,6 +6,7 @@ mod distmap_cmd;
 mod draw;
 mod ik_cmd;
 mod imageio;
+mod inspect_cmd;
 mod monitor;
 mod reeb_cmd;
 mod run_cmd;
@@ -34,6 +35,9 @@ enum Command {
     Run(run_cmd::Args),
     /// A live view of a running pipeline's metrics.
     Top(top_cmd::Args),
+    /// The running pipelines: services, publishers and subscribers, nodes,
+    /// stage rates and last-seen times.
+    Inspect(inspect_cmd::Args),
     /// Distance map of an image file's silhouette.
     Distmap(distmap_cmd::Args),
     /// Skeleton and skeleton graph of an image file's silhouette.
@@ -54,6 +58,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run_cmd::run(args),
         Command::Top(args) => top_cmd::run(args),
+        Command::Inspect(args) => inspect_cmd::run(args),
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

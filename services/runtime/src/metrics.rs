@@ -151,6 +151,7 @@ impl StageStats {
             steady_frames: self.processed.saturating_sub(WARM_UP_FRAMES),
             cpu_ns: cpu_ns(),
             wall_ns: now_ns() - self.started_ns,
+            time_ns: now_ns(),
             compute: quantiles(&self.compute),
             hop: quantiles(&self.hop),
             end_to_end: quantiles(&self.end_to_end),
