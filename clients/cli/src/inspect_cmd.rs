@@ -44,14 +44,14 @@ pub fn run(args: Args) -> Result<()> {
             _ => "other",
         };
         let nodes = s.dynamic_details.as_ref().map_or(0, |d| d.nodes.len());
-        if let Some((pipeline, topic)) = name.split_once('/') {
-            if args.pipeline.as_deref().is_none_or(|p| p == pipeline) {
-                services.entry(pipeline.to_string()).or_default().push((
-                    topic.to_string(),
-                    pattern,
-                    nodes,
-                ));
-            }
+        if let Some((pipeline, topic)) = name.split_once('/')
+            && args.pipeline.as_deref().is_none_or(|p| p == pipeline)
+        {
+            services.entry(pipeline.to_string()).or_default().push((
+                topic.to_string(),
+                pattern,
+                nodes,
+            ));
         }
         CallbackProgression::Continue
     })
