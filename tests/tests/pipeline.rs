@@ -547,3 +547,104 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     let p99 = r["latency_us"]["end_to_end"]["p99"].as_f64().unwrap();
     assert!(p99 < 100_000.0, "end-to-end p99 {p99} µs");
 }
+
+/// `skelstream record` on a running pipeline: 30 poses as JSON Lines with
+/// their latency and ground truth, a 30-frame GIF, 30 PNG frames on which
+/// the fitted effector's marker sits where the ground truth says the hand
+/// is.
+#[test]
+fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
+    let dir = scratch_dir("pipeline-record");
+    let (name, prefix) = names("record");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
+    args.push(format!("127.0.0.1:{port}"));
+    let child = spawn(&args);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while poses(port) < 5 {
+        assert!(Instant::now() < deadline, "no poses within 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let (jsonl, gif, pngs) = (
+        dir.join("poses.jsonl"),
+        dir.join("run.gif"),
+        dir.join("frames"),
+    );
+    let rec = Command::new(bin("skelstream"))
+        .args([
+            "record",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--frames",
+            "30",
+            "-o",
+        ])
+        .arg(&jsonl)
+        .arg("--video")
+        .arg(&gif)
+        .arg("--frames-dir")
+        .arg(&pngs)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rec = wait_with_timeout(rec, TIMEOUT);
+    assert!(rec.status.success(), "{}", stderr(&rec));
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    let lines: Vec<Value> = std::fs::read_to_string(&jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 30);
+    assert!(
+        lines
+            .windows(2)
+            .all(|w| w[0]["seq"].as_u64() < w[1]["seq"].as_u64())
+    );
+    for l in &lines {
+        assert_eq!(l["model"], "arm2");
+        assert!(l["latency_us"]["end_to_end"].as_f64().unwrap() > 0.0, "{l}");
+        assert_eq!(l["params"].as_array().unwrap().len(), 2);
+    }
+    let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(&gif).unwrap(),
+    ))
+    .unwrap();
+    use image::AnimationDecoder;
+    assert_eq!(decoder.into_frames().count(), 30, "GIF frames");
+    let with_truth = lines.iter().filter(|l| l["truth"].is_object()).count();
+    assert_eq!(
+        with_truth, 30,
+        "every synthetic pose is paired with its truth"
+    );
+    let mut on_truth = 0;
+    for (k, l) in lines.iter().enumerate() {
+        let img = image::open(pngs.join(format!("frame-{k:06}.png")))
+            .unwrap()
+            .into_rgb8();
+        assert_eq!(img.dimensions(), (640, 480));
+        let Some(t) = l["truth"]["effectors"][0].as_array() else {
+            continue;
+        };
+        let (x, y) = (
+            t[0].as_f64().unwrap().round() as u32,
+            t[1].as_f64().unwrap().round() as u32,
+        );
+        if img.get_pixel(x, y).0 == [255, 0, 0] {
+            on_truth += 1;
+        }
+    }
+    assert!(
+        on_truth >= 27,
+        "the hand marker is on the true hand in {on_truth} of 30 frames"
+    );
+}

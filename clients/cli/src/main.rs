@@ -8,6 +8,7 @@ mod ik_cmd;
 mod imageio;
 mod inspect_cmd;
 mod monitor;
+mod record_cmd;
 mod reeb_cmd;
 mod run_cmd;
 mod skeleton_cmd;
@@ -35,6 +36,9 @@ enum Command {
     Run(run_cmd::Args),
     /// A live view of a running pipeline's metrics.
     Top(top_cmd::Args),
+    /// Record a running pipeline: poses as JSON Lines, an annotated GIF or
+    /// PNG frames.
+    Record(record_cmd::Args),
     /// The running pipelines: services, publishers and subscribers, nodes,
     /// stage rates and last-seen times.
     Inspect(inspect_cmd::Args),
@@ -59,6 +63,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Top(args) => top_cmd::run(args),
         Command::Inspect(args) => inspect_cmd::run(args),
+        Command::Record(args) => record_cmd::run(args),
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

@@ -19,7 +19,7 @@ use runtime::{Stage, config::SourceKind};
 use source::silhouette::{binarize, histogram, otsu};
 use source::synthetic::{Style, Trajectory, boundary_noise, radii, render};
 use tracker::Model;
-use tracker::kinematics::{Frame, Point, point};
+use tracker::kinematics::{Frame, Point, forward, point};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -197,6 +197,17 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             effectors: [[0.0; 2]; MAX_EFFECTORS],
         };
         gt.params[..dof].copy_from_slice(&q);
+        // The truth goes first: a consumer pairing poses with their truth
+        // must have it when the pose comes (on one core, the frame's
+        // notification may run the whole pipeline before the source goes on).
+        forward(&model, &q, &mut frames);
+        for e in 0..ne {
+            let p = point(&model, &frames, Point::Effector(e)).0;
+            gt.effectors[e] = [p.x, p.y];
+        }
+        if truth.send_copy(gt).is_ok() {
+            notify(&truth_notifier);
+        }
         out.publish(stage, (w, h), capture_ns, |mask| {
             render(&model, &q, &r, &mut frames, mask, w, h);
             boundary_noise(
@@ -210,13 +221,6 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             );
             true
         })?;
-        for e in 0..ne {
-            let p = point(&model, &frames, Point::Effector(e)).0;
-            gt.effectors[e] = [p.x, p.y];
-        }
-        if truth.send_copy(gt).is_ok() {
-            notify(&truth_notifier);
-        }
         stage.tick();
     }
     Ok(())

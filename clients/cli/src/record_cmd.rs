@@ -1,0 +1,410 @@
+//! `skelstream record`: the poses of a running pipeline as JSON Lines, and
+//! an annotated video (GIF) or PNG frames: the silhouette, the skeleton
+//! graph, the fitted model (bones, joints, effectors), the frame number
+//! and the latency. A person sees at a glance whether tracking holds.
+
+use std::collections::VecDeque;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use image::{Rgb, RgbImage};
+use protocol::{GroundTruth, Pose, model_name, pose_status, stage};
+use skelstream_client::{Client, Graph};
+use tracker::Model;
+use tracker::kinematics::{Frame, Point, forward, point, rotate};
+
+use crate::draw::{line, marker};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The pipeline's name.
+    #[arg(long, default_value = "skelstream")]
+    pipeline: String,
+    /// The pipeline's iceoryx2 resource prefix.
+    #[arg(long, default_value = "iox2_")]
+    ipc_prefix: String,
+    /// Stop after this many poses (default: until Ctrl-C).
+    #[arg(long)]
+    frames: Option<u64>,
+    /// The poses, one JSON object per line.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// An annotated GIF.
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// Annotated frames as PNG files (frame-000000.png, ...).
+    #[arg(long)]
+    frames_dir: Option<PathBuf>,
+    /// The model, to draw it (default: the preset named in the poses).
+    #[arg(long)]
+    model: Option<String>,
+    /// Give up after this many seconds without a pose.
+    #[arg(long, default_value_t = 10)]
+    timeout: u64,
+}
+
+/// A few recent items by frame sequence, to pair a pose with its frame,
+/// skeleton and truth (they arrive on separate topics).
+struct Recent<T> {
+    items: VecDeque<(u64, T)>,
+}
+
+impl<T> Recent<T> {
+    fn new() -> Self {
+        Recent {
+            items: VecDeque::new(),
+        }
+    }
+    fn push(&mut self, seq: u64, t: T) {
+        if self.items.len() == 32 {
+            self.items.pop_front();
+        }
+        self.items.push_back((seq, t));
+    }
+    fn get(&self, seq: u64) -> Option<&T> {
+        self.items
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == seq)
+            .map(|(_, t)| t)
+    }
+}
+
+fn us(a: u64, b: u64) -> f64 {
+    b.saturating_sub(a) as f64 / 1e3
+}
+
+fn pose_json(p: &Pose, truth: Option<&GroundTruth>) -> serde_json::Value {
+    let t = &p.head.trace;
+    let (dof, ne) = (p.dof as usize, p.effector_count as usize);
+    let mut v = serde_json::json!({
+        "seq": p.head.seq,
+        "capture_ns": t.capture_ns,
+        "model": model_name(p),
+        "status": match p.status { pose_status::TRACKED => "tracked", pose_status::REACQUIRED => "reacquired", _ => "lost" },
+        "params": &p.params[..dof.min(protocol::MAX_DOF)],
+        "effectors": &p.effectors[..ne.min(protocol::MAX_EFFECTORS)],
+        "matched": p.matched[..ne.min(protocol::MAX_EFFECTORS)].iter().map(|&m| m != 0).collect::<Vec<_>>(),
+        "residual_px": p.residual,
+        "latency_us": {
+            "end_to_end": us(t.capture_ns, t.stages[stage::TRACKER].published_ns),
+            "source": us(t.stages[0].received_ns, t.stages[0].published_ns),
+            "distmap": us(t.stages[1].received_ns, t.stages[1].published_ns),
+            "skeleton": us(t.stages[2].received_ns, t.stages[2].published_ns),
+            "tracker": us(t.stages[3].received_ns, t.stages[3].published_ns),
+        },
+    });
+    if let Some(g) = truth {
+        v["truth"] = serde_json::json!({
+            "params": &g.params[..(g.dof as usize).min(protocol::MAX_DOF)],
+            "effectors": &g.effectors[..(g.effector_count as usize).min(protocol::MAX_EFFECTORS)],
+        });
+    }
+    v
+}
+
+/// 3×5 digits, for the frame number and the latency.
+const DIGITS: [[u8; 5]; 10] = [
+    [7, 5, 5, 5, 7],
+    [2, 6, 2, 2, 7],
+    [7, 1, 7, 4, 7],
+    [7, 1, 7, 1, 7],
+    [5, 5, 7, 1, 1],
+    [7, 4, 7, 1, 7],
+    [7, 4, 7, 5, 7],
+    [7, 1, 1, 1, 1],
+    [7, 5, 7, 5, 7],
+    [7, 5, 7, 1, 7],
+];
+
+fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
+    let mut x = x0;
+    for ch in s.chars() {
+        if let Some(d) = ch.to_digit(10) {
+            for (row, bits) in DIGITS[d as usize].iter().enumerate() {
+                for col in 0..3 {
+                    if bits & (4 >> col) != 0 {
+                        for k in 0..4 {
+                            let (px, py) = (x + col * 2 + k % 2, y0 + row as u32 * 2 + k / 2);
+                            if px < img.width() && py < img.height() {
+                                img.put_pixel(px, py, c);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        x += 8;
+    }
+}
+
+/// The annotated frame: silhouette in gray, skeleton in cyan, the model's
+/// bones in yellow, its joints in green, effectors in red (matched) or
+/// magenta (unmatched); the frame number and end-to-end latency (µs) on top.
+pub fn annotate(
+    mask: &[u8],
+    w: usize,
+    h: usize,
+    graph: Option<&Graph>,
+    model: Option<&Model>,
+    pose: &Pose,
+    frames: &mut Vec<Frame>,
+) -> RgbImage {
+    let mut img = RgbImage::from_fn(w as u32, h as u32, |x, y| {
+        let v = if mask[y as usize * w + x as usize] != 0 {
+            90
+        } else {
+            20
+        };
+        Rgb([v, v, v])
+    });
+    if let Some(g) = graph {
+        for e in &g.edges {
+            for p in g.edge_points(e).windows(2) {
+                line(
+                    &mut img,
+                    (p[0].x as f64, p[0].y as f64),
+                    (p[1].x as f64, p[1].y as f64),
+                    Rgb([0, 200, 220]),
+                );
+            }
+        }
+    }
+    if let Some(m) = model.filter(|m| m.dof() == pose.dof as usize) {
+        frames.resize(m.dof(), Frame::default());
+        forward(m, &pose.params[..m.dof()], frames);
+        for (i, f) in frames.iter().enumerate() {
+            let start = f.origin - rotate(m.joints[i].link, f.angle);
+            line(
+                &mut img,
+                (start.x, start.y),
+                (f.origin.x, f.origin.y),
+                Rgb([240, 220, 0]),
+            );
+            marker(&mut img, (start.x, start.y), Rgb([0, 220, 0]));
+        }
+        for e in 0..m.effectors.len() {
+            let (p, _) = point(m, frames, Point::Effector(e));
+            let j = m.effectors[e].joint;
+            line(
+                &mut img,
+                (frames[j].origin.x, frames[j].origin.y),
+                (p.x, p.y),
+                Rgb([240, 220, 0]),
+            );
+        }
+    }
+    for e in 0..(pose.effector_count as usize).min(protocol::MAX_EFFECTORS) {
+        let c = if pose.matched[e] != 0 {
+            Rgb([255, 0, 0])
+        } else {
+            Rgb([255, 0, 255])
+        };
+        marker(&mut img, (pose.effectors[e][0], pose.effectors[e][1]), c);
+    }
+    let t = &pose.head.trace;
+    let white = Rgb([255, 255, 255]);
+    text(&mut img, 4, 4, &pose.head.seq.to_string(), white);
+    let latency = t.stages[stage::TRACKER]
+        .published_ns
+        .saturating_sub(t.capture_ns)
+        / 1000;
+    text(&mut img, 4, 16, &latency.to_string(), Rgb([255, 200, 120]));
+    img
+}
+
+type FrameCopy = (usize, usize, usize, Vec<u8>);
+
+/// Takes everything the side topics hold now (frames, skeletons, truth),
+/// keyed by frame.
+fn take_side_topics(
+    truths: &mut skelstream_client::Stream<GroundTruth, ()>,
+    frames_in: &mut Option<skelstream_client::SliceStream<u8, protocol::FrameHeader>>,
+    skeletons_in: &mut Option<skelstream_client::Stream<protocol::Skeleton, ()>>,
+    recent_truth: &mut Recent<GroundTruth>,
+    recent_frames: &mut Recent<FrameCopy>,
+    recent_graphs: &mut Recent<Graph>,
+) -> Result<()> {
+    while let Some(t) = truths.next(Duration::ZERO)? {
+        recent_truth.push(t.seq, *t);
+    }
+    if let Some(f) = frames_in.as_mut() {
+        while let Some(m) = f.next(Duration::ZERO)? {
+            let h = *m.header();
+            recent_frames.push(
+                h.head.seq,
+                (
+                    h.width as usize,
+                    h.height as usize,
+                    h.stride as usize,
+                    m.data().to_vec(),
+                ),
+            );
+        }
+    }
+    if let Some(s) = skeletons_in.as_mut() {
+        while let Some(m) = s.next(Duration::ZERO)? {
+            let mut g = Graph::default();
+            if m.graph(&mut g).is_ok() {
+                recent_graphs.push(m.head.seq, g);
+            }
+        }
+    }
+    Ok(())
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.output.is_none() && args.video.is_none() && args.frames_dir.is_none() {
+        bail!("nothing to record: give -o poses.jsonl, --video out.gif or --frames-dir DIR");
+    }
+    if let Some(v) = &args.video {
+        if v.extension().and_then(|e| e.to_str()) != Some("gif") {
+            bail!("--video {}: only .gif is written", v.display());
+        }
+    }
+    runtime::stage::install_stop_handlers();
+    let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
+    let mut poses = client.poses()?;
+    let mut truths = client.truths()?;
+    let pictures = args.video.is_some() || args.frames_dir.is_some();
+    let mut frames_in = if pictures {
+        Some(client.frames()?)
+    } else {
+        None
+    };
+    let mut skeletons_in = if pictures {
+        Some(client.skeletons()?)
+    } else {
+        None
+    };
+    if let Some(d) = &args.frames_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("create {}", d.display()))?;
+    }
+    let mut jsonl = match &args.output {
+        Some(p) => Some(BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("create {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut gif = match &args.video {
+        Some(p) => {
+            let f = std::fs::File::create(p).with_context(|| format!("create {}", p.display()))?;
+            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(BufWriter::new(f), 10);
+            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+            Some(enc)
+        }
+        None => None,
+    };
+    let mut model: Option<Model> = match &args.model {
+        Some(m) => Some(Model::load(m)?),
+        None => None,
+    };
+    let bar = match args.frames {
+        Some(n) if std::io::stderr().is_terminal() => {
+            let b = indicatif::ProgressBar::new(n);
+            b.set_style(indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} poses, {per_sec}, eta {eta}",
+            )?);
+            Some(b)
+        }
+        _ => None,
+    };
+    let (mut recent_frames, mut recent_graphs, mut recent_truth) =
+        (Recent::new(), Recent::new(), Recent::new());
+    let mut fk = Vec::new();
+    let (mut count, mut last_pose) = (0u64, Instant::now());
+    let limit = args.frames.unwrap_or(u64::MAX);
+    while count < limit && !runtime::stage::stop_requested() {
+        let Some(p) = poses.next(Duration::from_millis(100))? else {
+            if last_pose.elapsed() > Duration::from_secs(args.timeout) {
+                bail!(
+                    "no pose from pipeline `{}` (prefix {}) for {} s",
+                    args.pipeline,
+                    args.ipc_prefix,
+                    args.timeout
+                );
+            }
+            continue;
+        };
+        last_pose = Instant::now();
+        let pose = *p;
+        drop(p);
+        // What came with the pose (its truth, frame and skeleton were
+        // published before it, on other topics).
+        take_side_topics(
+            &mut truths,
+            &mut frames_in,
+            &mut skeletons_in,
+            &mut recent_truth,
+            &mut recent_frames,
+            &mut recent_graphs,
+        )?;
+        let seq = pose.head.seq;
+        if let Some(w) = jsonl.as_mut() {
+            writeln!(w, "{}", pose_json(&pose, recent_truth.get(seq)))?;
+        }
+        if pictures {
+            if model.is_none() {
+                model = Model::load(&model_name(&pose)).ok();
+            }
+            // The frame of this pose, or the newest one before it.
+            let frame = recent_frames
+                .get(seq)
+                .or_else(|| recent_frames.items.back().map(|(_, f)| f));
+            let img = match frame {
+                Some((w, h, stride, data)) => {
+                    let packed: Vec<u8> = data
+                        .chunks(*stride)
+                        .take(*h)
+                        .flat_map(|r| r[..*w].iter().copied())
+                        .collect();
+                    annotate(
+                        &packed,
+                        *w,
+                        *h,
+                        recent_graphs.get(seq),
+                        model.as_ref(),
+                        &pose,
+                        &mut fk,
+                    )
+                }
+                None => annotate(
+                    &[0; 640 * 480],
+                    640,
+                    480,
+                    recent_graphs.get(seq),
+                    model.as_ref(),
+                    &pose,
+                    &mut fk,
+                ),
+            };
+            if let Some(d) = &args.frames_dir {
+                img.save(d.join(format!("frame-{count:06}.png")))?;
+            }
+            if let Some(g) = gif.as_mut() {
+                let rgba = image::DynamicImage::ImageRgb8(img).into_rgba8();
+                g.encode_frame(image::Frame::from_parts(
+                    rgba,
+                    0,
+                    0,
+                    image::Delay::from_numer_denom_ms(40, 1),
+                ))?;
+            }
+        }
+        count += 1;
+        if let Some(b) = &bar {
+            b.set_position(count);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish();
+    }
+    if let Some(mut w) = jsonl {
+        w.flush()?;
+    }
+    drop(gif);
+    eprintln!("skelstream record: {count} poses");
+    Ok(())
+}
