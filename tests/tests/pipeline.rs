@@ -3,6 +3,7 @@
 //! pipeline name and iceoryx2 resource prefix, so they run in parallel.
 
 use std::io::Write;
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -647,4 +648,116 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
         on_truth >= 27,
         "the hand marker is on the true hand in {on_truth} of 30 frames"
     );
+}
+
+/// A pipeline whose own source waits on stdin: it only sees what is fed to
+/// it. Returns the launcher and the stdin that keeps it waiting.
+fn idle_pipeline(
+    name: &str,
+    prefix: &str,
+    report: &Path,
+) -> (std::process::Child, std::process::ChildStdin) {
+    let mut args = run_args(name, prefix, report);
+    args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    let mut child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take().unwrap();
+    (child, stdin)
+}
+
+fn replay_into(dir: &Path, tag: &str, input: &[&str]) -> Vec<Value> {
+    let (name, prefix) = names(&format!("rep{tag}"));
+    let report = dir.join(format!("{tag}-report.json"));
+    let (child, stdin) = idle_pipeline(&name, &prefix, &report);
+    let out = dir.join(format!("{tag}.jsonl"));
+    let mut cmd = Command::new(bin("skelstream"));
+    cmd.arg("replay")
+        .args(input)
+        .args(["--pipeline", &name, "--ipc-prefix", &prefix, "-o"])
+        .arg(&out);
+    let r = run_with_timeout(&mut cmd, TIMEOUT);
+    assert!(r.status.success(), "{}", stderr(&r));
+    drop(stdin);
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let o = wait_with_timeout(child, TIMEOUT);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// Record a synthetic run's silhouettes and poses, replay them into fresh
+/// pipelines: two replays of the silhouettes give the same poses, bit for
+/// bit, and replaying the poses (drawn again) tracks the recorded motion.
+#[test]
+fn replays_are_deterministic_and_follow_the_recording() {
+    let dir = scratch_dir("pipeline-replay");
+    let (name, prefix) = names("replaysrc");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
+    args.push(format!("127.0.0.1:{port}"));
+    let child = spawn(&args);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while poses(port) < 5 {
+        assert!(Instant::now() < deadline, "no poses within 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let (sil, recorded) = (dir.join("silhouettes"), dir.join("recorded.jsonl"));
+    let mut rec = Command::new(bin("skelstream"));
+    rec.args([
+        "record",
+        "--pipeline",
+        &name,
+        "--ipc-prefix",
+        &prefix,
+        "--frames",
+        "25",
+        "-o",
+    ])
+    .arg(&recorded)
+    .arg("--silhouettes")
+    .arg(&sil);
+    let r = run_with_timeout(&mut rec, TIMEOUT);
+    assert!(r.status.success(), "{}", stderr(&r));
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(wait_with_timeout(child, TIMEOUT).status.success());
+
+    let sil_arg = ["--frames", sil.to_str().unwrap()];
+    let a = replay_into(&dir, "a", &sil_arg);
+    let b = replay_into(&dir, "b", &sil_arg);
+    assert_eq!(a.len(), 25, "one pose per silhouette");
+    let params = |v: &[Value]| v.iter().map(|l| l["params"].clone()).collect::<Vec<_>>();
+    assert_eq!(params(&a), params(&b), "two replays, the same poses");
+
+    let c = replay_into(&dir, "c", &[recorded.to_str().unwrap()]);
+    assert_eq!(c.len(), 25);
+    let rec: Vec<Value> = std::fs::read_to_string(&recorded)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // After the first frames (the fresh tracker starts from the initial
+    // pose), the replayed poses follow the recorded ones.
+    for (r, c) in rec.iter().zip(&c).skip(5) {
+        for (x, y) in r["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(c["params"].as_array().unwrap())
+        {
+            let d = (x.as_f64().unwrap() - y.as_f64().unwrap()).abs();
+            assert!(d < 2.0, "recorded {x}, replayed {y}");
+        }
+    }
 }

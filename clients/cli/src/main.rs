@@ -10,6 +10,7 @@ mod inspect_cmd;
 mod monitor;
 mod record_cmd;
 mod reeb_cmd;
+mod replay_cmd;
 mod run_cmd;
 mod skeleton_cmd;
 mod top_cmd;
@@ -39,6 +40,9 @@ enum Command {
     /// Record a running pipeline: poses as JSON Lines, an annotated GIF or
     /// PNG frames.
     Record(record_cmd::Args),
+    /// Feed a recording (silhouettes, or poses drawn again) through a
+    /// pipeline, in lock step by default: a deterministic re-run.
+    Replay(replay_cmd::Args),
     /// The running pipelines: services, publishers and subscribers, nodes,
     /// stage rates and last-seen times.
     Inspect(inspect_cmd::Args),
@@ -64,6 +68,7 @@ fn main() -> ExitCode {
         Command::Top(args) => top_cmd::run(args),
         Command::Inspect(args) => inspect_cmd::run(args),
         Command::Record(args) => record_cmd::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

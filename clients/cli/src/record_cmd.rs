@@ -37,6 +37,10 @@ pub struct Args {
     /// Annotated frames as PNG files (frame-000000.png, ...).
     #[arg(long)]
     frames_dir: Option<PathBuf>,
+    /// The silhouettes themselves as PNG (0/255), for `skelstream replay
+    /// --frames`.
+    #[arg(long)]
+    silhouettes: Option<PathBuf>,
     /// The model, to draw it (default: the preset named in the poses).
     #[arg(long)]
     model: Option<String>,
@@ -76,7 +80,7 @@ fn us(a: u64, b: u64) -> f64 {
     b.saturating_sub(a) as f64 / 1e3
 }
 
-fn pose_json(p: &Pose, truth: Option<&GroundTruth>) -> serde_json::Value {
+pub fn pose_json(p: &Pose, truth: Option<&GroundTruth>) -> serde_json::Value {
     let t = &p.head.trace;
     let (dof, ne) = (p.dof as usize, p.effector_count as usize);
     let mut v = serde_json::json!({
@@ -256,19 +260,25 @@ fn take_side_topics(
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if args.output.is_none() && args.video.is_none() && args.frames_dir.is_none() {
-        bail!("nothing to record: give -o poses.jsonl, --video out.gif or --frames-dir DIR");
+    if args.output.is_none()
+        && args.video.is_none()
+        && args.frames_dir.is_none()
+        && args.silhouettes.is_none()
+    {
+        bail!(
+            "nothing to record: give -o poses.jsonl, --video out.gif, --frames-dir DIR or --silhouettes DIR"
+        );
     }
-    if let Some(v) = &args.video {
-        if v.extension().and_then(|e| e.to_str()) != Some("gif") {
-            bail!("--video {}: only .gif is written", v.display());
-        }
+    if let Some(v) = &args.video
+        && v.extension().and_then(|e| e.to_str()) != Some("gif")
+    {
+        bail!("--video {}: only .gif is written", v.display());
     }
     runtime::stage::install_stop_handlers();
     let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
     let mut poses = client.poses()?;
     let mut truths = client.truths()?;
-    let pictures = args.video.is_some() || args.frames_dir.is_some();
+    let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
     let mut frames_in = if pictures {
         Some(client.frames()?)
     } else {
@@ -279,7 +289,7 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         None
     };
-    if let Some(d) = &args.frames_dir {
+    for d in [&args.frames_dir, &args.silhouettes].into_iter().flatten() {
         std::fs::create_dir_all(d).with_context(|| format!("create {}", d.display()))?;
     }
     let mut jsonl = match &args.output {
@@ -360,6 +370,15 @@ pub fn run(args: Args) -> Result<()> {
                         .take(*h)
                         .flat_map(|r| r[..*w].iter().copied())
                         .collect();
+                    if let Some(d) = &args.silhouettes {
+                        let sil: Vec<u8> = packed
+                            .iter()
+                            .map(|&v| if v != 0 { 255 } else { 0 })
+                            .collect();
+                        image::GrayImage::from_raw(*w as u32, *h as u32, sil)
+                            .context("silhouette size")?
+                            .save(d.join(format!("silhouette-{count:06}.png")))?;
+                    }
                     annotate(
                         &packed,
                         *w,

@@ -122,6 +122,29 @@ impl Client {
         })
     }
 
+    /// Waits until every stage of the pipeline has reported its metrics
+    /// (its ports are up), or fails after `timeout`.
+    pub fn wait_ready(&self, timeout: Duration) -> Result<()> {
+        let mut metrics = self.metrics()?;
+        let deadline = Instant::now() + timeout;
+        let mut seen = [false; protocol::stage::COUNT];
+        while !seen.iter().all(|&s| s) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(ClientError::Timeout(
+                    timeout,
+                    format!("stages up: {seen:?}"),
+                ));
+            }
+            if let Some(m) = metrics.next(left)?
+                && let Some(s) = seen.get_mut(m.stage as usize)
+            {
+                *s = true;
+            }
+        }
+        Ok(())
+    }
+
     /// A publisher of frames of up to `max_pixels` into the pipeline (a
     /// second source beside its own: the pipeline's QoS allows two).
     pub fn injector(&self, max_pixels: usize) -> Result<Injector> {
@@ -402,25 +425,7 @@ impl Pipeline {
     /// Waits until every stage has reported its metrics (its ports are
     /// up), or fails after `timeout`.
     pub fn wait_ready(&self, timeout: Duration) -> Result<()> {
-        let client = self.client()?;
-        let mut metrics = client.metrics()?;
-        let deadline = Instant::now() + timeout;
-        let mut seen = [false; protocol::stage::COUNT];
-        while !seen.iter().all(|&s| s) {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(ClientError::Timeout(
-                    timeout,
-                    format!("stages up: {seen:?}"),
-                ));
-            }
-            if let Some(m) = metrics.next(left)?
-                && let Some(s) = seen.get_mut(m.stage as usize)
-            {
-                *s = true;
-            }
-        }
-        Ok(())
+        self.client()?.wait_ready(timeout)
     }
 
     /// Collects the next `n` poses (copied out of shared memory), or fails
