@@ -47,6 +47,9 @@ pub struct Args {
     output: Option<PathBuf>,
 }
 
+/// Writes one replayed frame into a mask and says its size.
+type FrameMaker = Box<dyn FnMut(&mut [u8]) -> Result<(usize, usize)>>;
+
 pub fn run(args: Args) -> Result<()> {
     let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
     let mut poses = client.poses()?;
@@ -58,7 +61,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     // The frames to send, as a closure writing frame k into a mask.
     let (w, h) = (args.width, args.height);
-    let mut sources: Vec<Box<dyn FnMut(&mut [u8]) -> Result<(usize, usize)>>> = Vec::new();
+    let mut sources: Vec<FrameMaker> = Vec::new();
     match (&args.poses, &args.frames) {
         (Some(path), None) => {
             let text = std::fs::read_to_string(path)
