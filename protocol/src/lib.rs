@@ -412,6 +412,127 @@ pub mod layout {
     const _: () = assert!(size_of::<StageMetrics>() == STAGE_METRICS);
 }
 
+/// A message type's layout: its type name, size, and each field's offset,
+/// for other languages' mirrors to be checked against (the Python client's
+/// test compares its ctypes structures with this).
+pub struct TypeLayout {
+    pub type_name: &'static str,
+    pub size: usize,
+    pub fields: Vec<(&'static str, usize)>,
+}
+
+macro_rules! describe {
+    ($t:ty, $name:literal, [$($f:ident),*]) => {
+        TypeLayout {
+            type_name: $name,
+            size: size_of::<$t>(),
+            fields: vec![$((stringify!($f), offset_of!($t, $f))),*],
+        }
+    };
+}
+
+/// Every message type's layout.
+pub fn layouts() -> Vec<TypeLayout> {
+    vec![
+        describe!(Stamp, "skelstream::Stamp/v1", [received_ns, published_ns]),
+        describe!(Trace, "skelstream::Trace/v1", [capture_ns, stages]),
+        describe!(Head, "skelstream::Head/v1", [seq, index, trace]),
+        describe!(
+            FrameHeader,
+            "skelstream::FrameHeader/v1",
+            [head, width, height, stride, format]
+        ),
+        describe!(
+            DistHeader,
+            "skelstream::DistHeader/v1",
+            [head, width, height, method, _reserved]
+        ),
+        describe!(
+            SkelNode,
+            "skelstream::SkelNode/v1",
+            [x, y, radius, degree, kind]
+        ),
+        describe!(
+            SkelEdge,
+            "skelstream::SkelEdge/v1",
+            [a, b, length, points_start, points_end]
+        ),
+        describe!(SkelPoint, "skelstream::SkelPoint/v1", [x, y, radius]),
+        describe!(
+            Skeleton,
+            "skelstream::Skeleton/v1",
+            [
+                head,
+                width,
+                height,
+                node_count,
+                edge_count,
+                point_count,
+                node_total,
+                edge_total,
+                point_total,
+                overflow,
+                _reserved,
+                nodes,
+                edges,
+                points
+            ]
+        ),
+        describe!(
+            Pose,
+            "skelstream::Pose/v1",
+            [
+                head,
+                model,
+                dof,
+                effector_count,
+                status,
+                matched_count,
+                residual,
+                params,
+                effectors,
+                matched
+            ]
+        ),
+        describe!(
+            GroundTruth,
+            "skelstream::GroundTruth/v1",
+            [seq, capture_ns, dof, effector_count, params, effectors]
+        ),
+        describe!(
+            Quantiles,
+            "skelstream::Quantiles/v1",
+            [count, p50, p90, p99, p999, max]
+        ),
+        describe!(
+            StageMetrics,
+            "skelstream::StageMetrics/v1",
+            [
+                stage,
+                pid,
+                restarts,
+                done,
+                snapshot,
+                inputs_seen,
+                published,
+                processed,
+                dropped,
+                errors,
+                overflows,
+                late,
+                steady_allocs,
+                steady_frames,
+                cpu_ns,
+                wall_ns,
+                time_ns,
+                compute,
+                hop,
+                end_to_end
+            ]
+        ),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

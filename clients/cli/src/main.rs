@@ -43,6 +43,9 @@ enum Command {
     /// Feed a recording (silhouettes, or poses drawn again) through a
     /// pipeline, in lock step by default: a deterministic re-run.
     Replay(replay_cmd::Args),
+    /// The memory layout of every message (JSON), for other languages'
+    /// mirrors.
+    ProtocolLayout,
     /// The running pipelines: services, publishers and subscribers, nodes,
     /// stage rates and last-seen times.
     Inspect(inspect_cmd::Args),
@@ -69,6 +72,24 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect_cmd::run(args),
         Command::Record(args) => record_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::ProtocolLayout => {
+            let all: serde_json::Map<String, serde_json::Value> = protocol::layouts()
+                .into_iter()
+                .map(|t| {
+                    let fields: serde_json::Map<String, serde_json::Value> = t
+                        .fields
+                        .into_iter()
+                        .map(|(f, o)| (f.to_string(), o.into()))
+                        .collect();
+                    (
+                        t.type_name.to_string(),
+                        serde_json::json!({"size": t.size, "fields": fields}),
+                    )
+                })
+                .collect();
+            println!("{}", serde_json::Value::Object(all));
+            Ok(())
+        }
         Command::Distmap(args) => distmap_cmd::run(args),
         Command::Skeleton(args) => skeleton_cmd::run(args),
         Command::Reeb(args) => reeb_cmd::run(args),

@@ -1,0 +1,63 @@
+//! The Python client (`clients/python`), from Python, against a real
+//! pipeline: a virtual environment under the target directory gets the
+//! package and its pinned iceoryx2 (from PyPI on the first run), then
+//! `clients/python/tests/test_client.py` runs.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use skelstream_tests::{bin, run_with_timeout, stderr};
+
+fn python_env() -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let venv = root.join("target/python-venv");
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        let out = run_with_timeout(
+            Command::new("python3").args(["-m", "venv"]).arg(&venv),
+            Duration::from_secs(300),
+        );
+        assert!(out.status.success(), "python3 -m venv: {}", stderr(&out));
+    }
+    // (Re)install the package: it is small, and the test must see the
+    // working tree's version.
+    let out = run_with_timeout(
+        Command::new(&python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
+            .arg(root.join("clients/python")),
+        Duration::from_secs(600),
+    );
+    assert!(
+        out.status.success(),
+        "pip install clients/python: {}",
+        stderr(&out)
+    );
+    python
+}
+
+#[test]
+fn the_python_client_reads_a_running_pipeline() {
+    let python = python_env();
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python/tests/test_client.py");
+    let out = run_with_timeout(
+        Command::new(python)
+            .arg(script)
+            .env("SKELSTREAM_BIN", bin("skelstream")),
+        Duration::from_secs(300),
+    );
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        stderr(&out)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("python client: ok"));
+}
