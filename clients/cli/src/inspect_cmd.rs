@@ -71,11 +71,13 @@ pub fn run(args: Args) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("list the nodes: {e:?}"))?;
     let mut out = serde_json::Map::new();
     for (pipeline, topics) in &services {
-        let ipc = Ipc::new(
+        let mut ipc = Ipc::new(
             pipeline,
             &format!("inspect{}", std::process::id()),
             &args.ipc_prefix,
         )?;
+        // Only look: open what exists, create nothing.
+        ipc.create = false;
         let count = |topic: Topic| -> (usize, usize) {
             let port = |f: &dyn Fn() -> Option<(usize, usize)>| f().unwrap_or((0, 0));
             port(&|| match topic {

@@ -14,6 +14,7 @@ mod replay_cmd;
 mod run_cmd;
 mod skeleton_cmd;
 mod top_cmd;
+mod viewer_cmd;
 
 use std::process::ExitCode;
 
@@ -43,6 +44,9 @@ enum Command {
     /// Feed a recording (silhouettes, or poses drawn again) through a
     /// pipeline, in lock step by default: a deterministic re-run.
     Replay(replay_cmd::Args),
+    /// A live web view of a running pipeline: annotated frames and latency
+    /// histograms.
+    Viewer(viewer_cmd::Args),
     /// The memory layout of every message (JSON), for other languages'
     /// mirrors.
     ProtocolLayout,
@@ -72,6 +76,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect_cmd::run(args),
         Command::Record(args) => record_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::Viewer(args) => viewer_cmd::run(args),
         Command::ProtocolLayout => {
             let all: serde_json::Map<String, serde_json::Value> = protocol::layouts()
                 .into_iter()

@@ -276,6 +276,14 @@ pub fn run(args: Args) -> Result<()> {
     }
     runtime::stage::install_stop_handlers();
     let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
+    client
+        .wait_ready(Duration::from_secs(30))
+        .with_context(|| {
+            format!(
+                "pipeline `{}` (prefix {}) is not running",
+                args.pipeline, args.ipc_prefix
+            )
+        })?;
     let mut poses = client.poses()?;
     let mut truths = client.truths()?;
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();

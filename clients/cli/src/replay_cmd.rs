@@ -52,6 +52,14 @@ type FrameMaker = Box<dyn FnMut(&mut [u8]) -> Result<(usize, usize)>>;
 
 pub fn run(args: Args) -> Result<()> {
     let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
+    client
+        .wait_ready(Duration::from_secs(30))
+        .with_context(|| {
+            format!(
+                "pipeline `{}` (prefix {}) is not running",
+                args.pipeline, args.ipc_prefix
+            )
+        })?;
     let mut poses = client.poses()?;
     let mut out = match &args.output {
         Some(p) => Some(BufWriter::new(
@@ -128,14 +136,6 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => bail!("give a poses recording, or --frames DIR (one of them)"),
     }
-    client
-        .wait_ready(Duration::from_secs(30))
-        .with_context(|| {
-            format!(
-                "pipeline `{}` (prefix {}) is not running",
-                args.pipeline, args.ipc_prefix
-            )
-        })?;
     let mut injector = client.injector(w * h)?;
     let mut mask = vec![0u8; w * h];
     let (mut sent, mut received) = (0u64, 0u64);

@@ -65,7 +65,9 @@ pub enum ClientError {
 
 pub type Result<T> = std::result::Result<T, ClientError>;
 
-/// A connection to one pipeline.
+/// A connection to one pipeline. It opens the pipeline's services and
+/// never creates them: connect to a running pipeline, or call
+/// [`Client::wait_ready`] first.
 pub struct Client {
     ipc: Ipc,
 }
@@ -75,9 +77,11 @@ impl Client {
     /// default in `skelstream run`).
     pub fn connect(name: &str, prefix: &str) -> Result<Client> {
         let role = format!("client{}x{}", std::process::id(), now_ns() % 1_000_000);
-        Ok(Client {
-            ipc: Ipc::new(name, &role, prefix)?,
-        })
+        let mut ipc = Ipc::new(name, &role, prefix)?;
+        // A client never creates a service: it would fix its settings
+        // (subscriber slots, buffers) for the pipeline that comes later.
+        ipc.create = false;
+        Ok(Client { ipc })
     }
 
     pub fn poses(&self) -> Result<Stream<Pose, ()>> {
@@ -125,8 +129,17 @@ impl Client {
     /// Waits until every stage of the pipeline has reported its metrics
     /// (its ports are up), or fails after `timeout`.
     pub fn wait_ready(&self, timeout: Duration) -> Result<()> {
-        let mut metrics = self.metrics()?;
         let deadline = Instant::now() + timeout;
+        // The services exist once the pipeline's first stage is up.
+        let mut metrics = loop {
+            match self.metrics() {
+                Ok(m) => break m,
+                Err(e) if Instant::now() >= deadline => {
+                    return Err(ClientError::Timeout(timeout, format!("no pipeline: {e}")));
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        };
         let mut seen = [false; protocol::stage::COUNT];
         while !seen.iter().all(|&s| s) {
             let left = deadline.saturating_duration_since(Instant::now());

@@ -107,6 +107,20 @@ macro_rules! apply_qos {
     }};
 }
 
+/// Opens a service, and creates it too if this node may (a stage may; a
+/// client only opens what the pipeline made, so that it never fixes a
+/// service's settings for the pipeline).
+macro_rules! open_service {
+    ($self:expr, $builder:expr, $($what:tt)+) => {{
+        let b = $builder;
+        if $self.create {
+            ctx!(b.open_or_create(), $($what)+)
+        } else {
+            ctx!(b.open(), $($what)+)
+        }
+    }};
+}
+
 /// The iceoryx2 config of a pipeline: iceoryx2's defaults (not a config
 /// file found on the machine: the pipeline config is the one place of
 /// settings) with the pipeline's resource prefix.
@@ -124,6 +138,9 @@ pub struct Ipc {
     /// Subscribers beside the next stage that the stage topics this node
     /// creates admit (0 for a client: it only asks for its own slot).
     pub consumers: usize,
+    /// Whether this node may create the services it opens (the stages and
+    /// the launcher); a client only opens them.
+    pub create: bool,
 }
 
 pub type FramesService = publish_subscribe::PortFactory<Sv, [u8], FrameHeader>;
@@ -155,6 +172,7 @@ impl Ipc {
             pipeline: pipeline.to_string(),
             config,
             consumers: 0,
+            create: true,
         })
     }
 
@@ -172,8 +190,9 @@ impl Ipc {
             .service_builder(&self.name(Topic::Frames)?)
             .publish_subscribe::<[u8]>()
             .user_header::<FrameHeader>();
-        ctx!(
-            apply_qos!(b, qos(Topic::Frames, self.consumers)).open_or_create(),
+        open_service!(
+            self,
+            apply_qos!(b, qos(Topic::Frames, self.consumers)),
             "open {}/frames",
             self.pipeline
         )
@@ -185,8 +204,9 @@ impl Ipc {
             .service_builder(&self.name(Topic::Distmap)?)
             .publish_subscribe::<[f32]>()
             .user_header::<DistHeader>();
-        ctx!(
-            apply_qos!(b, qos(Topic::Distmap, self.consumers)).open_or_create(),
+        open_service!(
+            self,
+            apply_qos!(b, qos(Topic::Distmap, self.consumers)),
             "open {}/distmap",
             self.pipeline
         )
@@ -197,8 +217,9 @@ impl Ipc {
             .node
             .service_builder(&self.name(topic)?)
             .publish_subscribe::<T>();
-        ctx!(
-            apply_qos!(b, qos(topic, self.consumers)).open_or_create(),
+        open_service!(
+            self,
+            apply_qos!(b, qos(topic, self.consumers)),
             "open {}/{}",
             self.pipeline,
             topic.name()
@@ -220,14 +241,14 @@ impl Ipc {
 
     /// The event service beside a topic.
     pub fn events(&self, topic: Topic) -> Result<event::PortFactory<Sv>, IpcError> {
-        ctx!(
+        open_service!(
+            self,
             self.node
                 .service_builder(&self.name(topic)?)
                 .event()
                 .max_notifiers(16)
                 .max_listeners(16)
-                .max_nodes(32)
-                .open_or_create(),
+                .max_nodes(32),
             "open events of {}/{}",
             self.pipeline,
             topic.name()

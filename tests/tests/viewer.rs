@@ -1,0 +1,108 @@
+//! The viewer in a real browser: headless Chromium (Debian's `chromium`)
+//! loads the page of a viewer following a running pipeline; frames advance
+//! and latencies show in the DOM it leaves.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use skelstream_tests::*;
+
+fn get(port: u16, path: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").ok()?;
+    let mut v = Vec::new();
+    s.read_to_end(&mut v).ok()?;
+    Some(String::from_utf8_lossy(&v).into_owned())
+}
+
+fn number_after(dom: &str, marker: &str) -> Option<f64> {
+    let i = dom.find(marker)? + marker.len();
+    let digits: String = dom[i..]
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || *c == '.')
+        .collect();
+    digits.parse().ok()
+}
+
+#[test]
+fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
+    let chromium = ["chromium", "chromium-browser"]
+        .into_iter()
+        .find(|c| {
+            Command::new(c)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        })
+        .expect("headless Chromium is needed: install Debian's `chromium` (.ci/run does)");
+    let dir = scratch_dir("viewer");
+    let (name, prefix) = names("viewer");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--fps", "60", "--model", "arm3"].map(String::from));
+    let pipeline = spawn(&args);
+    let port = free_port();
+    let mut viewer = Command::new(bin("skelstream"))
+        .args([
+            "viewer",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--max-fps",
+            "30",
+            "--addr",
+        ])
+        .arg(format!("127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !get(port, "/frame.png").is_some_and(|r| r.starts_with("HTTP/1.1 200")) {
+        assert!(
+            Instant::now() < deadline,
+            "the viewer drew no frame within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let profile = dir.join("chromium-profile");
+    let mut cmd = Command::new(chromium);
+    cmd.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--virtual-time-budget=6000",
+        "--dump-dom",
+    ])
+    .arg(format!("--user-data-dir={}", profile.display()))
+    .arg(format!("http://127.0.0.1:{port}/"));
+    let out = run_with_timeout(&mut cmd, Duration::from_secs(120));
+    assert!(out.status.success(), "chromium: {}", stderr(&out));
+    let dom = String::from_utf8_lossy(&out.stdout);
+    let shown = number_after(&dom, "id=\"shown\">").unwrap_or(0.0);
+    let seq = number_after(&dom, "id=\"seq\">").unwrap_or(0.0);
+    assert!(shown >= 2.0, "frames shown: {shown}\n{dom}");
+    assert!(seq > 0.0, "frame sequence: {seq}");
+    let e2e = number_after(&dom, "<th>end to end</th><td>").unwrap_or(0.0);
+    assert!(e2e > 0.0, "end-to-end p50 in the page: {e2e}\n{dom}");
+    for row in ["distmap", "skeleton_to_tracker", "tracker"] {
+        assert!(dom.contains(&format!("<th>{row}</th>")), "{row} row\n{dom}");
+    }
+    assert!(dom.contains("<rect"), "the histogram is drawn");
+    // SAFETY: kill has no memory effects.
+    unsafe {
+        libc::kill(viewer.id() as i32, libc::SIGTERM);
+        libc::kill(pipeline.id() as i32, libc::SIGTERM);
+    }
+    let _ = viewer.wait();
+    let out = wait_with_timeout(pipeline, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
