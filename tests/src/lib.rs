@@ -285,3 +285,16 @@ pub fn assert_every_drop_seen(r: &Value) {
         assert_eq!(st["dropped"], st["dropped_seen"], "{s}: {st}");
     }
 }
+
+/// Waits (at most 60 s) until the pipeline behind metrics port `port` has
+/// published `n` poses.
+pub fn wait_for_poses(port: u16, n: u64) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while poses(port) < n {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no {n} poses within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}

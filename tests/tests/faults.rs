@@ -99,11 +99,7 @@ fn a_killed_source_is_restarted() {
     ]);
     args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
     let child = spawn(&args);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 100 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_poses(port, 100);
     let victim = child_running(child.id(), "skelstream-source").expect("a source child");
     // SAFETY: kill has no memory effects.
     unsafe { libc::kill(victim as i32, libc::SIGKILL) };
@@ -130,11 +126,7 @@ fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
     let mut child = spawn(&args);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 20 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_poses(port, 20);
     let stages = children(child.id());
     assert_eq!(stages.len(), 4, "{stages:?}");
     child.kill().unwrap();

@@ -95,11 +95,7 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let child = spawn(&args);
     let pid = child.id();
     // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 20 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    wait_for_poses(port, 20);
     let text = http_get(port).unwrap();
     assert!(text.contains("skelstream_latency_seconds{"), "{text}");
     // Shared memory and sockets are the user's alone (iceoryx2's node
@@ -295,11 +291,7 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
             .chain([format!("127.0.0.1:{port}")]),
     );
     let child = spawn(&args);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 100 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_poses(port, 100);
     let victim = child_running(child.id(), "skelstream-distmap").expect("a distmap child");
     // SAFETY: kill has no memory effects.
     unsafe { libc::kill(victim as i32, libc::SIGKILL) };
@@ -563,11 +555,7 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
     args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
     args.push(format!("127.0.0.1:{port}"));
     let child = spawn(&args);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 5 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_poses(port, 5);
     let (jsonl, gif, pngs) = (
         dir.join("poses.jsonl"),
         dir.join("run.gif"),
@@ -707,11 +695,7 @@ fn replays_are_deterministic_and_follow_the_recording() {
     args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
     args.push(format!("127.0.0.1:{port}"));
     let child = spawn(&args);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while poses(port) < 5 {
-        assert!(Instant::now() < deadline, "no poses within 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_poses(port, 5);
     let (sil, recorded) = (dir.join("silhouettes"), dir.join("recorded.jsonl"));
     let mut rec = Command::new(bin("skelstream"));
     rec.args([

@@ -68,6 +68,28 @@ enum Command {
     Demo(demo_cmd::Args),
 }
 
+/// Which running pipeline a client command talks to.
+#[derive(clap::Args, Clone)]
+pub struct PipelineArgs {
+    /// The pipeline's name.
+    #[arg(long, default_value = "skelstream")]
+    pub pipeline: String,
+    /// The pipeline's iceoryx2 resource prefix.
+    #[arg(long, default_value = "iox2_")]
+    pub ipc_prefix: String,
+}
+
+impl PipelineArgs {
+    /// A client of the pipeline, once it is up (30 s at most).
+    pub fn client(&self) -> anyhow::Result<skelstream_client::Client> {
+        Ok(skelstream_client::Client::connect_when_ready(
+            &self.pipeline,
+            &self.ipc_prefix,
+            std::time::Duration::from_secs(30),
+        )?)
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use image::{Rgb, RgbImage};
 use protocol::{GroundTruth, Pose, model_name, pose_status, stage};
-use skelstream_client::{Client, Graph};
+use skelstream_client::Graph;
 use tracker::Model;
 use tracker::kinematics::{Frame, Point, forward, point, rotate};
 
@@ -19,12 +19,8 @@ use crate::draw::{line, marker};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The pipeline's name.
-    #[arg(long, default_value = "skelstream")]
-    pipeline: String,
-    /// The pipeline's iceoryx2 resource prefix.
-    #[arg(long, default_value = "iox2_")]
-    ipc_prefix: String,
+    #[command(flatten)]
+    target: crate::PipelineArgs,
     /// Stop after this many poses (default: until Ctrl-C).
     #[arg(long)]
     frames: Option<u64>,
@@ -275,15 +271,7 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--video {}: only .gif is written", v.display());
     }
     runtime::stage::install_stop_handlers();
-    let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
-    client
-        .wait_ready(Duration::from_secs(30))
-        .with_context(|| {
-            format!(
-                "pipeline `{}` (prefix {}) is not running",
-                args.pipeline, args.ipc_prefix
-            )
-        })?;
+    let client = args.target.client()?;
     let mut poses = client.poses()?;
     let mut truths = client.truths()?;
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
@@ -339,8 +327,8 @@ pub fn run(args: Args) -> Result<()> {
             if last_pose.elapsed() > Duration::from_secs(args.timeout) {
                 bail!(
                     "no pose from pipeline `{}` (prefix {}) for {} s",
-                    args.pipeline,
-                    args.ipc_prefix,
+                    args.target.pipeline,
+                    args.target.ipc_prefix,
                     args.timeout
                 );
             }

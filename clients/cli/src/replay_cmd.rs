@@ -10,7 +10,6 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use skelstream_client::Client;
 use source::synthetic::{Style, render};
 use tracker::Model;
 use tracker::kinematics::Frame;
@@ -33,12 +32,8 @@ pub struct Args {
     width: usize,
     #[arg(long, default_value_t = 480)]
     height: usize,
-    /// The pipeline to feed (run it with `--source y4m` and an open stdin,
-    /// or any source: replayed frames come beside its own).
-    #[arg(long, default_value = "skelstream")]
-    pipeline: String,
-    #[arg(long, default_value = "iox2_")]
-    ipc_prefix: String,
+    #[command(flatten)]
+    target: crate::PipelineArgs,
     /// Send at this rate instead of in lock step (frames may then drop).
     #[arg(long)]
     fps: Option<f64>,
@@ -51,15 +46,7 @@ pub struct Args {
 type FrameMaker = Box<dyn FnMut(&mut [u8]) -> Result<(usize, usize)>>;
 
 pub fn run(args: Args) -> Result<()> {
-    let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
-    client
-        .wait_ready(Duration::from_secs(30))
-        .with_context(|| {
-            format!(
-                "pipeline `{}` (prefix {}) is not running",
-                args.pipeline, args.ipc_prefix
-            )
-        })?;
+    let client = args.target.client()?;
     let mut poses = client.poses()?;
     let mut out = match &args.output {
         Some(p) => Some(BufWriter::new(
@@ -155,7 +142,7 @@ pub fn run(args: Args) -> Result<()> {
                 // Lock step: the pose of this frame before the next frame.
                 loop {
                     let p = poses.next(Duration::from_secs(10))?.with_context(|| {
-                        format!("no pose for frame {seq} within 10 s: is pipeline `{}` (prefix {}) running?", args.pipeline, args.ipc_prefix)
+                        format!("no pose for frame {seq} within 10 s: is pipeline `{}` (prefix {}) running?", args.target.pipeline, args.target.ipc_prefix)
                     })?;
                     if let Some(o) = out.as_mut() {
                         writeln!(o, "{}", pose_json(&p, None))?;

@@ -15,12 +15,8 @@ use crate::monitor::{HOPS, Monitor};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The pipeline's name.
-    #[arg(long, default_value = "skelstream")]
-    pipeline: String,
-    /// The pipeline's iceoryx2 resource prefix.
-    #[arg(long, default_value = "iox2_")]
-    ipc_prefix: String,
+    #[command(flatten)]
+    target: crate::PipelineArgs,
     /// Refresh period, ms.
     #[arg(long, default_value_t = 1000)]
     interval_ms: u64,
@@ -100,9 +96,9 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
 pub fn run(args: Args) -> Result<()> {
     install_stop_handlers();
     let ipc = Ipc::new(
-        &args.pipeline,
+        &args.target.pipeline,
         &format!("top{}", std::process::id()),
-        &args.ipc_prefix,
+        &args.target.ipc_prefix,
     )?;
     let metrics = ipc.subscriber(&ipc.metrics()?)?;
     let listener = ipc.listener(Topic::Metrics)?;
@@ -126,14 +122,14 @@ pub fn run(args: Args) -> Result<()> {
         let complete = monitor.latest.iter().all(Option::is_some);
         if args.once {
             if complete {
-                print!("{}", render(&monitor, &args.pipeline, &rates));
+                print!("{}", render(&monitor, &args.target.pipeline, &rates));
                 return Ok(());
             }
             if start.elapsed() > Duration::from_secs(args.timeout) {
                 bail!(
                     "pipeline `{}` (prefix {}): not every stage reported within {} s",
-                    args.pipeline,
-                    args.ipc_prefix,
+                    args.target.pipeline,
+                    args.target.ipc_prefix,
                     args.timeout
                 );
             }
@@ -152,7 +148,7 @@ pub fn run(args: Args) -> Result<()> {
                 }
                 previous[s] = monitor.latest[s];
             }
-            let view = render(&monitor, &args.pipeline, &rates);
+            let view = render(&monitor, &args.target.pipeline, &rates);
             let mut out = std::io::stdout().lock();
             if tty {
                 // Home and clear, then the view.

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use protocol::{StageMetrics, model_name, stage};
-use skelstream_client::{Client, Graph};
+use skelstream_client::Graph;
 use tracker::Model;
 
 use crate::monitor::{HOPS, quantiles_json};
@@ -21,10 +21,8 @@ use crate::record_cmd::annotate;
 
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long, default_value = "skelstream")]
-    pipeline: String,
-    #[arg(long, default_value = "iox2_")]
-    ipc_prefix: String,
+    #[command(flatten)]
+    target: crate::PipelineArgs,
     /// Where to serve the page (loopback unless told otherwise).
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: String,
@@ -189,15 +187,7 @@ fn respond(mut s: TcpStream, shared: &Mutex<Shared>, pipeline: &str) {
 /// Follows the pipeline: poses into the histogram, and every so often the
 /// newest pose drawn over its frame and skeleton, as a PNG.
 fn follow(args: &Args, shared: &Mutex<Shared>) -> Result<()> {
-    let client = Client::connect(&args.pipeline, &args.ipc_prefix)?;
-    client
-        .wait_ready(Duration::from_secs(30))
-        .with_context(|| {
-            format!(
-                "pipeline `{}` (prefix {}) is not running",
-                args.pipeline, args.ipc_prefix
-            )
-        })?;
+    let client = args.target.client()?;
     let (mut poses, mut frames, mut skeletons, mut metrics) = (
         client.poses()?,
         client.frames()?,
@@ -281,12 +271,12 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!(
         "skelstream viewer: http://{}/ (pipeline `{}`)",
         listener.local_addr()?,
-        args.pipeline
+        args.target.pipeline
     );
     let shared = Arc::new(Mutex::new(Shared::default()));
     {
         let shared = shared.clone();
-        let pipeline = args.pipeline.clone();
+        let pipeline = args.target.pipeline.clone();
         std::thread::spawn(move || {
             for s in listener.incoming().flatten() {
                 let shared = shared.clone();

@@ -126,6 +126,16 @@ impl Client {
         })
     }
 
+    /// Joins the pipeline once it is up: [`Client::connect`] then
+    /// [`Client::wait_ready`].
+    pub fn connect_when_ready(name: &str, prefix: &str, timeout: Duration) -> Result<Client> {
+        let c = Client::connect(name, prefix)?;
+        c.wait_ready(timeout).map_err(|e| {
+            ClientError::Pipeline(format!("`{name}` (prefix {prefix}) is not running: {e}"))
+        })?;
+        Ok(c)
+    }
+
     /// Waits until every stage of the pipeline has reported its metrics
     /// (its ports are up), or fails after `timeout`.
     pub fn wait_ready(&self, timeout: Duration) -> Result<()> {
