@@ -29,6 +29,10 @@ pub mod stage {
     pub const TRACKER: usize = 3;
     pub const COUNT: usize = 4;
     pub const NAMES: [&str; COUNT] = ["source", "distmap", "skeleton", "tracker"];
+    /// The Zenoh bridge's index in `StageMetrics::stage`: not a stage of
+    /// the trace (its hop is from the tracker, its age taken when a pose
+    /// leaves the host).
+    pub const BRIDGE: usize = 4;
 }
 
 /// Largest model the pose and ground-truth messages carry.

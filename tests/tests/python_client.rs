@@ -9,7 +9,13 @@ use std::time::Duration;
 
 use skelstream_tests::{bin, run_with_timeout, stderr};
 
+/// The venv, made once per test process (the tests run in parallel).
 fn python_env() -> std::path::PathBuf {
+    static ENV: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    ENV.get_or_init(make_python_env).clone()
+}
+
+fn make_python_env() -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let venv = root.join("target/python-venv");
     let python = venv.join("bin/python");
@@ -20,6 +26,23 @@ fn python_env() -> std::path::PathBuf {
         );
         assert!(out.status.success(), "python3 -m venv: {}", stderr(&out));
     }
+    // The Zenoh consumer test's package, at the Rust side's exact version.
+    let out = run_with_timeout(
+        Command::new(&python).args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "eclipse-zenoh==1.10.2",
+        ]),
+        Duration::from_secs(600),
+    );
+    assert!(
+        out.status.success(),
+        "pip install eclipse-zenoh: {}",
+        stderr(&out)
+    );
     // (Re)install the package: it is small, and the test must see the
     // working tree's version.
     let out = run_with_timeout(
@@ -60,4 +83,26 @@ fn the_python_client_reads_a_running_pipeline() {
         stderr(&out)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("python client: ok"));
+}
+
+#[test]
+fn a_python_zenoh_consumer_reads_the_bridge() {
+    let python = python_env();
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python/tests/test_bridge.py");
+    let port = skelstream_tests::free_port().to_string();
+    let out = run_with_timeout(
+        Command::new(python)
+            .arg(script)
+            .arg(port)
+            .env("SKELSTREAM_BIN", bin("skelstream")),
+        Duration::from_secs(300),
+    );
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        stderr(&out)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("python bridge consumer: ok"));
 }

@@ -47,6 +47,12 @@ enum Command {
     /// A live web view of a running pipeline: annotated frames and latency
     /// histograms.
     Viewer(viewer_cmd::Args),
+    /// Bridge a pipeline onto Zenoh: poses, skeletons and metrics out,
+    /// remote frames in (runs `skelstream-bridge`; `--help` for its flags).
+    Bridge {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// The memory layout of every message (JSON), for other languages'
     /// mirrors.
     ProtocolLayout,
@@ -99,6 +105,19 @@ fn main() -> ExitCode {
         Command::Record(args) => record_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
         Command::Viewer(args) => viewer_cmd::run(args),
+        Command::Bridge { args } => (|| {
+            let exe = std::env::current_exe()?;
+            let bin = exe.with_file_name("skelstream-bridge");
+            let status = std::process::Command::new(&bin)
+                .args(&args)
+                .status()
+                .map_err(|e| anyhow::anyhow!("start {}: {e}", bin.display()))?;
+            if status.success() {
+                Ok(())
+            } else {
+                Err(anyhow::anyhow!("skelstream-bridge exited with {status}"))
+            }
+        })(),
         Command::ProtocolLayout => {
             let all: serde_json::Map<String, serde_json::Value> = protocol::layouts()
                 .into_iter()

@@ -36,14 +36,20 @@ pub struct Carried {
     pub overflows: u64,
 }
 
+/// The processes the launcher supervises: the stages and the bridge.
+pub const SUPERVISED: usize = stage::COUNT + 1;
+
 pub struct Monitor {
     pub latest: [Option<StageMetrics>; stage::COUNT],
-    /// When each stage's newest snapshot arrived, and from which process.
-    pub seen_at: [Option<(std::time::Instant, u32)>; stage::COUNT],
-    /// Stages found hung and killed, per stage.
-    pub hangs: [u32; stage::COUNT],
+    /// When each stage's (and the bridge's) newest snapshot arrived, and
+    /// from which process.
+    pub seen_at: [Option<(std::time::Instant, u32)>; SUPERVISED],
+    /// Processes found hung and killed, per stage (and the bridge).
+    pub hangs: [u32; SUPERVISED],
+    /// The Zenoh bridge's newest metrics, if a bridge runs.
+    pub bridge: Option<StageMetrics>,
     pub carried: [Carried; stage::COUNT],
-    pub restarts: [u32; stage::COUNT],
+    pub restarts: [u32; SUPERVISED],
     /// Which parameters are angles (the others are lengths).
     revolute: Vec<bool>,
     truths: VecDeque<GroundTruth>,
@@ -66,10 +72,11 @@ impl Monitor {
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; stage::COUNT],
-            seen_at: [None; stage::COUNT],
-            hangs: [0; stage::COUNT],
+            seen_at: [None; SUPERVISED],
+            hangs: [0; SUPERVISED],
+            bridge: None,
             carried: [Carried::default(); stage::COUNT],
-            restarts: [0; stage::COUNT],
+            restarts: [0; SUPERVISED],
             revolute,
             truths: VecDeque::with_capacity(256),
             accuracy: Accuracy::default(),
@@ -78,6 +85,11 @@ impl Monitor {
 
     pub fn on_metrics(&mut self, m: &StageMetrics) {
         let s = m.stage as usize;
+        if s == stage::BRIDGE {
+            self.bridge = Some(*m);
+            self.seen_at[s] = Some((std::time::Instant::now(), m.pid));
+            return;
+        }
         if s >= stage::COUNT {
             return;
         }
@@ -260,10 +272,23 @@ impl Monitor {
         let tracker = self.total(stage::TRACKER);
         let e2e = self.latest[stage::TRACKER].unwrap_or_default().end_to_end;
         latency.insert("end_to_end".into(), quantiles_json(&e2e));
-        let per_stage = |v: &[u32; stage::COUNT]| -> serde_json::Map<String, Value> {
-            (0..stage::COUNT)
+        let bridge = self.bridge.map(|b| {
+            json!({
+                "poses_forwarded": b.published,
+                "errors": b.errors,
+                "dropped": b.dropped,
+                "tracker_to_bridge": quantiles_json(&b.hop),
+                "capture_to_network": quantiles_json(&b.end_to_end),
+            })
+        });
+        let per_stage = |v: &[u32; SUPERVISED]| -> serde_json::Map<String, Value> {
+            let mut m: serde_json::Map<String, Value> = (0..stage::COUNT)
                 .map(|s| (stage::NAMES[s].to_string(), json!(v[s])))
-                .collect()
+                .collect();
+            if self.bridge.is_some() {
+                m.insert("bridge".into(), json!(v[stage::BRIDGE]));
+            }
+            m
         };
         let (restarts, hangs) = (per_stage(&self.restarts), per_stage(&self.hangs));
         let source = self.total(stage::SOURCE);
@@ -288,6 +313,7 @@ impl Monitor {
             "restarts": restarts,
             "hangs": hangs,
             "stages": stages,
+            "bridge": bridge,
         })
     }
 

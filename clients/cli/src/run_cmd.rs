@@ -126,7 +126,11 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
 
 /// A supervised stage.
 struct Supervised {
+    /// The stage index, or `stage::BRIDGE`.
     stage: usize,
+    name: &'static str,
+    /// The bridge's arguments (a stage gets the config file instead).
+    bridge_args: Option<Vec<String>>,
     binary: PathBuf,
     child: Option<Child>,
     restarts: u32,
@@ -136,8 +140,13 @@ struct Supervised {
     respawn_at: Option<Instant>,
 }
 
+/// The name of a supervised process.
+fn process_name(stage: usize) -> &'static str {
+    stage::NAMES.get(stage).copied().unwrap_or("bridge")
+}
+
 fn stage_binary(stage: usize, config: &PipelineConfig) -> Result<PathBuf> {
-    let name = stage::NAMES[stage];
+    let name = process_name(stage);
     if let Some(custom) = config.launcher.binaries.get(name) {
         let bin = PathBuf::from(custom);
         if !bin.is_file() {
@@ -160,11 +169,18 @@ fn stage_binary(stage: usize, config: &PipelineConfig) -> Result<PathBuf> {
 impl Supervised {
     fn spawn(&mut self, config_path: &Path) -> Result<()> {
         let mut cmd = Command::new(&self.binary);
-        cmd.arg("--config")
-            .arg(config_path)
-            .arg("--restarts")
-            .arg(self.restarts.to_string())
-            .arg("--parent")
+        match &self.bridge_args {
+            Some(args) => {
+                cmd.args(args);
+            }
+            None => {
+                cmd.arg("--config")
+                    .arg(config_path)
+                    .arg("--restarts")
+                    .arg(self.restarts.to_string());
+            }
+        }
+        cmd.arg("--parent")
             .arg(std::process::id().to_string())
             .stdout(Stdio::null());
         // Only the source reads stdin (the y4m source).
@@ -281,6 +297,8 @@ fn launch(
         .map(|s| {
             Ok(Supervised {
                 stage: s,
+                name: process_name(s),
+                bridge_args: None,
                 binary: stage_binary(s, config)?,
                 child: None,
                 restarts: 0,
@@ -290,6 +308,40 @@ fn launch(
             })
         })
         .collect::<Result<_>>()?;
+    let b = &config.bridge;
+    if b.enabled {
+        let p = &config.pipeline;
+        let mut args = vec![
+            "--pipeline".to_string(),
+            p.name.clone(),
+            "--ipc-prefix".into(),
+            p.ipc_prefix.clone(),
+            "--consumers".into(),
+            p.consumers.to_string(),
+            "--max-pixels".into(),
+            config.max_frame_pixels().to_string(),
+        ];
+        for e in &b.connect {
+            args.extend(["--connect".to_string(), e.clone()]);
+        }
+        for e in &b.listen {
+            args.extend(["--listen".to_string(), e.clone()]);
+        }
+        if !b.zenoh_config.is_empty() {
+            args.extend(["--zenoh-config".to_string(), b.zenoh_config.clone()]);
+        }
+        stages.push(Supervised {
+            stage: stage::BRIDGE,
+            name: "bridge",
+            bridge_args: Some(args),
+            binary: stage_binary(stage::BRIDGE, config)?,
+            child: None,
+            restarts: 0,
+            streak: 0,
+            started: Instant::now(),
+            respawn_at: None,
+        });
+    }
 
     let poll = |monitor: &mut Monitor, timeout: Duration| {
         let ready = wait(&[&metrics_ev, &pose_ev, &truth_ev], timeout);
@@ -312,6 +364,24 @@ fn launch(
 
     // Workers first, then the source once their ports are up.
     let result = (|| -> Result<()> {
+        // The bridge first, when there is one: what the pipeline sends
+        // first must find it (and its peers) there.
+        if let Some(b) = stages.get_mut(stage::BRIDGE) {
+            b.spawn(config_path)?;
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while monitor.bridge.is_none() {
+                if stop_requested() {
+                    return Ok(());
+                }
+                if let Some(Ok(Some(status))) = b.child.as_mut().map(|c| c.try_wait()) {
+                    bail!("the bridge exited at start ({status}); its error is above");
+                }
+                if Instant::now() > deadline {
+                    bail!("the bridge did not come up within 30 s");
+                }
+                poll(&mut monitor, Duration::from_millis(50));
+            }
+        }
         for s in (1..stage::COUNT).rev() {
             stages[s].spawn(config_path)?;
         }
@@ -320,11 +390,11 @@ fn launch(
             if stop_requested() {
                 return Ok(());
             }
-            for st in &mut stages[1..] {
+            for st in &mut stages[1..stage::COUNT] {
                 if let Some(Ok(Some(status))) = st.child.as_mut().map(|c| c.try_wait()) {
                     bail!(
                         "stage {} exited at start ({status}); its error is above",
-                        stage::NAMES[st.stage]
+                        st.name
                     );
                 }
             }
@@ -360,8 +430,7 @@ fn launch(
                     Ok(None) if Instant::now() > deadline => {
                         eprintln!(
                             "skelstream: {} did not stop within {} ms: killed",
-                            stage::NAMES[st.stage],
-                            config.launcher.stop_timeout_ms
+                            st.name, config.launcher.stop_timeout_ms
                         );
                         let _ = c.kill();
                         let _ = c.wait();
@@ -407,7 +476,9 @@ fn supervise(
     let l = &config.launcher;
     while !stop_requested() {
         poll(monitor, Duration::from_millis(100));
-        monitor.restarts = std::array::from_fn(|s| stages[s].restarts);
+        for st in stages.iter() {
+            monitor.restarts[st.stage] = st.restarts;
+        }
         // A live stage without a sign of life for the hang timeout is
         // hung: kill it, and supervision restarts it.
         let hang = Duration::from_millis(l.hang_timeout_ms);
@@ -420,7 +491,7 @@ fn supervise(
             if last.elapsed() > hang {
                 eprintln!(
                     "skelstream: stage {} (pid {pid}) hung: no sign of life for {} ms; killing it",
-                    stage::NAMES[st.stage],
+                    st.name,
                     last.elapsed().as_millis()
                 );
                 signal(pid, libc::SIGKILL);
@@ -442,7 +513,7 @@ fn supervise(
                 if st.streak > 8 {
                     bail!(
                         "stage {} crashed {} times in a row ({status}); giving up",
-                        stage::NAMES[st.stage],
+                        st.name,
                         st.streak
                     );
                 }
@@ -450,7 +521,7 @@ fn supervise(
                     (l.restart_backoff_ms << (st.streak - 1).min(16)).min(l.restart_max_ms);
                 eprintln!(
                     "skelstream: stage {} exited ({status}); restarting in {backoff} ms",
-                    stage::NAMES[st.stage]
+                    st.name
                 );
                 st.respawn_at = Some(Instant::now() + Duration::from_millis(backoff));
             }

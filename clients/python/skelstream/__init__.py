@@ -315,3 +315,31 @@ class ArrayView:
 
 def connect(pipeline: str, prefix: str = "iox2_") -> Client:
     return Client(pipeline, prefix)
+
+
+# The wire format of the Zenoh bridge (clients/bridge/src/lib.rs): an
+# 8-byte tag b"SKS\0", u16 layout version, u16 kind (little-endian), then
+# the message's own bytes.
+WIRE_MAGIC = b"SKS\0"
+WIRE_VERSION = 1
+WIRE_KINDS = {1: Pose, 2: Skeleton, 3: StageMetrics, 4: FrameHeader}
+
+
+def decode_wire(data: bytes):
+    """(message, rest) of a bridge message: a ctypes copy of the message
+    (a Pose, Skeleton, StageMetrics or FrameHeader) and the bytes after it
+    (a frame's pixels). Raises ValueError on anything else."""
+    data = bytes(data)
+    if len(data) < 8 or data[:4] != WIRE_MAGIC:
+        raise ValueError("not a skelstream message")
+    version = int.from_bytes(data[4:6], "little")
+    kind = int.from_bytes(data[6:8], "little")
+    if version != WIRE_VERSION:
+        raise ValueError(f"layout version {version}, this client reads {WIRE_VERSION}")
+    t = WIRE_KINDS.get(kind)
+    if t is None:
+        raise ValueError(f"unknown message kind {kind}")
+    n = ctypes.sizeof(t)
+    if len(data) < 8 + n or (t is not FrameHeader and len(data) != 8 + n):
+        raise ValueError(f"{t.__name__} message of {len(data) - 8} bytes")
+    return t.from_buffer_copy(data, 8), data[8 + n:]

@@ -33,6 +33,20 @@ pub struct PipelineConfig {
     pub tracker: Tracker,
     pub launcher: Launcher,
     pub metrics: Metrics,
+    pub bridge: Bridge,
+}
+
+/// The Zenoh bridge, started by the launcher as a fifth supervised
+/// process when enabled.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Bridge {
+    pub enabled: bool,
+    /// Zenoh endpoints to connect to and to listen on (`tcp/host:port`).
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    /// A Zenoh config file (JSON5); the endpoints above are added to it.
+    pub zenoh_config: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -430,6 +444,26 @@ impl PipelineConfig {
             return Err(bad(
                 "launcher.binaries",
                 format!("`{k}` is not a stage (source, distmap, skeleton, tracker)"),
+            ));
+        }
+        for e in self.bridge.connect.iter().chain(&self.bridge.listen) {
+            let ok = e.strip_prefix("tcp/").is_some_and(|a| {
+                a.rsplit_once(':')
+                    .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+            });
+            if !ok {
+                return Err(bad(
+                    "bridge.connect",
+                    format!("endpoint {e:?}: expected tcp/HOST:PORT (this build speaks TCP)"),
+                ));
+            }
+        }
+        if !self.bridge.zenoh_config.is_empty()
+            && !std::path::Path::new(&self.bridge.zenoh_config).is_file()
+        {
+            return Err(bad(
+                "bridge.zenoh_config",
+                format!("{} is not a file", self.bridge.zenoh_config),
             ));
         }
         if !(10..=60_000).contains(&self.metrics.interval_ms) {

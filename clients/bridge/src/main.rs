@@ -1,0 +1,266 @@
+//! `skelstream-bridge` (also `skelstream bridge`): a local pipeline's
+//! poses, skeletons and metrics out on Zenoh, under
+//! `skelstream/<pipeline>/<topic>`, and frames published by remote hosts on
+//! `skelstream/<pipeline>/frames` into the local pipeline. Event-driven on
+//! the iceoryx2 side (it waits on the topics' listeners); one copy from
+//! shared memory onto the network, one from the network into a loaned
+//! frame. Its own metrics (stage index `protocol::stage::BRIDGE`) carry the
+//! hop from the tracker and the age of each pose when it leaves the host.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use protocol::{FrameHeader, Pose, Skeleton, StageMetrics, Topic, stage};
+use runtime::Ipc;
+use runtime::ipc::{drain, notify};
+use runtime::metrics::StageStats;
+use runtime::process::now_ns;
+use runtime::stage::{install_stop_handlers, stop_requested, wait};
+use skelstream_bridge::{Kind, decode, encode, key, value};
+use zenoh::Wait;
+
+#[derive(Clone)]
+struct Args {
+    pipeline: String,
+    prefix: String,
+    consumers: usize,
+    max_pixels: usize,
+    zenoh_config: Option<String>,
+    connect: Vec<String>,
+    listen: Vec<String>,
+    parent: Option<u32>,
+}
+
+fn args() -> Result<Args> {
+    let mut a = Args {
+        pipeline: "skelstream".into(),
+        prefix: "iox2_".into(),
+        consumers: 3,
+        max_pixels: 640 * 480,
+        zenoh_config: None,
+        connect: Vec::new(),
+        listen: Vec::new(),
+        parent: None,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let mut v = || it.next().with_context(|| format!("{k} needs a value"));
+        match k.as_str() {
+            "--pipeline" => a.pipeline = v()?,
+            "--ipc-prefix" => a.prefix = v()?,
+            "--consumers" => a.consumers = v()?.parse()?,
+            "--max-pixels" => a.max_pixels = v()?.parse()?,
+            "--zenoh-config" => a.zenoh_config = Some(v()?),
+            "--connect" => a.connect.push(v()?),
+            "--listen" => a.listen.push(v()?),
+            "--parent" => a.parent = Some(v()?.parse()?),
+            "-h" | "--help" => {
+                println!(
+                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N]"
+                );
+                std::process::exit(0);
+            }
+            _ => bail!("unknown argument {k} (see --help)"),
+        }
+    }
+    Ok(a)
+}
+
+fn zenoh_config(a: &Args) -> Result<zenoh::Config> {
+    let mut c = match &a.zenoh_config {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow::anyhow!("zenoh config {path}: {e}"))?,
+        None => {
+            let mut c = zenoh::Config::default();
+            // Explicit endpoints only: no multicast scouting on the LAN.
+            c.insert_json5("scouting/multicast/enabled", "false")
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            c
+        }
+    };
+    let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
+    if !a.connect.is_empty() {
+        c.insert_json5("connect/endpoints", &list(&a.connect))
+            .map_err(|e| anyhow::anyhow!("--connect: {e}"))?;
+    }
+    if !a.listen.is_empty() {
+        c.insert_json5("listen/endpoints", &list(&a.listen))
+            .map_err(|e| anyhow::anyhow!("--listen: {e}"))?;
+    }
+    Ok(c)
+}
+
+fn node(a: &Args, role: &str) -> Result<Ipc> {
+    let mut ipc = Ipc::new(&a.pipeline, role, &a.prefix)?;
+    ipc.consumers = a.consumers;
+    Ok(ipc)
+}
+
+/// Remote frames into the local pipeline (its own thread and node: the
+/// iceoryx2 ports are not shared between threads).
+fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
+    let ipc = node(a, "bridge-frames")?;
+    let publisher = ipc.frames_publisher(a.max_pixels)?;
+    let notifier = ipc.notifier(Topic::Frames)?;
+    let sub = session
+        .declare_subscriber(key(&a.pipeline, "frames"))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribe to remote frames: {e}"))?;
+    let (mut index, mut refused) = (0u64, 0u64);
+    while !stop_requested() {
+        let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(200)) else {
+            continue;
+        };
+        let bytes = sample.payload().to_bytes();
+        let parsed = decode(&bytes)
+            .map_err(|e| e.to_string())
+            .and_then(|(k, body)| {
+                if k != Kind::Frame {
+                    return Err(format!("a {k:?} message on the frames key"));
+                }
+                let (h, pixels): (FrameHeader, &[u8]) =
+                    value(k, body, false).map_err(|e| e.to_string())?;
+                runtime::validate::frame(&h, pixels.len(), a.max_pixels)?;
+                Ok((h, pixels))
+            });
+        let (h, pixels) = match parsed {
+            Ok(v) => v,
+            Err(why) => {
+                refused += 1;
+                if refused <= 10 {
+                    eprintln!("skelstream-bridge: remote frame refused ({refused} so far): {why}");
+                }
+                continue;
+            }
+        };
+        let Ok(s) = publisher.loan_slice_uninit(pixels.len()) else {
+            continue;
+        };
+        let mut s = s.write_from_slice(pixels);
+        let mut header = h;
+        header.head.index = index;
+        *s.user_header_mut() = header;
+        if s.send().is_ok() {
+            notify(&notifier);
+            index += 1;
+        }
+    }
+    Ok(())
+}
+
+fn run(a: Args) -> Result<()> {
+    let session = zenoh::open(zenoh_config(&a)?)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("open the zenoh session: {e}"))?;
+    // With peers to connect to, wait (a while) until one is there, so that
+    // what the pipeline sends first is not lost.
+    if !a.connect.is_empty() {
+        let t0 = std::time::Instant::now();
+        while session.info().peers_zid().wait().next().is_none()
+            && t0.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let (a2, s2) = (a.clone(), session.clone());
+    std::thread::spawn(move || {
+        if let Err(e) = frames_in(&a2, s2) {
+            eprintln!("skelstream-bridge: remote frames: {e:#}");
+        }
+    });
+    forward(&a, session)
+}
+
+fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
+    let ipc = node(a, "bridge")?;
+    let pose_in = ipc.subscriber(&ipc.pose()?)?;
+    let skel_in = ipc.subscriber(&ipc.skeleton()?)?;
+    let metrics_svc = ipc.metrics()?;
+    let metrics_in = ipc.subscriber(&metrics_svc)?;
+    let metrics_out = ipc.publisher(&metrics_svc)?;
+    let metrics_note = ipc.notifier(Topic::Metrics)?;
+    let listeners = [
+        ipc.listener(Topic::Pose)?,
+        ipc.listener(Topic::Skeleton)?,
+        ipc.listener(Topic::Metrics)?,
+    ];
+    let put = |topic: &str| {
+        session
+            .declare_publisher(key(&a.pipeline, topic))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("zenoh publisher {topic}: {e}"))
+    };
+    let (pose_out, skel_out, metrics_z) = (put("pose")?, put("skeleton")?, put("metrics")?);
+    let mut stats = StageStats::new(stage::BRIDGE, 0);
+    let mut buf = Vec::with_capacity(size_of::<Skeleton>() + 16);
+    let publish_own = |stats: &mut StageStats| {
+        let mut m = StageMetrics::default();
+        stats.snapshot(&mut m);
+        if metrics_out.send_copy(m).is_ok() {
+            notify(&metrics_note);
+        }
+    };
+    publish_own(&mut stats);
+    let mut last = now_ns();
+    let refs: Vec<&_> = listeners.iter().collect();
+    while !stop_requested() {
+        if wait(&refs, Duration::from_millis(250)) != 0 {
+            for l in &listeners {
+                drain(l);
+            }
+        }
+        while let Ok(Some(p)) = pose_in.receive() {
+            let received = now_ns();
+            let pose: Pose = *p;
+            drop(p);
+            stats.input(pose.head.index);
+            encode(Kind::Pose, &pose, &[], &mut buf);
+            match pose_out.put(buf.clone()).wait() {
+                Ok(()) => stats.published(&pose.head.trace, received, now_ns()),
+                Err(_) => stats.error(),
+            }
+        }
+        while let Ok(Some(s)) = skel_in.receive() {
+            encode(Kind::Skeleton, &*s, &[], &mut buf);
+            drop(s);
+            let _ = skel_out.put(buf.clone()).wait();
+        }
+        while let Ok(Some(m)) = metrics_in.receive() {
+            if m.stage as usize != stage::BRIDGE {
+                encode(Kind::Metrics, &*m, &[], &mut buf);
+                let _ = metrics_z.put(buf.clone()).wait();
+            }
+        }
+        let now = now_ns();
+        if now > last + 250_000_000 {
+            publish_own(&mut stats);
+            last = now;
+        }
+    }
+    publish_own(&mut stats);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    install_stop_handlers();
+    let a = match args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("skelstream-bridge: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(p) = a.parent {
+        if !runtime::process::terminate_with_parent(p) {
+            return ExitCode::from(2);
+        }
+    }
+    match run(a) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skelstream-bridge: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
