@@ -28,15 +28,31 @@ fn peer(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
     zenoh::open(c).wait().unwrap()
 }
 
-fn config_with_bridge(dir: &std::path::Path, body: &str) -> std::path::PathBuf {
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, body).unwrap();
-    p
+/// `skelstream run` arguments (and the report's path) for pipeline `name`
+/// whose bridge connects to a remote peer listening on `zport`.
+fn bridged_run(
+    test: &str,
+    name: &str,
+    prefix: &str,
+    zport: u16,
+    extra: &[&str],
+) -> (Vec<String>, std::path::PathBuf) {
+    let dir = scratch_dir(test);
+    let config = dir.join("pipeline.toml");
+    std::fs::write(
+        &config,
+        format!("[bridge]\nenabled = true\nconnect = [\"tcp/127.0.0.1:{zport}\"]\n"),
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(name, prefix, &report);
+    args.extend(["--config", config.to_str().unwrap()].map(String::from));
+    args.extend(extra.iter().map(|a| a.to_string()));
+    (args, report)
 }
 
 #[test]
 fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
-    let dir = scratch_dir("bridge-poses");
     let (name, prefix) = names("bridgepose");
     let zport = free_port();
     // The remote side listens; the bridge connects to it.
@@ -45,27 +61,14 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
         .declare_subscriber(key(&name, "pose"))
         .wait()
         .unwrap();
-    let config = config_with_bridge(
-        &dir,
-        &format!("[bridge]\nenabled = true\nconnect = [\"tcp/127.0.0.1:{zport}\"]\n"),
+    let (args, report) = bridged_run(
+        "bridge-poses",
+        &name,
+        &prefix,
+        zport,
+        &["--frames", "150", "--fps", "60", "--model", "arm2"],
     );
-    let report = dir.join("report.json");
-    let mut args = run_args(&name, &prefix, &report);
-    args.extend(
-        [
-            "--config",
-            config.to_str().unwrap(),
-            "--frames",
-            "150",
-            "--fps",
-            "60",
-            "--model",
-            "arm2",
-        ]
-        .map(String::from),
-    );
-    let out = run_ok(&args);
-    let _ = out;
+    run_ok(&args);
     let mut poses: Vec<Pose> = Vec::new();
     while let Ok(Some(s)) = sub.recv_timeout(Duration::from_secs(2)) {
         let bytes = s.payload().to_bytes();
@@ -109,7 +112,6 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
 
 #[test]
 fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline() {
-    let dir = scratch_dir("bridge-frames");
     let (name, prefix) = names("bridgeframes");
     let zport = free_port();
     let remote = peer(Some(zport), None);
@@ -121,22 +123,12 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
         .declare_publisher(key(&name, "frames"))
         .wait()
         .unwrap();
-    let config = config_with_bridge(
-        &dir,
-        &format!("[bridge]\nenabled = true\nconnect = [\"tcp/127.0.0.1:{zport}\"]\n"),
-    );
-    let report = dir.join("report.json");
-    let mut args = run_args(&name, &prefix, &report);
-    args.extend(
-        [
-            "--config",
-            config.to_str().unwrap(),
-            "--source",
-            "y4m",
-            "--model",
-            "arm2",
-        ]
-        .map(String::from),
+    let (args, report) = bridged_run(
+        "bridge-frames",
+        &name,
+        &prefix,
+        zport,
+        &["--source", "y4m", "--model", "arm2"],
     );
     let mut child = Command::new(bin("skelstream"))
         .args(&args)
@@ -241,7 +233,6 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
 
 #[test]
 fn a_remote_peer_that_goes_away_does_not_stall_the_pipeline() {
-    let dir = scratch_dir("bridge-gone");
     let (name, prefix) = names("bridgegone");
     let zport = free_port();
     let remote = peer(Some(zport), None);
@@ -249,24 +240,12 @@ fn a_remote_peer_that_goes_away_does_not_stall_the_pipeline() {
         .declare_subscriber(key(&name, "pose"))
         .wait()
         .unwrap();
-    let config = config_with_bridge(
-        &dir,
-        &format!("[bridge]\nenabled = true\nconnect = [\"tcp/127.0.0.1:{zport}\"]\n"),
-    );
-    let report = dir.join("report.json");
-    let mut args = run_args(&name, &prefix, &report);
-    args.extend(
-        [
-            "--config",
-            config.to_str().unwrap(),
-            "--frames",
-            "300",
-            "--fps",
-            "100",
-            "--model",
-            "arm2",
-        ]
-        .map(String::from),
+    let (args, report) = bridged_run(
+        "bridge-gone",
+        &name,
+        &prefix,
+        zport,
+        &["--frames", "300", "--fps", "100", "--model", "arm2"],
     );
     let child = spawn(&args);
     let mut n = 0;

@@ -65,44 +65,32 @@ fn make_python_env() -> std::path::PathBuf {
     python
 }
 
-#[test]
-fn the_python_client_reads_a_running_pipeline() {
+/// Runs a script of `clients/python/tests` in the venv with `args`; it
+/// must succeed and print `marker`.
+fn run_python(script: &str, args: &[String], marker: &str) {
     let python = python_env();
-    let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python/tests/test_client.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../clients/python/tests")
+        .join(script);
     let out = run_with_timeout(
         Command::new(python)
             .arg(script)
+            .args(args)
             .env("SKELSTREAM_BIN", bin("skelstream")),
         Duration::from_secs(300),
     );
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        stderr(&out)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("python client: ok"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", stderr(&out));
+    assert!(stdout.contains(marker), "{stdout}");
+}
+
+#[test]
+fn the_python_client_reads_a_running_pipeline() {
+    run_python("test_client.py", &[], "python client: ok");
 }
 
 #[test]
 fn a_python_zenoh_consumer_reads_the_bridge() {
-    let python = python_env();
-    let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python/tests/test_bridge.py");
     let port = skelstream_tests::free_port().to_string();
-    let out = run_with_timeout(
-        Command::new(python)
-            .arg(script)
-            .arg(port)
-            .env("SKELSTREAM_BIN", bin("skelstream")),
-        Duration::from_secs(300),
-    );
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        stderr(&out)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("python bridge consumer: ok"));
+    run_python("test_bridge.py", &[port], "python bridge consumer: ok");
 }

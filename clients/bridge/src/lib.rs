@@ -61,6 +61,13 @@ pub fn encode<T: Plain>(kind: Kind, value: &T, extra: &[u8], out: &mut Vec<u8>) 
     out.extend_from_slice(extra);
 }
 
+/// A new message (for a network send that takes ownership of its bytes).
+pub fn message<T: Plain>(kind: Kind, value: &T, extra: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(TAG_LEN + size_of::<T>() + extra.len());
+    encode(kind, value, extra, &mut out);
+    out
+}
+
 #[derive(Debug, PartialEq, Eq)]
 pub enum WireError {
     Short(usize),

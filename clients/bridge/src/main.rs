@@ -11,13 +11,13 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use protocol::{FrameHeader, Pose, Skeleton, StageMetrics, Topic, stage};
+use protocol::{FrameHeader, Pose, StageMetrics, Topic, stage};
 use runtime::Ipc;
 use runtime::ipc::{drain, notify};
 use runtime::metrics::StageStats;
 use runtime::process::now_ns;
 use runtime::stage::{install_stop_handlers, stop_requested, wait};
-use skelstream_bridge::{Kind, decode, encode, key, value};
+use skelstream_bridge::{Kind, decode, key, message, value};
 use zenoh::Wait;
 
 #[derive(Clone)]
@@ -193,7 +193,6 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
     };
     let (pose_out, skel_out, metrics_z) = (put("pose")?, put("skeleton")?, put("metrics")?);
     let mut stats = StageStats::new(stage::BRIDGE, 0);
-    let mut buf = Vec::with_capacity(size_of::<Skeleton>() + 16);
     let publish_own = |stats: &mut StageStats| {
         let mut m = StageMetrics::default();
         stats.snapshot(&mut m);
@@ -215,21 +214,21 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             let pose: Pose = *p;
             drop(p);
             stats.input(pose.head.index);
-            encode(Kind::Pose, &pose, &[], &mut buf);
-            match pose_out.put(buf.clone()).wait() {
+            // Zenoh owns what it sends: the message is written once, into
+            // its own buffer.
+            match pose_out.put(message(Kind::Pose, &pose, &[])).wait() {
                 Ok(()) => stats.published(&pose.head.trace, received, now_ns()),
                 Err(_) => stats.error(),
             }
         }
         while let Ok(Some(s)) = skel_in.receive() {
-            encode(Kind::Skeleton, &*s, &[], &mut buf);
+            let bytes = message(Kind::Skeleton, &*s, &[]);
             drop(s);
-            let _ = skel_out.put(buf.clone()).wait();
+            let _ = skel_out.put(bytes).wait();
         }
         while let Ok(Some(m)) = metrics_in.receive() {
             if m.stage as usize != stage::BRIDGE {
-                encode(Kind::Metrics, &*m, &[], &mut buf);
-                let _ = metrics_z.put(buf.clone()).wait();
+                let _ = metrics_z.put(message(Kind::Metrics, &*m, &[])).wait();
             }
         }
         let now = now_ns();
@@ -251,10 +250,10 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if let Some(p) = a.parent {
-        if !runtime::process::terminate_with_parent(p) {
-            return ExitCode::from(2);
-        }
+    if let Some(p) = a.parent
+        && !runtime::process::terminate_with_parent(p)
+    {
+        return ExitCode::from(2);
     }
     match run(a) {
         Ok(()) => ExitCode::SUCCESS,
