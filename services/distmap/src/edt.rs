@@ -17,7 +17,16 @@
 //! into a row buffer, so the column buffer (u16) is written once and read
 //! once. Runs of short reach (unit spacing) take a vectorised brute force
 //! over a window that provably holds the answer ([`MAX_WINDOW`]); the others
-//! take the envelope.
+//! take the envelope, which leaves out every parabola whose apex is above
+//! the distance to the run's ends (inside a wide limb, nearly all of them).
+//! Both passes work only on the foreground's bounding box plus a one-pixel
+//! frame of background; the rest of the image is written as background.
+//! The whole transform is compiled twice, for the baseline CPU and for AVX2,
+//! chosen at run time.
+//!
+//! At 640×480 on a person's silhouette this runs in 4.3× the time of a
+//! plain copy of its output, 11.5× faster than OpenCV's exact transform
+//! (`bench/README.md`).
 //!
 //! For unit spacing every squared distance is an integer computed exactly in
 //! f64 (a parabola crossing is only used to choose between two candidates
@@ -25,7 +34,7 @@
 //! candidates can only be confused when they tie), so [`squared`] returns the
 //! exact integer squared distances.
 
-use crate::runs::for_each_run;
+use crate::runs::runs;
 use crate::{DistMapError, Mask, Scratch, Spacing, check_output, ensure};
 
 /// `g` of a column without any background pixel (so images are limited to
@@ -120,14 +129,14 @@ pub fn distance_with_features(
 }
 
 /// Where the results go. Background pixels are written by `background_row`;
-/// each foreground run of row y by `run(y, a, b, d², features)`, with
-/// `d²[a..b]` (and `features[a..b]` when `FEATURES`).
+/// each foreground run of row y, from column x, by `run(y, x, d², features)`
+/// (features only when `FEATURES`).
 trait Sink {
     const FEATURES: bool;
     fn background_row(&mut self, y: usize);
-    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], features: &[u32]);
+    fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]);
     /// A run whose squared distances are integers held exactly in f32.
-    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]);
+    fn run_f32(&mut self, y: usize, x: usize, d2: &[f32]);
 }
 
 /// One value per pixel, converted from the squared distance: `from_f64`
@@ -149,17 +158,17 @@ where
     fn background_row(&mut self, y: usize) {
         self.out[y * self.w..][..self.w].fill(T::default());
     }
-    #[inline]
-    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], _: &[u32]) {
-        let row = &mut self.out[y * self.w + a..y * self.w + b];
-        for (o, &v) in row.iter_mut().zip(&d2[a..b]) {
+    #[inline(always)]
+    fn run(&mut self, y: usize, x: usize, d2: &[f64], _: &[u32]) {
+        let row = &mut self.out[y * self.w + x..][..d2.len()];
+        for (o, &v) in row.iter_mut().zip(d2) {
             *o = (self.from_f64)(v);
         }
     }
-    #[inline]
-    fn run_f32(&mut self, y: usize, a: usize, b: usize, d2: &[f32]) {
-        let row = &mut self.out[y * self.w + a..y * self.w + b];
-        for (o, &v) in row.iter_mut().zip(&d2[a..b]) {
+    #[inline(always)]
+    fn run_f32(&mut self, y: usize, x: usize, d2: &[f32]) {
+        let row = &mut self.out[y * self.w + x..][..d2.len()];
+        for (o, &v) in row.iter_mut().zip(d2) {
             *o = (self.from_f32)(v);
         }
     }
@@ -172,7 +181,7 @@ struct FeatureSink<'a> {
 }
 impl Sink for FeatureSink<'_> {
     const FEATURES: bool = true;
-    fn run_f32(&mut self, _: usize, _: usize, _: usize, _: &[f32]) {
+    fn run_f32(&mut self, _: usize, _: usize, _: &[f32]) {
         unreachable!("features always take the envelope, which knows the nearest column")
     }
     fn background_row(&mut self, y: usize) {
@@ -182,17 +191,45 @@ impl Sink for FeatureSink<'_> {
             *f = (y * w + x) as u32;
         }
     }
-    fn run(&mut self, y: usize, a: usize, b: usize, d2: &[f64], features: &[u32]) {
-        let w = self.w;
-        for (o, &v) in self.out[y * w + a..y * w + b].iter_mut().zip(&d2[a..b]) {
+    fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]) {
+        let i = y * self.w + x;
+        for (o, &v) in self.out[i..][..d2.len()].iter_mut().zip(d2) {
             *o = v.sqrt() as f32;
         }
-        self.features[y * w + a..y * w + b].copy_from_slice(&features[a..b]);
+        self.features[i..][..d2.len()].copy_from_slice(features);
     }
 }
 
-/// Runs the transform, handing the results to `sink` row by row.
+/// Runs the transform, handing the results to `sink` row by row: compiled
+/// twice, for the baseline CPU and for AVX2 (chosen at run time), since the
+/// column passes and the window are vector code.
 fn transform<S: Sink>(
+    mask: &Mask,
+    spacing: Spacing,
+    scratch: &mut Scratch,
+    sink: &mut S,
+) -> Result<(), DistMapError> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { transform_avx2(mask, spacing, scratch, sink) };
+    }
+    transform_impl(mask, spacing, scratch, sink)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn transform_avx2<S: Sink>(
+    mask: &Mask,
+    spacing: Spacing,
+    scratch: &mut Scratch,
+    sink: &mut S,
+) -> Result<(), DistMapError> {
+    transform_impl(mask, spacing, scratch, sink)
+}
+
+#[inline(always)]
+fn transform_impl<S: Sink>(
     mask: &Mask,
     spacing: Spacing,
     scratch: &mut Scratch,
@@ -211,6 +248,7 @@ fn transform<S: Sink>(
         });
     }
     let Scratch {
+        u8_a,
         u16_a,
         u16_b,
         u32_b,
@@ -222,39 +260,56 @@ fn transform<S: Sink>(
         f32_a,
         ..
     } = scratch;
-    let g = ensure(u16_a, w * h, 0);
-    let rows = ensure(u16_b, 2 * w, 0);
-    let (mut g_cur, mut g_below) = rows.split_at_mut(w);
-    let nearest_row = ensure(u32_b, if S::FEATURES { w * h } else { 0 }, 0);
-    let nr_rows = ensure(u32_c, if S::FEATURES { 3 * w } else { 0 }, 0);
-    let (feats, nr_rows) = nr_rows.split_at_mut(if S::FEATURES { w } else { 0 });
-    let (mut nr_cur, mut nr_below) = nr_rows.split_at_mut(if S::FEATURES { w } else { 0 });
-    let fd = ensure(f64_b, 2 * w, 0.0);
-    let (f, d2) = fd.split_at_mut(w);
-    let z = ensure(f64x2, w + 1, [0.0, 1.0]);
-    let v = ensure(usize_a, w, 0);
-    let arg = ensure(usize_b, w, 0);
-    let window = ensure(f32_a, 2 * w, 0.0);
+    // Everything outside the foreground's bounding box is background: the
+    // transform works on the box widened by one pixel (clipped to the
+    // image), whose frame, where it lies inside the image, is background
+    // and shields the box from the rest, and the other rows and columns are
+    // written as background. A silhouette's box is often a small part of
+    // the frame.
+    let Some((x0, x1, y0, y1)) = bounding_box(mask, ensure(u8_a, w, 0)) else {
+        for y in 0..h {
+            sink.background_row(y);
+        }
+        return Ok(());
+    };
+    let (cx0, cx1) = (x0.saturating_sub(1), (x1 + 1).min(w));
+    let (ry0, ry1) = (y0.saturating_sub(1), (y1 + 1).min(h));
+    let (cw, rh) = (cx1 - cx0, ry1 - ry0);
+    let row = |y: usize| &mask.row(y)[cx0..cx1];
+
+    let g = ensure(u16_a, cw * rh, 0);
+    let rows = ensure(u16_b, 2 * cw, 0);
+    let (mut g_cur, mut g_below) = rows.split_at_mut(cw);
+    let nearest_row = ensure(u32_b, if S::FEATURES { cw * rh } else { 0 }, 0);
+    let nr_rows = ensure(u32_c, if S::FEATURES { 3 * cw } else { 0 }, 0);
+    let (feats, nr_rows) = nr_rows.split_at_mut(if S::FEATURES { cw } else { 0 });
+    let (mut nr_cur, mut nr_below) = nr_rows.split_at_mut(if S::FEATURES { cw } else { 0 });
+    let fd = ensure(f64_b, 2 * cw, 0.0);
+    let (f, d2) = fd.split_at_mut(cw);
+    let z = ensure(f64x2, cw + 1, [0.0, 1.0]);
+    let v = ensure(usize_a, cw, 0);
+    let arg = ensure(usize_b, cw, 0);
+    let window = ensure(f32_a, window_len(cw), f32::INFINITY);
 
     // Forward column pass: rows above.
-    for (gx, &m) in g[..w].iter_mut().zip(mask.row(0)) {
+    for (gx, &m) in g[..cw].iter_mut().zip(row(ry0)) {
         *gx = if m != 0 { G_INF } else { 0 };
     }
-    for y in 1..h {
-        let (above, cur) = g[(y - 1) * w..(y + 1) * w].split_at_mut(w);
-        for ((gx, &up), &m) in cur.iter_mut().zip(above.iter()).zip(mask.row(y)) {
+    for ly in 1..rh {
+        let (above, cur) = g[(ly - 1) * cw..(ly + 1) * cw].split_at_mut(cw);
+        for ((gx, &up), &m) in cur.iter_mut().zip(above.iter()).zip(row(ry0 + ly)) {
             // Branch-free, so that the pass vectorises.
             *gx = up.saturating_add(1) & ((m != 0) as u16).wrapping_neg();
         }
     }
     if S::FEATURES {
-        for y in 0..h {
-            let row = mask.row(y);
-            for x in 0..w {
-                nearest_row[y * w + x] = if row[x] == 0 {
-                    y as u32
-                } else if y > 0 {
-                    nearest_row[(y - 1) * w + x]
+        for ly in 0..rh {
+            let r = row(ry0 + ly);
+            for x in 0..cw {
+                nearest_row[ly * cw + x] = if r[x] == 0 {
+                    (ry0 + ly) as u32
+                } else if ly > 0 {
+                    nearest_row[(ly - 1) * cw + x]
                 } else {
                     0
                 };
@@ -262,17 +317,21 @@ fn transform<S: Sink>(
         }
     }
 
+    for y in (ry1..h).chain(0..ry0) {
+        sink.background_row(y);
+    }
     let sr2 = spacing.row * spacing.row;
     let sc2 = spacing.col * spacing.col;
     let unit = spacing.is_unit();
     g_below.fill(G_INF);
-    for y in (0..h).rev() {
+    for ly in (0..rh).rev() {
+        let y = ry0 + ly;
         // Backward column pass for row y, into a row buffer: the big buffer
         // is read once and never written back.
-        let g_row = &g[y * w..(y + 1) * w];
+        let g_row = &g[ly * cw..(ly + 1) * cw];
         if S::FEATURES {
-            let nr = &nearest_row[y * w..(y + 1) * w];
-            for x in 0..w {
+            let nr = &nearest_row[ly * cw..(ly + 1) * cw];
+            for x in 0..cw {
                 let from_below = g_below[x].saturating_add(1);
                 (g_cur[x], nr_cur[x]) = if from_below < g_row[x] {
                     (from_below, nr_below[x])
@@ -287,31 +346,65 @@ fn transform<S: Sink>(
         }
         sink.background_row(y);
         let gc: &[u16] = g_cur;
-        for_each_run(mask.row(y), |a, b| {
-            if !S::FEATURES && unit && run_window(gc, a, b, window) {
-                sink.run_f32(y, a, b, &window[w..]);
-                return;
+        for (a, b) in runs(row(y)) {
+            if !S::FEATURES
+                && unit
+                && let Some(d2) = run_window(gc, a, b, window)
+            {
+                sink.run_f32(y, cx0 + a, d2);
+                continue;
             }
             run_envelope(gc, a, b, sr2, sc2, d2, arg, f, v, z);
             if S::FEATURES {
                 for x in a..b {
                     feats[x] = if d2[x].is_finite() {
-                        nr_cur[arg[x]] * w as u32 + arg[x] as u32
+                        nr_cur[arg[x]] * w as u32 + (cx0 + arg[x]) as u32
                     } else {
                         NO_FEATURE
                     };
                 }
             }
-            sink.run(y, a, b, d2, feats);
-        });
+            let fs: &[u32] = if S::FEATURES { &feats[a..b] } else { &[] };
+            sink.run(y, cx0 + a, &d2[a..b], fs);
+        }
         std::mem::swap(&mut g_cur, &mut g_below);
         std::mem::swap(&mut nr_cur, &mut nr_below);
     }
     Ok(())
 }
 
+/// The bounding box `(x0, x1, y0, y1)` (ends exclusive) of the foreground,
+/// or `None` when there is none; `columns` (`width` bytes) is scratch.
+#[inline(always)]
+fn bounding_box(mask: &Mask, columns: &mut [u8]) -> Option<(usize, usize, usize, usize)> {
+    let h = mask.height();
+    let any = |y: usize| runs(mask.row(y)).next().is_some();
+    let y0 = (0..h).find(|&y| any(y))?;
+    let y1 = (y0..h).rev().find(|&y| any(y))? + 1;
+    columns.fill(0);
+    for y in y0..y1 {
+        for (c, &m) in columns.iter_mut().zip(mask.row(y)) {
+            *c |= m;
+        }
+    }
+    let x0 = columns.iter().position(|&c| c != 0)?;
+    let x1 = columns.iter().rposition(|&c| c != 0)? + 1;
+    Some((x0, x1, y0, y1))
+}
+
 /// The widest window [`run_window`] takes on; past it the envelope is faster.
-const MAX_WINDOW: usize = 16;
+const MAX_WINDOW: usize = 24;
+
+/// Margin of [`run_window`]'s candidate row on each side: the widest window
+/// plus one vector.
+const WINDOW_PAD: usize = MAX_WINDOW + LANES;
+/// The window's vector width (f32 lanes of AVX2); runs are padded to it.
+const LANES: usize = 8;
+
+/// Length of the scratch [`run_window`] needs for rows of `w` columns.
+fn window_len(w: usize) -> usize {
+    (WINDOW_PAD + w + WINDOW_PAD) + (w + LANES)
+}
 
 /// Unit spacing, short reach: `D²(x) = min over |δ| <= R of g(x + δ)² + δ²`
 /// by brute force over a window, vectorised across the run (f32 lanes).
@@ -320,54 +413,58 @@ const MAX_WINDOW: usize = 16;
 /// distance to the run's bounding background pixels: D(x) is at most both,
 /// so no column further than R can win. Exact: every candidate is an integer,
 /// those below 2²⁴ are exact in f32, and rounding, being monotonic, keeps the
-/// larger ones above them. Returns false (and does nothing) when R exceeds
-/// [`MAX_WINDOW`] or the run has no bound; otherwise the squared distances
-/// are in `window[w + a..w + b]`.
-#[inline]
-fn run_window(g: &[u16], a: usize, b: usize, window: &mut [f32]) -> bool {
+/// larger ones above them. Returns `None` (and does nothing) when R exceeds
+/// [`MAX_WINDOW`]; otherwise the squared distances of the run.
+///
+/// The candidates, `g²` over the run and its bounding background pixels,
+/// sit in a row padded with +inf on both sides, so that every shift is one
+/// loop over the same whole number of vectors, without bounds: runs are
+/// short (a limb's width), and per-shift loop overheads would dominate.
+#[inline(always)]
+fn run_window<'s>(g: &[u16], a: usize, b: usize, window: &'s mut [f32]) -> Option<&'s [f32]> {
     let w = g.len();
     let (lo, hi) = (a.saturating_sub(1), b.min(w - 1));
     // Distance to the bounding background pixels, "far" where there is none.
     let far = if a > 0 { 0 } else { usize::MAX / 2 };
     let far_right = if b < w { 0 } else { usize::MAX / 2 };
-    let reach = g[a..b]
-        .iter()
-        .enumerate()
-        .map(|(i, &gx)| (gx as usize).min(i + 1 + far).min(b - a - i + far_right))
-        .max()
-        .unwrap_or(0);
-    if reach > MAX_WINDOW {
-        return false;
+    let mut reach = 0;
+    for (i, &gx) in g[a..b].iter().enumerate() {
+        reach = reach.max((gx as usize).min(i + 1 + far).min(b - a - i + far_right));
     }
-    let (g2, acc) = window.split_at_mut(w);
-    for (o, &gx) in g2[lo..=hi].iter_mut().zip(&g[lo..=hi]) {
+    if reach > MAX_WINDOW {
+        return None;
+    }
+    let (row, acc) = window.split_at_mut(WINDOW_PAD + w + WINDOW_PAD);
+    let n = (b - a).div_ceil(LANES) * LANES;
+    // row[WINDOW_PAD + x] holds column x; only [lo, hi] are candidates.
+    let at = |x: usize| WINDOW_PAD + x;
+    row[at(a) - reach - 1..at(lo)].fill(f32::INFINITY);
+    row[at(hi) + 1..at(a) + n + reach].fill(f32::INFINITY);
+    for (o, &gx) in row[at(lo)..=at(hi)].iter_mut().zip(&g[lo..=hi]) {
         // G_INF (65535) is a column without background: its square, 4.3e9,
-        // is beyond any window (at most 2 * 16²) and never wins.
+        // is beyond any window (at most 2 * 24²) and never wins.
         *o = gx as f32 * gx as f32;
     }
-    let acc = &mut acc[a..b];
-    acc.copy_from_slice(&g2[a..b]);
-    for delta in 1..=reach {
-        let dd = (delta * delta) as f32;
-        // Candidates to the left, x - delta >= lo.
-        let first = (lo + delta).max(a);
-        if first < b {
-            for (o, &c) in acc[first - a..]
-                .iter_mut()
-                .zip(&g2[first - delta..b - delta])
-            {
-                *o = o.min(c + dd);
+    // One vector of the run at a time, kept in registers over all shifts.
+    for (c, o) in acc[..n].chunks_exact_mut(LANES).enumerate() {
+        let base = at(a) + c * LANES;
+        let mut m = [0f32; LANES];
+        m.copy_from_slice(&row[base..base + LANES]);
+        for delta in 1..=reach {
+            let dd = (delta * delta) as f32;
+            let l = &row[base - delta..][..LANES];
+            let r = &row[base + delta..][..LANES];
+            for i in 0..LANES {
+                // A plain comparison, not f32::min (whose NaN rule costs
+                // extra instructions): there is no NaN here.
+                let (cl, cr) = (l[i] + dd, r[i] + dd);
+                let c = if cl < cr { cl } else { cr };
+                m[i] = if c < m[i] { c } else { m[i] };
             }
         }
-        // Candidates to the right, x + delta <= hi.
-        let last = (hi + 1).saturating_sub(delta).min(b);
-        if last > a {
-            for (o, &c) in acc[..last - a].iter_mut().zip(&g2[a + delta..last + delta]) {
-                *o = o.min(c + dd);
-            }
-        }
+        o.copy_from_slice(&m);
     }
-    true
+    Some(&acc[..b - a])
 }
 
 /// The lower envelope of the parabolas over the foreground run `a..b` and
@@ -378,7 +475,7 @@ fn run_window(g: &[u16], a: usize, b: usize, window: &mut [f32]) -> bool {
 /// positive denominator, and compared by cross-multiplication: no division
 /// on the envelope's critical path.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn run_envelope(
     g: &[u16],
     a: usize,
@@ -396,15 +493,30 @@ fn run_envelope(
     let w = g.len();
     let lo = a.saturating_sub(1);
     let hi = b.min(w - 1); // b is exclusive: the bounding background pixel
+    // Every pixel of the run is within `reach` columns of a bounding
+    // background pixel, so D² <= sc2 reach² on the whole run, and a parabola
+    // whose apex is at least that high never wins (at best it ties): skip it.
+    // Inside a wide limb most columns reach background far above or below,
+    // and this leaves few parabolas.
+    let reach = match (a > 0, b < w) {
+        (true, true) => (b - a).div_ceil(2),
+        (true, false) | (false, true) => b - a,
+        (false, false) => usize::MAX,
+    };
+    let ceiling = if reach == usize::MAX {
+        f64::INFINITY
+    } else {
+        sc2 * (reach * reach) as f64
+    };
     let mut k = usize::MAX; // index of the top parabola; MAX = none yet
     for q in lo..=hi {
         let gq = g[q];
-        if gq == G_INF {
+        // The parabola's apex: f(q).
+        let fq = sr2 * (gq as f64) * (gq as f64);
+        if gq == G_INF || fq >= ceiling {
             continue;
         }
         let qf = q as f64;
-        // The parabola's height at the origin: f(q) + sc2 q².
-        let fq = sr2 * (gq as f64) * (gq as f64);
         f[q] = fq;
         if k == usize::MAX {
             k = 0;
@@ -435,16 +547,36 @@ fn run_envelope(
         arg[a..b].fill(0);
         return;
     }
-    let mut j = 0;
-    for xi in a..b {
-        let xf = xi as f64;
-        while z[j + 1][0] < xf * z[j + 1][1] {
-            j += 1;
+    // Parabola j holds from where j - 1 gives way up to (excluding) the first
+    // column x with z[j + 1] < x: filled a segment at a time, in loops that
+    // vectorise.
+    let mut x = a;
+    for j in 0..=k {
+        if x >= b {
+            break;
         }
-        let p = v[j];
-        let dx = xf - p as f64;
-        d2[xi] = sc2 * dx * dx + f[p];
-        arg[xi] = p;
+        let [num, den] = z[j + 1];
+        let beyond = |c: usize| num < c as f64 * den;
+        let end = if num == f64::INFINITY {
+            b
+        } else {
+            // A guess by division, then made exact by the comparison itself.
+            let mut e = ((num / den).floor() + 1.0).clamp(x as f64, b as f64) as usize;
+            while e > x && beyond(e - 1) {
+                e -= 1;
+            }
+            while e < b && !beyond(e) {
+                e += 1;
+            }
+            e
+        };
+        let (p, fp) = (v[j], f[v[j]]);
+        for (xi, o) in d2[x..end].iter_mut().enumerate() {
+            let dx = (x + xi) as f64 - p as f64;
+            *o = sc2 * dx * dx + fp;
+        }
+        arg[x..end].fill(p);
+        x = end;
     }
 }
 

@@ -239,6 +239,7 @@ pub enum DistMapError {
 /// seen and never shrinks.
 #[derive(Default, Debug)]
 pub struct Scratch {
+    pub(crate) u8_a: Vec<u8>,
     pub(crate) u16_a: Vec<u16>,
     pub(crate) u16_b: Vec<u16>,
     pub(crate) u32_a: Vec<u32>,
@@ -260,7 +261,8 @@ impl Scratch {
 
     /// Bytes currently held.
     pub fn capacity_bytes(&self) -> usize {
-        (self.u16_a.capacity() + self.u16_b.capacity()) * 2
+        self.u8_a.capacity()
+            + (self.u16_a.capacity() + self.u16_b.capacity()) * 2
             + self.u32_a.capacity() * 4
             + self.u32_b.capacity() * 4
             + self.u32_c.capacity() * 4

@@ -9,13 +9,20 @@ fn is_zero(chunk: &[u8]) -> bool {
     chunk.iter().fold(0u8, |a, &b| a | b) == 0
 }
 
-/// Calls `f(start, end)` for each maximal run of nonzero bytes, left to right
-/// (`end` exclusive).
-#[inline]
-pub fn for_each_run(row: &[u8], mut f: impl FnMut(usize, usize)) {
-    let w = row.len();
-    let mut x = 0;
-    while x < w {
+/// The maximal runs of nonzero bytes of a row, left to right, as
+/// `(start, end)` with `end` exclusive. An iterator rather than a callback,
+/// so that its user's loop body is compiled with its user's target features.
+pub struct Runs<'a> {
+    row: &'a [u8],
+    x: usize,
+}
+
+impl Iterator for Runs<'_> {
+    type Item = (usize, usize);
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, usize)> {
+        let (row, w) = (self.row, self.row.len());
+        let mut x = self.x;
         while x + CHUNK <= w && is_zero(&row[x..x + CHUNK]) {
             x += CHUNK;
         }
@@ -23,13 +30,30 @@ pub fn for_each_run(row: &[u8], mut f: impl FnMut(usize, usize)) {
             x += 1;
         }
         if x == w {
-            break;
+            self.x = x;
+            return None;
         }
         let a = x;
         while x < w && row[x] != 0 {
             x += 1;
         }
-        f(a, x);
+        self.x = x;
+        Some((a, x))
+    }
+}
+
+/// The runs of `row`, left to right.
+#[inline(always)]
+pub fn runs(row: &[u8]) -> Runs<'_> {
+    Runs { row, x: 0 }
+}
+
+/// Calls `f(start, end)` for each maximal run of nonzero bytes, left to right
+/// (`end` exclusive).
+#[inline(always)]
+pub fn for_each_run(row: &[u8], mut f: impl FnMut(usize, usize)) {
+    for (a, b) in runs(row) {
+        f(a, b);
     }
 }
 
@@ -85,6 +109,7 @@ mod tests {
                 }
                 let mut got = Vec::new();
                 for_each_run(&row, |a, b| got.push((a, b)));
+                assert_eq!(runs(&row).collect::<Vec<_>>(), want, "{row:?}");
                 assert_eq!(got, want, "{row:?}");
                 let mut rev = Vec::new();
                 for_each_run_rev(&row, |a, b| rev.push((a, b)));

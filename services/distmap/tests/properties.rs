@@ -72,6 +72,41 @@ fn masks() -> impl Strategy<Value = (usize, usize, Vec<u8>)> {
     })
 }
 
+/// Discs and rectangles on a background, up to 64×64: a silhouette's shape,
+/// with a bounding box smaller than the image or touching its border, and
+/// reaches (up to 32) past the EDT's windowed path onto its envelope.
+fn blobs() -> impl Strategy<Value = (usize, usize, Vec<u8>)> {
+    (8usize..=64, 8usize..=64, 1usize..=4, any::<u64>()).prop_map(|(w, h, n, seed)| {
+        let mut px = vec![0u8; w * h];
+        let mut rng = seed | 1;
+        let mut next = |m: usize| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng % m as u64) as i64
+        };
+        for _ in 0..n {
+            let (cx, cy, r) = (next(w), next(h), 1 + next(32));
+            let disc = next(2) == 0;
+            let (rw, rh) = (1 + next(32), 1 + next(32));
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    let (dx, dy) = (x - cx, y - cy);
+                    let inside = if disc {
+                        dx * dx + dy * dy <= r * r
+                    } else {
+                        dx.abs() <= rw && dy.abs() <= rh
+                    };
+                    if inside {
+                        px[(y as usize) * w + x as usize] = 1;
+                    }
+                }
+            }
+        }
+        (w, h, px)
+    })
+}
+
 fn spacing() -> impl Strategy<Value = Spacing> {
     prop_oneof![
         Just(Spacing::UNIT),
@@ -188,6 +223,32 @@ proptest! {
             let dx = sp.col * ((f % w) as f64 - (i % w) as f64);
             let d2 = dy * dy + dx * dx;
             prop_assert!((d2 - want[i]).abs() <= 1e-9 * want[i], "pixel {}: feature at {} vs exact {}", i, d2, want[i]);
+        }
+    }
+
+    #[test]
+    fn edt_on_blobs_equals_brute_force((w, h, px) in blobs(), sp in spacing()) {
+        let m = Mask::packed(&px, w, h).unwrap();
+        let mut s = Scratch::new();
+        let mut out = vec![0u32; w * h];
+        edt::squared(&m, &mut out, &mut s).unwrap();
+        let want: Vec<u32> = brute::euclidean_squared(&m, Spacing::UNIT)
+            .into_iter()
+            .map(|d| if d.is_finite() { d as u32 } else { edt::UNREACHABLE })
+            .collect();
+        prop_assert_eq!(out, want);
+        let mut d2 = vec![0f64; w * h];
+        edt::squared_f64(&m, sp, &mut d2, &mut s).unwrap();
+        let want = brute::euclidean_squared(&m, sp);
+        let mut d = vec![0f32; w * h];
+        let mut feat = vec![0u32; w * h];
+        edt::distance_with_features(&m, sp, &mut d, &mut feat, &mut s).unwrap();
+        for i in 0..w * h {
+            prop_assert!(d2[i] == want[i] || (d2[i] - want[i]).abs() <= 1e-9 * want[i], "pixel {}: {} vs {}", i, d2[i], want[i]);
+            if want[i].is_finite() {
+                let f = feat[i] as usize;
+                prop_assert!(f < w * h && px[f] == 0, "feature {} of {} is not background", f, i);
+            }
         }
     }
 
