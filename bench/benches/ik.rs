@@ -18,10 +18,12 @@ fn problems(model: &Model) -> Vec<(Vec<Target>, Vec<f64>)> {
                 .collect();
             forward(model, &truth, &mut frames);
             let targets = (0..model.effectors.len())
-                .map(|e| Target {
-                    point: Point::Effector(e),
-                    position: point(model, &frames, Point::Effector(e)).0,
-                    weight: 1.0,
+                .map(|e| {
+                    Target::at(
+                        Point::Effector(e),
+                        point(model, &frames, Point::Effector(e)).0,
+                        1.0,
+                    )
                 })
                 .collect();
             let seed = truth

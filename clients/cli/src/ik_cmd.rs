@@ -130,11 +130,7 @@ fn parse(model: &Model, line: &str, targets: &mut Vec<Target>) -> Result<Vec<f64
         if !(weight.is_finite() && weight >= 0.0) {
             bail!("weight of `{name}` must be finite and >= 0");
         }
-        targets.push(Target {
-            point: p,
-            position: DVec2::new(*x, *y),
-            weight,
-        });
+        targets.push(Target::at(p, DVec2::new(*x, *y), weight));
     }
     if let Some(name) = req.weights.keys().find(|k| !req.targets.contains_key(*k)) {
         bail!("weight for `{name}`, which has no target");

@@ -129,6 +129,40 @@ pub struct Target {
     pub point: Point,
     pub position: DVec2,
     pub weight: f64,
+    /// Zero for a point target. A unit vector makes it a line target: only
+    /// the distance along `normal` counts, and the point is free to slide
+    /// across it. This is the residual of chamfer matching: a bone point's
+    /// distance to the skeleton's curve, the distance's gradient as normal.
+    pub normal: DVec2,
+}
+
+impl Target {
+    /// A point target.
+    pub fn at(point: Point, position: DVec2, weight: f64) -> Self {
+        Target {
+            point,
+            position,
+            weight,
+            normal: DVec2::ZERO,
+        }
+    }
+
+    /// The error from the model's point at `p`: all of it for a point
+    /// target, its component along the normal for a line target.
+    #[inline]
+    pub fn error(&self, p: DVec2) -> DVec2 {
+        self.project(self.position - p)
+    }
+
+    /// `v`, or its component along the normal for a line target.
+    #[inline]
+    fn project(&self, v: DVec2) -> DVec2 {
+        if self.normal == DVec2::ZERO {
+            v
+        } else {
+            self.normal * self.normal.dot(v)
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -277,7 +311,7 @@ impl Solver {
         let mut worst = 0f64;
         for (k, t) in targets.iter().enumerate() {
             let (p, attached) = point(&self.model, &self.frames, t.point);
-            let e = t.position - p;
+            let e = t.error(p);
             worst = worst.max(e.length());
             let sw = t.weight.max(0.0).sqrt();
             self.err[2 * k] = sw * e.x;
@@ -290,7 +324,8 @@ impl Solver {
                 if !self.active[i] {
                     continue;
                 }
-                let c = column(&self.model, &self.frames, i, p) * sw;
+                // A line target's rows see only the motion along its normal.
+                let c = t.project(column(&self.model, &self.frames, i, p)) * sw;
                 self.jac[2 * k * n + i] = c.x;
                 self.jac[(2 * k + 1) * n + i] = c.y;
             }
@@ -496,10 +531,11 @@ impl Solver {
                 if self.ancestry[a] & (1 << i) == 0 {
                     continue;
                 }
-                let (r, g) = (p - f.pivot, t.position - f.pivot);
+                let goal = p + t.error(p);
+                let (r, g) = (p - f.pivot, goal - f.pivot);
                 cross += t.weight * r.perp_dot(g);
                 dot += t.weight * r.dot(g);
-                slide += t.weight * (t.position - p).dot(axis);
+                slide += t.weight * (goal - p).dot(axis);
                 wsum += t.weight;
             }
             if wsum == 0.0 {
@@ -527,7 +563,7 @@ impl Solver {
         for t in targets {
             let (p, attached) = point(&self.model, &self.frames, t.point);
             let bits = attached.map_or(0, |a| self.ancestry[a]);
-            if (t.position - p).length() >= self.config.eps {
+            if t.error(p).length() >= self.config.eps {
                 missed |= bits;
             } else {
                 reached |= bits;
@@ -744,7 +780,7 @@ fn sse(model: &Model, frames: &mut [Frame], targets: &[Target], params: &[f64]) 
     forward(model, params, frames);
     targets
         .iter()
-        .map(|t| t.weight * (t.position - point(model, frames, t.point).0).length_squared())
+        .map(|t| t.weight * t.error(point(model, frames, t.point).0).length_squared())
         .sum()
 }
 
@@ -753,7 +789,7 @@ fn error_at(model: &Model, frames: &mut [Frame], targets: &[Target], params: &[f
     forward(model, params, frames);
     targets
         .iter()
-        .map(|t| (t.position - point(model, frames, t.point).0).length())
+        .map(|t| t.error(point(model, frames, t.point).0).length())
         .fold(0.0, f64::max)
 }
 

@@ -17,11 +17,14 @@
 //!    costs `gate_px`: nothing further than the gate is matched, and a
 //!    feature without a match gives no target.
 //! 4. Points along every bone, and the pivots left unmatched, are pulled
-//!    onto the nearest point of the skeleton's polylines (a chamfer-like
-//!    refinement, by projection rather than through a distance map's
-//!    gradient), and the pose is solved twice, re-projecting in between;
-//!    feature targets left more than `outlier_px` away are then dropped
-//!    and the pose solved once more.
+//!    onto the skeleton's polylines as line targets: the residual is the
+//!    distance to the nearest curve point, along the direction from it (the
+//!    gradient of the distance to the curves), so a bone point keeps to its
+//!    limb's axis and stays free to slide along it. This is chamfer matching
+//!    against the skeleton's curves, computed exactly from the polylines
+//!    rather than sampled from a distance map. The pose is solved twice,
+//!    re-projecting in between; feature targets left more than `outlier_px`
+//!    away are then dropped and the pose solved once more.
 //! 5. Solve from the previous pose; report the pose, the residual (largest
 //!    target distance), which slots were matched and tracked / lost. A frame
 //!    is lost when fewer than half the slots are matched or the residual
@@ -30,8 +33,12 @@
 //!    poses spread inside the limits) and the best fit is kept. Jumps
 //!    beyond `jump_deg` are flagged. Nothing is allocated per frame.
 //!
-//! Chamfer refinement (bones pulled onto the skeleton's distance map) is not
-//! implemented.
+//! The weights: an end point 1, a bend 0.3, a curve target 0.5, a junction
+//! 0 (junctions only associate: where thick limbs meet, the skeleton's
+//! junction lies off the pivot, 9 px below the hips of the stick figure, and
+//! pulling the pivot there biased the torso and the neck; bends, placed on
+//! the vectorised polyline, are off their pivot by about 2 px, while the
+//! curves lie within half a pixel of the bones away from the junctions).
 
 use glam::DVec2;
 use skeleton::{Graph, NodeKind};
@@ -61,7 +68,8 @@ pub struct TrackConfig {
     pub jump_deg: f64,
     /// A polyline vertex is a bend when the path turns there by more than this.
     pub bend_deg: f64,
-    /// Weights of the targets by feature kind.
+    /// Weights of the targets by feature kind (a weight of 0: the feature is
+    /// matched, and counts as matched, but does not pull the pose).
     pub end_weight: f64,
     pub junction_weight: f64,
     pub bend_weight: f64,
@@ -84,8 +92,8 @@ impl Default for TrackConfig {
             jump_deg: 25.0,
             bend_deg: 12.0,
             end_weight: 1.0,
-            junction_weight: 0.1,
-            bend_weight: 1.0,
+            junction_weight: 0.0,
+            bend_weight: 0.3,
             curve_weight: 0.5,
             outlier_px: 8.0,
             curve_gate_px: 12.0,
@@ -149,9 +157,12 @@ pub fn features(graph: &Graph, bend_deg: f64, out: &mut Vec<Feature>) {
     }
 }
 
-/// The nearest point to `p` on the polylines of `g`.
-fn nearest_on_curves(g: &Graph, p: DVec2) -> Option<DVec2> {
-    let mut best: Option<(f64, DVec2)> = None;
+/// The nearest point to `p` on the polylines of `g`, and the unit normal
+/// of the curve there: the gradient of the distance to the curves at `p`
+/// (the direction from that point to `p`), or the segment's normal when `p`
+/// is on it.
+fn nearest_on_curves(g: &Graph, p: DVec2) -> Option<(DVec2, DVec2)> {
+    let mut best: Option<(f64, DVec2, DVec2)> = None;
     for e in &g.edges {
         for w in g.edge_points(e).windows(2) {
             let (a, b) = (
@@ -167,11 +178,19 @@ fn nearest_on_curves(g: &Graph, p: DVec2) -> Option<DVec2> {
             let q = a + d * t;
             let dist = (q - p).length_squared();
             if best.is_none_or(|b| dist < b.0) {
-                best = Some((dist, q));
+                best = Some((dist, q, d));
             }
         }
     }
-    best.map(|b| b.1)
+    let (dist, q, d) = best?;
+    let normal = if dist > 1e-12 {
+        (p - q) / dist.sqrt()
+    } else if d.length_squared() > 0.0 {
+        d.perp().normalize()
+    } else {
+        DVec2::ZERO // a one-pixel curve: a point target
+    };
+    Some((q, normal))
 }
 
 /// Bends closer than this along a polyline are one bend.
@@ -319,6 +338,11 @@ impl Tracker {
         self.solver.model()
     }
 
+    /// The targets of the last frame's final solve.
+    pub fn targets(&self) -> &[Target] {
+        &self.targets
+    }
+
     /// Forgets the pose (as after a loss): the next frame re-initialises.
     pub fn reset(&mut self, pose: &[f64]) {
         self.previous.copy_from_slice(pose);
@@ -404,11 +428,7 @@ impl Tracker {
                     Point::Joint(j)
                 }
             };
-            self.targets.push(Target {
-                point,
-                position: f.position,
-                weight,
-            });
+            self.targets.push(Target::at(point, f.position, weight));
             self.from_feature.push(f.kind != FeatureKind::Junction);
             self.matched[r] = true;
         }
@@ -440,11 +460,11 @@ impl Tracker {
                         .total_cmp(&(b.1.position - pos).length())
                 });
             if let Some((c, f)) = nearest {
-                self.targets.push(Target {
-                    point: Point::Effector(e),
-                    position: f.position,
-                    weight: self.config.end_weight,
-                });
+                self.targets.push(Target::at(
+                    Point::Effector(e),
+                    f.position,
+                    self.config.end_weight,
+                ));
                 self.from_feature.push(true);
                 self.matched[r] = true;
                 self.assignment[r] = c;
@@ -465,13 +485,12 @@ impl Tracker {
                     continue;
                 }
                 let p = point(model, &self.frames, Point::Joint(j)).0;
-                if let Some(q) = nearest_on_curves(g, p)
-                    .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                if let Some((q, normal)) = nearest_on_curves(g, p)
+                    .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
                 {
                     self.targets.push(Target {
-                        point: Point::Joint(j),
-                        position: q,
-                        weight: self.config.curve_weight,
+                        normal,
+                        ..Target::at(Point::Joint(j), q, self.config.curve_weight)
                     });
                     self.from_feature.push(false);
                 }
@@ -483,13 +502,12 @@ impl Tracker {
                 for permille in BONE_SAMPLES {
                     let at = Point::Along { joint, permille };
                     let p = point(model, &self.frames, at).0;
-                    if let Some(q) = nearest_on_curves(g, p)
-                        .filter(|q| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                    if let Some((q, normal)) = nearest_on_curves(g, p)
+                        .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
                     {
                         self.targets.push(Target {
-                            point: at,
-                            position: q,
-                            weight: self.config.curve_weight,
+                            normal,
+                            ..Target::at(at, q, self.config.curve_weight)
                         });
                         self.from_feature.push(false);
                     }

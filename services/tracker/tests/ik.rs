@@ -56,11 +56,7 @@ fn random_pose(m: &Model, rng: &mut Rng) -> Vec<f64> {
 
 fn targets_for(m: &Model, q: &[f64]) -> Vec<Target> {
     (0..m.effectors.len())
-        .map(|e| Target {
-            point: Point::Effector(e),
-            position: effector(m, q, e),
-            weight: 1.0,
-        })
+        .map(|e| Target::at(Point::Effector(e), effector(m, q, e), 1.0))
         .collect()
 }
 
@@ -236,11 +232,11 @@ fn singular_and_unreachable_targets() {
             status: Status::MaxIterations,
         };
         // Beyond reach (180 px of arm, target at 300): stretched toward it.
-        let far = [Target {
-            point: Point::Effector(0),
-            position: base + DVec2::new(0.0, 300.0),
-            weight: 1.0,
-        }];
+        let far = [Target::at(
+            Point::Effector(0),
+            base + DVec2::new(0.0, 300.0),
+            1.0,
+        )];
         solver.solve(&far, &[0.0, 0.0], &mut sol);
         assert!(sol.params.iter().all(|v| v.is_finite()));
         if kind != SolverKind::Transpose {
@@ -253,11 +249,11 @@ fn singular_and_unreachable_targets() {
         }
         assert_ne!(sol.status, Status::Converged);
         // Stretched seed exactly along the target line: the Jacobian has rank one.
-        let line = [Target {
-            point: Point::Effector(0),
-            position: base + DVec2::new(250.0, 0.0),
-            weight: 1.0,
-        }];
+        let line = [Target::at(
+            Point::Effector(0),
+            base + DVec2::new(250.0, 0.0),
+            1.0,
+        )];
         solver.solve(&line, &[0.0, 0.0], &mut sol);
         assert!(sol.params.iter().all(|v| v.is_finite()), "{}", kind.name());
         assert!(
@@ -276,11 +272,11 @@ fn singular_and_unreachable_targets() {
             sol.error
         );
         // Inside the inner radius (|100 − 80| = 20): folded as far as the limits let it.
-        let near = [Target {
-            point: Point::Effector(0),
-            position: base + DVec2::new(5.0, 0.0),
-            weight: 1.0,
-        }];
+        let near = [Target::at(
+            Point::Effector(0),
+            base + DVec2::new(5.0, 0.0),
+            1.0,
+        )];
         solver.solve(&near, &[0.0, 60.0], &mut sol);
         assert!(sol.params.iter().all(|v| v.is_finite()));
         assert_ne!(sol.status, Status::Converged);
@@ -298,11 +294,7 @@ fn several_effectors_and_joint_targets_with_weights() {
     let knee = m.joints.iter().position(|j| j.name == "left_knee").unwrap();
     let pivot =
         fk_matrices(&m, &truth)[m.joints[knee].parent.unwrap()].transform_point2(DVec2::ZERO);
-    targets.push(Target {
-        point: Point::Joint(knee),
-        position: pivot,
-        weight: 0.5,
-    });
+    targets.push(Target::at(Point::Joint(knee), pivot, 0.5));
     // An effector without a target drops out: remove the head.
     targets.remove(0);
     let mut sol = Solution {
@@ -314,4 +306,53 @@ fn several_effectors_and_joint_targets_with_weights() {
     solver.solve(&targets, &m.initial(), &mut sol);
     assert_eq!(sol.status, Status::Converged, "{sol:?}");
     check(&m, &sol, &targets, solver.config.eps);
+}
+
+/// A line target holds its point on the line through `position` across
+/// `normal` and leaves it free along it: every solver puts the hand on the
+/// line, and the pinv solution moves the hand along the line no more than
+/// the step toward it needs (it does not snap to `position`).
+#[test]
+fn line_targets_put_the_point_on_the_line_and_leave_it_free_along_it() {
+    let m = Model::preset("arm2").unwrap();
+    let mut frames = vec![tracker::kinematics::Frame::default(); m.dof()];
+    let seed = m.initial();
+    tracker::kinematics::forward(&m, &seed, &mut frames);
+    let start = tracker::kinematics::point(&m, &frames, Point::Effector(0)).0;
+    // The line y = start.y + 15, its anchor 40 px to the side.
+    let target = Target {
+        normal: DVec2::new(0.0, 1.0),
+        ..Target::at(Point::Effector(0), start + DVec2::new(40.0, 15.0), 1.0)
+    };
+    for kind in [SolverKind::Pinv, SolverKind::Dls, SolverKind::Ccd] {
+        let mut s = Solver::new(
+            m.clone(),
+            Config {
+                kind,
+                max_iterations: 2000,
+                ..Config::default()
+            },
+        );
+        let mut out = Solution {
+            params: vec![],
+            error: 0.0,
+            iterations: 0,
+            status: Status::MaxIterations,
+        };
+        s.solve(&[target], &seed, &mut out);
+        tracker::kinematics::forward(&m, &out.params, &mut frames);
+        let hand = tracker::kinematics::point(&m, &frames, Point::Effector(0)).0;
+        assert!(
+            (hand.y - (start.y + 15.0)).abs() < 0.2,
+            "{kind:?}: hand at {hand:?}, line at y = {}",
+            start.y + 15.0
+        );
+        assert!(out.error < 0.2, "{kind:?}: error {}", out.error);
+        if kind == SolverKind::Pinv {
+            assert!(
+                (hand.x - start.x).abs() < 20.0,
+                "pinv slid along the line to {hand:?} from {start:?}"
+            );
+        }
+    }
 }

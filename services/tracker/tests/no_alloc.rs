@@ -31,10 +31,12 @@ fn solves_allocate_nothing() {
                     .collect();
                 forward(&model, &truth, &mut frames);
                 let targets: Vec<Target> = (0..model.effectors.len())
-                    .map(|e| Target {
-                        point: Point::Effector(e),
-                        position: point(&model, &frames, Point::Effector(e)).0,
-                        weight: 1.0,
+                    .map(|e| {
+                        Target::at(
+                            Point::Effector(e),
+                            point(&model, &frames, Point::Effector(e)).0,
+                            1.0,
+                        )
                     })
                     .collect();
                 let seed: Vec<f64> = truth

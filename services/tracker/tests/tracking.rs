@@ -231,12 +231,13 @@ fn tracks_noisy_features_with_missing_end_points() {
 }
 
 /// The stick figure (12 joints, two of them root slides) does not quite
-/// meet the 1° bound: its neck pivot sits in the torso's top
-/// junction, which is off the pivot by design, and a knee now and then bends
-/// the wrong way for a few frames. This holds it to what it does today, so
-/// that it can only get better: measured 1.28° joint RMSE (neck 1.6°,
-/// knees 1.7° and 2.4°), effector median 0.61 px, 100 % of 200 frames
-/// tracked.
+/// meet the 1° bound. Measured 1.09° joint RMSE, effector median
+/// 0.44 px, 100 % of 200 frames tracked (1.28° and 0.62 px before the curve
+/// targets became line targets and the junctions stopped pulling). Later in
+/// the sequence (from frame 190 at the default radius) the legs cross and a
+/// forearm lies along the torso: the silhouette no longer shows which leg is
+/// which, and the tracker can swap them. This holds it to what it does
+/// today, so that it can only get better.
 #[test]
 fn tracks_the_rendered_stick_figure_within_todays_bounds() {
     let st = Style {
@@ -251,7 +252,7 @@ fn tracks_the_rendered_stick_figure_within_todays_bounds() {
         100.0 * r.tracked
     );
     assert!(
-        r.rmse_deg <= 7.0 && r.median_px <= 1.0 && r.tracked >= 0.85,
+        r.rmse_deg <= 1.3 && r.median_px <= 1.0 && r.tracked >= 0.99,
         "stick figure regressed"
     );
 }
