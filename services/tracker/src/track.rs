@@ -35,7 +35,7 @@
 //!
 //! The weights: an end point 1, a bend 0.3, a curve target 0.5, a junction
 //! 0 (junctions only associate: where thick limbs meet, the skeleton's
-//! junction lies off the pivot, 9 px below the hips of the stick figure, and
+//! junction lies off the pivot, 9 to 15 px below the hips of the stick figure, and
 //! pulling the pivot there biased the torso and the neck; bends, placed on
 //! the vectorised polyline, are off their pivot by about 2 px, while the
 //! curves lie within half a pixel of the bones away from the junctions).
@@ -338,11 +338,6 @@ impl Tracker {
         self.solver.model()
     }
 
-    /// The targets of the last frame's final solve.
-    pub fn targets(&self) -> &[Target] {
-        &self.targets
-    }
-
     /// Forgets the pose (as after a loss): the next frame re-initialises.
     pub fn reset(&mut self, pose: &[f64]) {
         self.previous.copy_from_slice(pose);
@@ -472,10 +467,10 @@ impl Tracker {
                 eff += 1;
             }
         }
-        // Chamfer-like refinement: points along every bone, and the pivots
-        // that matched no feature, pulled onto the nearest point of the
-        // skeleton's curves within the gate (a bone lies on its limb's
-        // axis; where along it, the links decide). This is what fixes a
+        // Chamfer matching: points along every bone, and the pivots that
+        // matched no feature, held on the skeleton's curves within the gate
+        // by line targets (a bone lies on its limb's axis; where along it,
+        // the links decide). This is what fixes a
         // limb's direction between its features, and a nearly straight
         // limb, which has no bend.
         if let Some(g) = curves {

@@ -93,12 +93,7 @@ fn solve_rates_on_random_reachable_poses() {
     for name in ["arm2", "arm3", "arm6", "stick-figure"] {
         let m = Model::preset(name).unwrap();
         let mut solver = Solver::new(m.clone(), Config::default());
-        let mut sol = Solution {
-            params: vec![],
-            error: 0.0,
-            iterations: 0,
-            status: Status::MaxIterations,
-        };
+        let mut sol = empty_solution();
         let trials = 400;
         let (mut nominal, mut near) = (0, 0);
         for _ in 0..trials {
@@ -134,12 +129,7 @@ fn other_solvers_reach_easy_targets() {
                 ..Config::default()
             };
             let mut solver = Solver::new(m.clone(), config);
-            let mut sol = Solution {
-                params: vec![],
-                error: 0.0,
-                iterations: 0,
-                status: Status::MaxIterations,
-            };
+            let mut sol = empty_solution();
             let mut ok = 0;
             for _ in 0..100 {
                 let truth = random_pose(&m, &mut rng);
@@ -174,12 +164,7 @@ fn closed_forms_equal_the_iterative_solution_on_the_same_branch() {
                 ..Config::default()
             },
         );
-        let mut a = Solution {
-            params: vec![],
-            error: 0.0,
-            iterations: 0,
-            status: Status::MaxIterations,
-        };
+        let mut a = empty_solution();
         let mut p = a.clone();
         for _ in 0..100 {
             let truth = random_pose(&m, &mut rng);
@@ -225,12 +210,7 @@ fn singular_and_unreachable_targets() {
                 ..Config::default()
             },
         );
-        let mut sol = Solution {
-            params: vec![],
-            error: 0.0,
-            iterations: 0,
-            status: Status::MaxIterations,
-        };
+        let mut sol = empty_solution();
         // Beyond reach (180 px of arm, target at 300): stretched toward it.
         let far = [Target::at(
             Point::Effector(0),
@@ -297,12 +277,7 @@ fn several_effectors_and_joint_targets_with_weights() {
     targets.push(Target::at(Point::Joint(knee), pivot, 0.5));
     // An effector without a target drops out: remove the head.
     targets.remove(0);
-    let mut sol = Solution {
-        params: vec![],
-        error: 0.0,
-        iterations: 0,
-        status: Status::MaxIterations,
-    };
+    let mut sol = empty_solution();
     solver.solve(&targets, &m.initial(), &mut sol);
     assert_eq!(sol.status, Status::Converged, "{sol:?}");
     check(&m, &sol, &targets, solver.config.eps);
@@ -333,12 +308,7 @@ fn line_targets_put_the_point_on_the_line_and_leave_it_free_along_it() {
                 ..Config::default()
             },
         );
-        let mut out = Solution {
-            params: vec![],
-            error: 0.0,
-            iterations: 0,
-            status: Status::MaxIterations,
-        };
+        let mut out = empty_solution();
         s.solve(&[target], &seed, &mut out);
         tracker::kinematics::forward(&m, &out.params, &mut frames);
         let hand = tracker::kinematics::point(&m, &frames, Point::Effector(0)).0;
@@ -354,5 +324,15 @@ fn line_targets_put_the_point_on_the_line_and_leave_it_free_along_it() {
                 "pinv slid along the line to {hand:?} from {start:?}"
             );
         }
+    }
+}
+
+/// A solution buffer for the solvers to fill.
+fn empty_solution() -> Solution {
+    Solution {
+        params: vec![],
+        error: 0.0,
+        iterations: 0,
+        status: Status::MaxIterations,
     }
 }
