@@ -483,7 +483,8 @@ fn open_fds(pid: u32) -> usize {
 
 /// Overload: frames come five times faster than the distance map can go
 /// (Danielsson's, ~4 ms a frame, at 1000 fps). Latest frame wins: the
-/// drops are counted, latency stays bounded (no queue grows), and neither
+/// drops are counted, no queue grows (a frame waits less than one frame's
+/// computation before the distance map takes it), and neither
 /// memory nor descriptors grow from the middle of the run to its end.
 #[test]
 fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
@@ -536,9 +537,19 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     let d = &r["stages"]["distmap"];
     assert!(d["dropped"].as_u64().unwrap() > 1000, "overloaded: {d}");
     assert!(d["processed"].as_u64().unwrap() > 100, "{d}");
-    // Bounded: a frame waits at most for the frame in progress.
-    let p99 = r["latency_us"]["end_to_end"]["p99"].as_f64().unwrap();
-    assert!(p99 < 100_000.0, "end-to-end p99 {p99} µs");
+    // No queue: the frame the distance map takes is the newest one, so it
+    // waited less than the map takes to compute one (a queue of k frames
+    // would make it wait k of them). Both are measured in the same run,
+    // so the check holds however loaded the machine is.
+    let l = &r["latency_us"];
+    let (wait, work) = (
+        l["source_to_distmap"]["p99"].as_f64().unwrap(),
+        l["distmap"]["p50"].as_f64().unwrap(),
+    );
+    assert!(
+        wait < work,
+        "waits p99 {wait} µs, computes p50 {work} µs: {l}"
+    );
 }
 
 /// `skelstream record` on a running pipeline: 30 poses as JSON Lines with

@@ -30,6 +30,8 @@ struct Args {
     connect: Vec<String>,
     listen: Vec<String>,
     parent: Option<u32>,
+    /// How many times the launcher restarted this bridge.
+    restarts: u32,
 }
 
 fn args() -> Result<Args> {
@@ -42,6 +44,7 @@ fn args() -> Result<Args> {
         connect: Vec::new(),
         listen: Vec::new(),
         parent: None,
+        restarts: 0,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -55,9 +58,10 @@ fn args() -> Result<Args> {
             "--connect" => a.connect.push(v()?),
             "--listen" => a.listen.push(v()?),
             "--parent" => a.parent = Some(v()?.parse()?),
+            "--restarts" => a.restarts = v()?.parse()?,
             "-h" | "--help" => {
                 println!(
-                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N]"
+                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N] [--restarts N] [--parent PID]"
                 );
                 std::process::exit(0);
             }
@@ -192,7 +196,7 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("zenoh publisher {topic}: {e}"))
     };
     let (pose_out, skel_out, metrics_z) = (put("pose")?, put("skeleton")?, put("metrics")?);
-    let mut stats = StageStats::new(stage::BRIDGE, 0);
+    let mut stats = StageStats::new(stage::BRIDGE, a.restarts);
     let publish_own = |stats: &mut StageStats| {
         let mut m = StageMetrics::default();
         stats.snapshot(&mut m);

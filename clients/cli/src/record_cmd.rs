@@ -49,16 +49,18 @@ pub struct Args {
 /// skeleton and truth (they arrive on separate topics).
 struct Recent<T> {
     items: VecDeque<(u64, T)>,
+    capacity: usize,
 }
 
 impl<T> Recent<T> {
-    fn new() -> Self {
+    fn new(capacity: usize) -> Self {
         Recent {
-            items: VecDeque::new(),
+            items: VecDeque::with_capacity(capacity),
+            capacity,
         }
     }
     fn push(&mut self, seq: u64, t: T) {
-        if self.items.len() == 32 {
+        if self.items.len() == self.capacity {
             self.items.pop_front();
         }
         self.items.push_back((seq, t));
@@ -272,8 +274,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     runtime::stage::install_stop_handlers();
     let client = args.target.client()?;
-    let mut poses = client.poses()?;
+    // The truths first: a pose received later has its truth published
+    // before it, and received too unless it was in flight when the
+    // recorder connected.
     let mut truths = client.truths()?;
+    let synthetic = client.has_truth()?;
+    let mut poses = client.poses()?;
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
     let mut frames_in = if pictures {
         Some(client.frames()?)
@@ -317,8 +323,12 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => None,
     };
+    // A recorder slower than the pipeline (pictures take time) reads a
+    // pose up to a pose buffer (64) behind the newest, and drains the
+    // truths up to a truth buffer (64) ahead of it: the truths are kept
+    // for both. Frames and skeletons come through latest-wins topics.
     let (mut recent_frames, mut recent_graphs, mut recent_truth) =
-        (Recent::new(), Recent::new(), Recent::new());
+        (Recent::new(32), Recent::new(32), Recent::new(256));
     let mut fk = Vec::new();
     let (mut count, mut last_pose) = (0u64, Instant::now());
     let limit = args.frames.unwrap_or(u64::MAX);
@@ -348,53 +358,47 @@ pub fn run(args: Args) -> Result<()> {
             &mut recent_graphs,
         )?;
         let seq = pose.head.seq;
+        // The frame of this pose, or the newest one before it.
+        let frame = recent_frames
+            .get(seq)
+            .or_else(|| recent_frames.items.back().map(|(_, f)| f));
+        if count == 0
+            && ((pictures && frame.is_none()) || (synthetic && recent_truth.get(seq).is_none()))
+        {
+            // This pose was in flight when the recorder connected: the
+            // recording starts with a pose it can draw and pair.
+            continue;
+        }
         if let Some(w) = jsonl.as_mut() {
             writeln!(w, "{}", pose_json(&pose, recent_truth.get(seq)))?;
         }
-        if pictures {
+        if let (true, Some((w, h, stride, data))) = (pictures, frame) {
             if model.is_none() {
                 model = Model::load(&model_name(&pose)).ok();
             }
-            // The frame of this pose, or the newest one before it.
-            let frame = recent_frames
-                .get(seq)
-                .or_else(|| recent_frames.items.back().map(|(_, f)| f));
-            let img = match frame {
-                Some((w, h, stride, data)) => {
-                    let packed: Vec<u8> = data
-                        .chunks(*stride)
-                        .take(*h)
-                        .flat_map(|r| r[..*w].iter().copied())
-                        .collect();
-                    if let Some(d) = &args.silhouettes {
-                        let sil: Vec<u8> = packed
-                            .iter()
-                            .map(|&v| if v != 0 { 255 } else { 0 })
-                            .collect();
-                        image::GrayImage::from_raw(*w as u32, *h as u32, sil)
-                            .context("silhouette size")?
-                            .save(d.join(format!("silhouette-{count:06}.png")))?;
-                    }
-                    annotate(
-                        &packed,
-                        *w,
-                        *h,
-                        recent_graphs.get(seq),
-                        model.as_ref(),
-                        &pose,
-                        &mut fk,
-                    )
-                }
-                None => annotate(
-                    &[0; 640 * 480],
-                    640,
-                    480,
-                    recent_graphs.get(seq),
-                    model.as_ref(),
-                    &pose,
-                    &mut fk,
-                ),
-            };
+            let packed: Vec<u8> = data
+                .chunks(*stride)
+                .take(*h)
+                .flat_map(|r| r[..*w].iter().copied())
+                .collect();
+            if let Some(d) = &args.silhouettes {
+                let sil: Vec<u8> = packed
+                    .iter()
+                    .map(|&v| if v != 0 { 255 } else { 0 })
+                    .collect();
+                image::GrayImage::from_raw(*w as u32, *h as u32, sil)
+                    .context("silhouette size")?
+                    .save(d.join(format!("silhouette-{count:06}.png")))?;
+            }
+            let img = annotate(
+                &packed,
+                *w,
+                *h,
+                recent_graphs.get(seq),
+                model.as_ref(),
+                &pose,
+                &mut fk,
+            );
             if let Some(d) = &args.frames_dir {
                 img.save(d.join(format!("frame-{count:06}.png")))?;
             }

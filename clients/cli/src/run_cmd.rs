@@ -170,17 +170,12 @@ impl Supervised {
     fn spawn(&mut self, config_path: &Path) -> Result<()> {
         let mut cmd = Command::new(&self.binary);
         match &self.bridge_args {
-            Some(args) => {
-                cmd.args(args);
-            }
-            None => {
-                cmd.arg("--config")
-                    .arg(config_path)
-                    .arg("--restarts")
-                    .arg(self.restarts.to_string());
-            }
-        }
-        cmd.arg("--parent")
+            Some(args) => cmd.args(args),
+            None => cmd.arg("--config").arg(config_path),
+        };
+        cmd.arg("--restarts")
+            .arg(self.restarts.to_string())
+            .arg("--parent")
             .arg(std::process::id().to_string())
             .stdout(Stdio::null());
         // Only the source reads stdin (the y4m source).

@@ -105,6 +105,13 @@ impl Client {
         })
     }
 
+    /// Whether the pipeline's source publishes ground truth (the
+    /// synthetic source does).
+    pub fn has_truth(&self) -> Result<bool> {
+        use runtime::iceoryx2::service::port_factory::PortFactory;
+        Ok(self.ipc.truth()?.dynamic_config().number_of_publishers() > 0)
+    }
+
     pub fn metrics(&self) -> Result<Stream<StageMetrics, ()>> {
         Ok(Stream {
             subscriber: self.ipc.subscriber(&self.ipc.metrics()?)?,

@@ -80,13 +80,15 @@ impl StageStats {
     /// the skipped inputs as dropped. A smaller index means the upstream
     /// publisher restarted: its count starts again.
     pub fn input(&mut self, index: u64) {
-        // Before the first input of this process, frames were either seen
-        // by an earlier incarnation of this stage or lost in between: the
-        // launcher, which sees every incarnation, settles those.
-        if let Some(last) = self.last_index
-            && index > last
-        {
-            self.dropped += index - last - 1;
+        match self.last_index {
+            Some(last) if index > last => self.dropped += index - last - 1,
+            // The first incarnation of a stage starts with its upstream:
+            // the inputs before its first one were overwritten before it
+            // woke up. Before the first input of a restarted stage, they
+            // were seen by an earlier incarnation or lost in between: the
+            // launcher, which sees every incarnation, settles those.
+            None if self.restarts == 0 => self.dropped += index,
+            _ => {}
         }
         self.last_index = Some(index);
         self.dirty = true;
@@ -169,11 +171,21 @@ mod tests {
         for i in [1, 2, 5, 6, 10] {
             s.input(i);
         }
-        assert_eq!(s.dropped, 5, "gaps after the first input");
+        assert_eq!(
+            s.dropped, 6,
+            "input 0, missed before the first wake-up, and the gaps"
+        );
         assert_eq!(s.inputs_seen(), 11);
         // An upstream restart starts its index again: no negative gap.
         s.input(0);
-        assert_eq!(s.dropped, 5);
+        assert_eq!(s.dropped, 6);
+        // A restarted stage leaves what came before its first input to
+        // the launcher.
+        let mut s = StageStats::new(1, 1);
+        for i in [7, 8, 10] {
+            s.input(i);
+        }
+        assert_eq!(s.dropped, 1, "only the gap after the first input");
     }
 
     #[test]
