@@ -122,6 +122,80 @@ pub fn render(
     }
 }
 
+/// How far apart the drawn limbs are, in pixels: the smallest gap between
+/// two capsules of the drawing (as [`render`] draws them at `params`) that
+/// do not meet at a joint, and between the outer halves of two that do.
+/// Below 0, limbs touch or overlap: a forearm across the torso, legs
+/// crossing, two thighs closed together. The silhouette then no longer
+/// shows them apart, which leg is which or where a hidden elbow is, and the
+/// pose cannot be read from it whatever the tracker (a self-occlusion).
+/// `frames` is scratch of the model's dof. +inf for a single limb.
+pub fn clearance(model: &Model, params: &[f64], radii: &[f64], frames: &mut [Frame]) -> f64 {
+    forward(model, params, frames);
+    // The capsules: (start, end, radius), as `render` draws them.
+    let link = |i: usize| {
+        let f = &frames[i];
+        let start = f.origin - tracker::kinematics::rotate(model.joints[i].link, f.angle);
+        (start, f.origin, radii[i])
+    };
+    let effector = |e: usize| {
+        let j = model.effectors[e].joint;
+        (
+            frames[j].origin,
+            point(model, frames, Point::Effector(e)).0,
+            radii[j],
+        )
+    };
+    let capsules = (0..model.dof())
+        .map(link)
+        .chain((0..model.effectors.len()).map(effector))
+        .filter(|(a, b, _)| (*b - *a).length() > 1e-9);
+    let mut gap = f64::INFINITY;
+    for (k, (a0, a1, ra)) in capsules.clone().enumerate() {
+        for (b0, b1, rb) in capsules.clone().skip(k + 1) {
+            let close = |p: DVec2, q: DVec2| (p - q).length() < 1e-6;
+            // Two limbs meeting at a joint always touch there: what counts
+            // is whether their outer halves do (they do when the angle
+            // between them closes).
+            let shared = [(a0, b0), (a0, b1), (a1, b0), (a1, b1)]
+                .into_iter()
+                .position(|(p, q)| close(p, q));
+            let d = match shared {
+                None => segment_distance(a0, a1, b0, b1),
+                Some(s) => {
+                    let (pa, fa) = if s < 2 { (a0, a1) } else { (a1, a0) };
+                    let (pb, fb) = if s % 2 == 0 { (b0, b1) } else { (b1, b0) };
+                    segment_distance((pa + fa) * 0.5, fa, (pb + fb) * 0.5, fb)
+                }
+            };
+            gap = gap.min(d - ra - rb);
+        }
+    }
+    gap
+}
+
+/// The distance between segments ab and cd (0 when they cross).
+fn segment_distance(a: DVec2, b: DVec2, c: DVec2, d: DVec2) -> f64 {
+    let to_segment = |p: DVec2, a: DVec2, b: DVec2| {
+        let ab = b - a;
+        let t = if ab.length_squared() > 0.0 {
+            ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (p - (a + ab * t)).length()
+    };
+    let side = |p: DVec2, a: DVec2, b: DVec2| (b - a).perp_dot(p - a);
+    let crosses = side(c, a, b) * side(d, a, b) < 0.0 && side(a, c, d) * side(b, c, d) < 0.0;
+    if crosses {
+        return 0.0;
+    }
+    to_segment(a, c, d)
+        .min(to_segment(b, c, d))
+        .min(to_segment(c, a, b))
+        .min(to_segment(d, a, b))
+}
+
 /// The radius of every link at frame `t`: the style's radius, breathing by
 /// `width_variation` with a phase per link.
 pub fn radii(model: &Model, style: &Style, seed: u64, t: usize, out: &mut [f64]) {
@@ -207,6 +281,42 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn clearance_measures_how_far_apart_the_limbs_are() {
+        let m = Model::preset("stick-figure").unwrap();
+        let mut frames = vec![Frame::default(); m.dof()];
+        let radii = vec![8.0; m.dof()];
+        let hip = |q: &mut Vec<f64>, left: f64, right: f64| {
+            q[8] = left;
+            q[10] = right;
+        };
+        // At rest the thighs, 30° apart, are the closest pair: their outer
+        // halves start 37.5 px from the hip, 2·37.5·sin 15° apart, less
+        // two radii of 8.
+        let mut q = m.initial();
+        let rest = clearance(&m, &q, &radii, &mut frames);
+        let expected = 75.0 * 15f64.to_radians().sin() - 16.0;
+        assert!((rest - expected).abs() < 1e-9, "{rest} vs {expected}");
+        // Legs closed: the thighs lie on each other.
+        hip(&mut q, 0.0, 0.0);
+        let closed = clearance(&m, &q, &radii, &mut frames);
+        assert!((closed + 16.0).abs() < 1e-9, "{closed}");
+        // Wider apart, further apart; thinner limbs, further apart.
+        hip(&mut q, 30.0, -30.0);
+        let wide = clearance(&m, &q, &radii, &mut frames);
+        assert!(wide > rest, "{wide} vs {rest}");
+        assert!(clearance(&m, &q, &vec![4.0; m.dof()], &mut frames) > wide);
+        // A forearm folded back across the torso touches it.
+        let mut q = m.initial();
+        q[4] = -80.0; // left upper arm down along the side
+        q[5] = -150.0; // forearm folded back, towards the body
+        assert!(clearance(&m, &q, &radii, &mut frames) < 0.0);
+        // A chain alone: its straight links meet only at their joints.
+        let arm = Model::preset("arm2").unwrap();
+        let mut f2 = vec![Frame::default(); arm.dof()];
+        assert!(clearance(&arm, &arm.initial(), &[8.0, 8.0], &mut f2) > 0.0);
     }
 
     #[test]

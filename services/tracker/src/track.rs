@@ -25,8 +25,12 @@
 //!    rather than sampled from a distance map. The pose is solved twice,
 //!    re-projecting in between; feature targets left more than `outlier_px`
 //!    away are then dropped and the pose solved once more.
-//! 5. Solve from the previous pose; report the pose, the residual (largest
-//!    target distance), which slots were matched and tracked / lost. A frame
+//! 5. Solve from the previous pose; a fit whose residual exceeds
+//!    `suspect_px` (a local minimum, as a limb left bent the wrong way after
+//!    it touched another) is fitted again from the initial pose, and that
+//!    fit kept if it matches as many effectors and is good. Report the pose,
+//!    the residual (largest target distance), which slots were matched and
+//!    tracked / lost. A frame
 //!    is lost when fewer than half the slots are matched or the residual
 //!    exceeds `lost_px`. After a loss, the next frame is associated
 //!    without a gate from several seeds (the last pose, the initial pose,
@@ -82,6 +86,10 @@ pub struct TrackConfig {
     /// A bone point or pivot is pulled onto a curve only within this
     /// distance (so not onto a neighbouring limb).
     pub curve_gate_px: f64,
+    /// A frame-to-frame fit whose residual exceeds this is fitted again
+    /// from the initial pose; the new fit is taken if it matches as many
+    /// effectors and its residual is below this.
+    pub suspect_px: f64,
 }
 
 impl Default for TrackConfig {
@@ -97,6 +105,7 @@ impl Default for TrackConfig {
             curve_weight: 0.5,
             outlier_px: 8.0,
             curve_gate_px: 12.0,
+            suspect_px: 4.0,
         }
     }
 }
@@ -251,6 +260,8 @@ pub struct Tracker {
     previous: Vec<f64>,
     seed: Vec<f64>,
     best: Vec<f64>,
+    /// The frame-to-frame fit, while a suspect frame is searched again.
+    first: Vec<f64>,
     kept: Vec<f64>,
     lost: bool,
     frames: Vec<Frame>,
@@ -305,6 +316,7 @@ impl Tracker {
             previous: model.initial(),
             seed: model.initial(),
             best: model.initial(),
+            first: model.initial(),
             kept: model.initial(),
             lost: false,
             frames: vec![Frame::default(); n],
@@ -611,6 +623,35 @@ impl Tracker {
     }
 
     /// Tracks one frame's skeleton graph; the result is in `self.result`.
+    /// Re-initialisation: no gate, from the last pose, the initial one and
+    /// seeds spread inside the limits; the fit that matches most effectors,
+    /// then the smallest residual, is refined with the curves.
+    fn reinitialise(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+    ) -> (f64, usize, usize, Status) {
+        // A bounded search: the seeds, each with few restarts of its own
+        // (a re-initialisation must fit in a frame or two, not seconds).
+        let restarts = std::mem::replace(&mut self.solver.config.restarts, REINIT_RESTARTS);
+        let mut best: Option<(usize, f64)> = None;
+        for k in 0..REINIT_SEEDS {
+            self.reinit_seed(k);
+            // Features alone first: the curves, matched from a wrong
+            // pose without a gate, would pull bones onto other limbs.
+            let (residual, eff, _, _) = self.fit_from_seed(features, None, 1e6);
+            if best.is_none_or(|(be, br)| (eff, -residual) > (be, -br)) {
+                best = Some((eff, residual));
+                self.kept.copy_from_slice(&self.solution.params);
+            }
+        }
+        // Then the usual fit, curves included, from the best of them.
+        self.seed.copy_from_slice(&self.kept);
+        let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+        self.solver.config.restarts = restarts;
+        fit
+    }
+
     pub fn track(&mut self, graph: &Graph) -> &TrackResult {
         let mut feats = std::mem::take(&mut self.features);
         features(graph, self.config.bend_deg, &mut feats);
@@ -629,30 +670,34 @@ impl Tracker {
             self.seed.copy_from_slice(&self.previous);
             let fit = self.fit_from_seed(features, curves, self.config.gate_px);
             self.solver.config.restarts = restarts;
-            fit
-        } else {
-            // Re-initialise: no gate, from the last pose, the initial one
-            // and seeds spread inside the limits; keep the fit that matches
-            // most effectors, then the smallest residual.
-            // A bounded search: the seeds, each with few restarts of its own
-            // (a re-initialisation must fit in a frame or two, not seconds).
-            let restarts = std::mem::replace(&mut self.solver.config.restarts, REINIT_RESTARTS);
-            let mut best: Option<(usize, f64)> = None;
-            for k in 0..REINIT_SEEDS {
-                self.reinit_seed(k);
-                // Features alone first: the curves, matched from a wrong
-                // pose without a gate, would pull bones onto other limbs.
-                let (residual, eff, _, _) = self.fit_from_seed(features, None, 1e6);
-                if best.is_none_or(|(be, br)| (eff, -residual) > (be, -br)) {
-                    best = Some((eff, residual));
-                    self.kept.copy_from_slice(&self.solution.params);
+            let first = self.feature_residual().unwrap_or(fit.0);
+            if first <= self.config.suspect_px {
+                fit
+            } else {
+                // A poor fit from the last pose may be a local minimum (a
+                // limb left bent the wrong way after it touched another):
+                // fit again from the initial pose, and take that fit only
+                // if it matches as many effectors and is a good one. (The
+                // full search of a re-initialisation, on every such frame,
+                // costs ~10× a frame: not in the real-time budget.)
+                self.first.copy_from_slice(&self.solution.params);
+                let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+                self.reinit_seed(1);
+                let again = self.fit_from_seed(features, curves, self.config.gate_px);
+                self.solver.config.restarts = restarts;
+                let second = self.feature_residual().unwrap_or(again.0);
+                if again.1 >= fit.1 && second < first.min(self.config.suspect_px) {
+                    again
+                } else {
+                    let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+                    self.seed.copy_from_slice(&self.first);
+                    let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+                    self.solver.config.restarts = restarts;
+                    fit
                 }
             }
-            // Then the usual fit, curves included, from the best of them.
-            self.seed.copy_from_slice(&self.kept);
-            let fit = self.fit_from_seed(features, curves, self.config.gate_px);
-            self.solver.config.restarts = restarts;
-            fit
+        } else {
+            self.reinitialise(features, curves)
         };
         // The residual that decides a loss: over the ends and bends (the
         // junctions of a thick body sit off its pivots by design, and the
