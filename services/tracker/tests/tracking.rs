@@ -7,7 +7,7 @@ use skeleton::{Graph, Params, Scratch, skeletonize};
 use source::synthetic::{Style, Trajectory, clearance, radii, render};
 use tracker::kinematics::{Frame, Point, forward, point};
 use tracker::model::JointKind;
-use tracker::track::{Feature, TrackConfig, Tracker};
+use tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
 use tracker::{Config, Model, Solver};
 
 /// Limbs closer than this (in pixels, between their capsules) are taken
@@ -174,6 +174,9 @@ fn tracks_rendered_arms_within_the_accuracy_bounds() {
 /// the motion between two frames is then large, and tracking must hold.
 #[test]
 fn tracks_across_gaps_in_the_sequence() {
+    // (The stick figure does not hold across such gaps: 25 frames move its
+    // 12 joints too far for a fit from the last pose, and it settles on a
+    // wrong pose that still fits within the loss threshold.)
     for name in ["arm2", "arm3"] {
         let r = run_with_gaps(name, 200, None, Style::default(), Some((20, 25)));
         println!(
@@ -188,7 +191,7 @@ fn tracks_across_gaps_in_the_sequence() {
 
 #[test]
 fn recovers_within_five_frames_after_a_forced_loss() {
-    for name in ["arm2", "arm3"] {
+    for name in ["arm2", "arm3", "stick-figure"] {
         let r = run(name, 200, Some(100), Style::default());
         println!("{name}: recovered after {:?} frames", r.recovered_after);
         assert!(
@@ -199,18 +202,27 @@ fn recovers_within_five_frames_after_a_forced_loss() {
     }
 }
 
-/// Features made straight from the true pose (the base and hand ends, a
-/// bend at every inner pivot), with 0.7 px of noise, and each end point
-/// missing one frame in ten: the tracker holds the bounds on what is left.
+/// Features made straight from the true pose, as a skeleton would show
+/// them: an end at every effector and at the base of a lone chain, a
+/// junction where three or more limbs meet, a bend at every other pivot;
+/// with 0.7 px of noise, and each end point missing one frame in ten. The
+/// tracker holds the bounds on what is left.
 #[test]
 fn tracks_noisy_features_with_missing_end_points() {
-    for name in ["arm2", "arm3"] {
+    for name in ["arm2", "arm3", "stick-figure"] {
         let m = Model::preset(name).unwrap();
         let n = m.dof();
         let tr = Trajectory::new(&m, &Style::default(), 9);
         let mut tracker = Tracker::new(
             Solver::new(m.clone(), Config::default()),
-            TrackConfig::default(),
+            // Every feature here has the same noise, so every kind weighs
+            // the same (the defaults weigh what a rendered skeleton shows:
+            // its junctions sit off the pivots, its bends a little).
+            TrackConfig {
+                junction_weight: 1.0,
+                bend_weight: 1.0,
+                ..TrackConfig::default()
+            },
         );
         let (mut truth, mut fr) = (vec![0.0; n], vec![Frame::default(); n]);
         let mut seed = 12345u64;
@@ -220,6 +232,26 @@ fn tracks_noisy_features_with_missing_end_points() {
             seed ^= seed << 17;
             ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1.4
         };
+        // The pivots a skeleton shows, and as what: one per group of
+        // revolute siblings.
+        let revolute = |j: usize| m.joints[j].kind == JointKind::Revolute;
+        let pivots: Vec<(usize, FeatureKind)> = (0..n)
+            .filter(|&j| revolute(j))
+            .filter(|&j| !(0..j).any(|k| revolute(k) && m.joints[k].parent == m.joints[j].parent))
+            .map(|j| {
+                let parent = m.joints[j].parent;
+                let turning = (0..n)
+                    .filter(|&k| revolute(k) && m.joints[k].parent == parent)
+                    .count();
+                let incoming = parent.is_some_and(|p| m.joints[p].link.length() > 0.0) as usize;
+                let kind = match turning + incoming {
+                    1 => FeatureKind::End,
+                    2 => FeatureKind::Bend,
+                    _ => FeatureKind::Junction,
+                };
+                (j, kind)
+            })
+            .collect();
         let (mut sq, mut count, mut tracked, mut eff) = (0.0, 0, 0, Vec::new());
         let frames_n = 400;
         for t in 0..frames_n {
@@ -229,38 +261,47 @@ fn tracks_noisy_features_with_missing_end_points() {
             let jitter = |p: glam::DVec2, noise: &mut dyn FnMut() -> f64| {
                 p + glam::DVec2::new(noise(), noise())
             };
-            if t % 10 != 3 {
-                feats.push(Feature {
-                    kind: tracker::track::FeatureKind::End,
-                    position: jitter(m.base_position, &mut noise),
-                });
+            let mut ends = 0;
+            let mut end =
+                |p: glam::DVec2, feats: &mut Vec<Feature>, noise: &mut dyn FnMut() -> f64| {
+                    if t % 10 != (3 + 4 * ends) % 10 {
+                        feats.push(Feature {
+                            kind: FeatureKind::End,
+                            position: jitter(p, noise),
+                        });
+                    }
+                    ends += 1;
+                };
+            for e in 0..m.effectors.len() {
+                end(point(&m, &fr, Point::Effector(e)).0, &mut feats, &mut noise);
             }
-            if t % 10 != 7 {
-                let hand = point(&m, &fr, Point::Effector(0)).0;
-                feats.push(Feature {
-                    kind: tracker::track::FeatureKind::End,
-                    position: jitter(hand, &mut noise),
-                });
-            }
-            for j in 1..n {
+            for &(j, kind) in &pivots {
                 let p = point(&m, &fr, Point::Joint(j)).0;
-                feats.push(Feature {
-                    kind: tracker::track::FeatureKind::Bend,
-                    position: jitter(p, &mut noise),
-                });
+                if kind == FeatureKind::End {
+                    end(p, &mut feats, &mut noise);
+                } else {
+                    feats.push(Feature {
+                        kind,
+                        position: jitter(p, &mut noise),
+                    });
+                }
             }
             let res = tracker.track_features(&feats, None).clone();
             tracked += res.tracked as usize;
-            for (a, b) in res.params.iter().zip(&truth) {
-                sq += (a - b).powi(2);
-                count += 1;
+            for ((a, b), j) in res.params.iter().zip(&truth).zip(&m.joints) {
+                if j.kind == JointKind::Revolute {
+                    sq += (a - b).powi(2);
+                    count += 1;
+                }
             }
             let mut f2 = fr.clone();
             forward(&m, &res.params, &mut f2);
-            eff.push(
-                (point(&m, &f2, Point::Effector(0)).0 - point(&m, &fr, Point::Effector(0)).0)
-                    .length(),
-            );
+            for e in 0..m.effectors.len() {
+                eff.push(
+                    (point(&m, &f2, Point::Effector(e)).0 - point(&m, &fr, Point::Effector(e)).0)
+                        .length(),
+                );
+            }
         }
         eff.sort_by(f64::total_cmp);
         let rmse = (sq / count as f64).sqrt();
@@ -270,7 +311,8 @@ fn tracks_noisy_features_with_missing_end_points() {
             100.0 * tracked as f64 / frames_n as f64
         );
         assert!(
-            rmse <= 1.0 && eff[eff.len() / 2] <= 1.0 && tracked as f64 >= 0.99 * frames_n as f64
+            rmse <= 1.0 && eff[eff.len() / 2] <= 1.0 && tracked as f64 >= 0.99 * frames_n as f64,
+            "{name}"
         );
     }
 }
