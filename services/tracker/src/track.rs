@@ -622,7 +622,6 @@ impl Tracker {
         }
     }
 
-    /// Tracks one frame's skeleton graph; the result is in `self.result`.
     /// Re-initialisation: no gate, from the last pose, the initial one and
     /// seeds spread inside the limits; the fit that matches most effectors,
     /// then the smallest residual, is refined with the curves.
@@ -652,6 +651,20 @@ impl Tracker {
         fit
     }
 
+    /// A fit from `self.seed` without restarts (from frame to frame, a
+    /// random seed is no better guess than the last pose).
+    fn fit_without_restarts(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+    ) -> (f64, usize, usize, Status) {
+        let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+        let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+        self.solver.config.restarts = restarts;
+        fit
+    }
+
+    /// Tracks one frame's skeleton graph; the result is in `self.result`.
     pub fn track(&mut self, graph: &Graph) -> &TrackResult {
         let mut feats = std::mem::take(&mut self.features);
         features(graph, self.config.bend_deg, &mut feats);
@@ -664,12 +677,8 @@ impl Tracker {
     /// for the pivots that match no feature).
     pub fn track_features(&mut self, features: &[Feature], curves: Option<&Graph>) -> &TrackResult {
         let (residual, eff, piv, status) = if !self.lost {
-            // From frame to frame, no restarts: a random seed is no better
-            // guess than the last pose.
-            let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
             self.seed.copy_from_slice(&self.previous);
-            let fit = self.fit_from_seed(features, curves, self.config.gate_px);
-            self.solver.config.restarts = restarts;
+            let fit = self.fit_without_restarts(features, curves);
             let first = self.feature_residual().unwrap_or(fit.0);
             if first <= self.config.suspect_px {
                 fit
@@ -681,19 +690,14 @@ impl Tracker {
                 // full search of a re-initialisation, on every such frame,
                 // costs ~10× a frame: not in the real-time budget.)
                 self.first.copy_from_slice(&self.solution.params);
-                let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
-                self.reinit_seed(1);
-                let again = self.fit_from_seed(features, curves, self.config.gate_px);
-                self.solver.config.restarts = restarts;
+                self.reinit_seed(1); // the initial pose
+                let again = self.fit_without_restarts(features, curves);
                 let second = self.feature_residual().unwrap_or(again.0);
                 if again.1 >= fit.1 && second < first.min(self.config.suspect_px) {
                     again
                 } else {
-                    let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
                     self.seed.copy_from_slice(&self.first);
-                    let fit = self.fit_from_seed(features, curves, self.config.gate_px);
-                    self.solver.config.restarts = restarts;
-                    fit
+                    self.fit_without_restarts(features, curves)
                 }
             }
         } else {
