@@ -3,7 +3,7 @@
 //! the EDT is held to). Brute force is left out: it is the slow reference.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use distmap::{Mask, Method, Scratch, Spacing, distance_map};
+use skelstream_distmap::{Mask, Method, Scratch, Spacing, distance_map};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
@@ -42,7 +42,7 @@ fn bench(c: &mut Criterion) {
         let mut feat = vec![0u32; w * h];
         group.bench_function(BenchmarkId::new("edt-features", &size), |b| {
             b.iter(|| {
-                distmap::edt::distance_with_features(
+                skelstream_distmap::edt::distance_with_features(
                     &mask,
                     Spacing::UNIT,
                     &mut out,

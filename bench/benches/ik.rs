@@ -5,8 +5,9 @@
 
 use criterion::measurement::WallTime;
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, criterion_group, criterion_main};
-use tracker::kinematics::{Frame, forward, point};
-use tracker::{Config, Model, Point, Solution, Solver, SolverKind, Status, Target, chains};
+use skelstream_model::kinematics::{Frame, forward, point};
+use skelstream_model::{Model, kinematics::Point};
+use skelstream_tracker::{Config, Solution, Solver, SolverKind, Status, Target, chains};
 
 fn problems(model: &Model) -> Vec<(Vec<Target>, Vec<f64>)> {
     let n = model.dof();

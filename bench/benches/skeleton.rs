@@ -2,8 +2,10 @@
 //! on the stick-figure silhouette at 640×480, 1280×720 and 1920×1080.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use distmap::{Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
-use skeleton::{Graph, Method, Params, Scratch, skeletonize};
+use skelstream_distmap::{
+    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
+};
+use skelstream_skeleton::{Graph, Method, Params, Scratch, skeletonize};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
@@ -36,7 +38,7 @@ fn bench(c: &mut Criterion) {
             });
         }
         group.bench_function(BenchmarkId::new("reeb", &size), |b| {
-            b.iter(|| black_box(skeleton::reeb::reeb_graph(&px, w, h).unwrap()))
+            b.iter(|| black_box(skelstream_skeleton::reeb::reeb_graph(&px, w, h).unwrap()))
         });
     }
     group.finish();

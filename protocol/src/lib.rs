@@ -20,19 +20,125 @@ use core::mem::{offset_of, size_of};
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// The stages of the pipeline, in data-flow order; also the index of a
-/// stage's stamps in a [`Trace`].
-pub mod stage {
-    pub const SOURCE: usize = 0;
-    pub const DISTMAP: usize = 1;
-    pub const SKELETON: usize = 2;
-    pub const TRACKER: usize = 3;
-    pub const COUNT: usize = 4;
-    pub const NAMES: [&str; COUNT] = ["source", "distmap", "skeleton", "tracker"];
-    /// The Zenoh bridge's index in `StageMetrics::stage`: not a stage of
-    /// the trace (its hop is from the tracker, its age taken when a pose
-    /// leaves the host).
-    pub const BRIDGE: usize = 4;
+/// Every process a pipeline's launcher supervises: the stages a frame goes
+/// through, in data-flow order, then the optional processes. The one list
+/// that placements, hops, reports and tests derive from: adding a stage or
+/// an optional process is one entry here (and its arms below).
+///
+/// Its [`index`](StageId::index) is a stage's place in a [`Trace`] and in
+/// [`StageMetrics::stage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u32)]
+pub enum StageId {
+    Source = 0,
+    Distmap = 1,
+    Skeleton = 2,
+    Tracker = 3,
+    /// The Zenoh bridge: supervised like a stage, not a stage of the trace
+    /// (its hop is from the tracker, its age taken when a pose leaves the
+    /// host); started only when the config enables it.
+    Bridge = 4,
+}
+
+/// How many stages a frame goes through: the stamps of a [`Trace`].
+pub const STAGES: usize = 4;
+
+impl StageId {
+    /// Every supervised process, stages first.
+    pub const ALL: [StageId; 5] = [
+        StageId::Source,
+        StageId::Distmap,
+        StageId::Skeleton,
+        StageId::Tracker,
+        StageId::Bridge,
+    ];
+    /// The stages a frame goes through, in order.
+    pub const STAGES: [StageId; STAGES] = [
+        StageId::Source,
+        StageId::Distmap,
+        StageId::Skeleton,
+        StageId::Tracker,
+    ];
+    /// The workers: the stages that wait for an input.
+    pub const WORKERS: [StageId; STAGES - 1] =
+        [StageId::Distmap, StageId::Skeleton, StageId::Tracker];
+
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn from_index(i: usize) -> Option<StageId> {
+        Self::ALL.get(i).copied()
+    }
+
+    pub fn from_name(name: &str) -> Option<StageId> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            StageId::Source => "source",
+            StageId::Distmap => "distmap",
+            StageId::Skeleton => "skeleton",
+            StageId::Tracker => "tracker",
+            StageId::Bridge => "bridge",
+        }
+    }
+
+    /// Whether a frame goes through it (it has a stamp in the trace).
+    pub const fn is_stage(self) -> bool {
+        self.index() < STAGES
+    }
+
+    /// The stage before this one in the data flow.
+    pub fn upstream(self) -> Option<StageId> {
+        match self {
+            StageId::Source => None,
+            StageId::Bridge => Some(StageId::Tracker),
+            s => Self::from_index(s.index() - 1),
+        }
+    }
+
+    /// The topic it waits on.
+    pub const fn input(self) -> Option<Topic> {
+        match self {
+            StageId::Source => None,
+            StageId::Distmap => Some(Topic::Frames),
+            StageId::Skeleton => Some(Topic::Distmap),
+            StageId::Tracker => Some(Topic::Skeleton),
+            // Skeletons too, but its hop is from the tracker's poses.
+            StageId::Bridge => Some(Topic::Pose),
+        }
+    }
+
+    /// The topic it publishes its results on.
+    pub const fn output(self) -> Option<Topic> {
+        match self {
+            StageId::Source => Some(Topic::Frames),
+            StageId::Distmap => Some(Topic::Distmap),
+            StageId::Skeleton => Some(Topic::Skeleton),
+            StageId::Tracker => Some(Topic::Pose),
+            StageId::Bridge => None,
+        }
+    }
+
+    /// The name of the hop into this stage (`source_to_distmap`, ...), for
+    /// the stages with an upstream stage.
+    pub const fn hop(self) -> Option<&'static str> {
+        match self {
+            StageId::Source => None,
+            StageId::Distmap => Some("source_to_distmap"),
+            StageId::Skeleton => Some("distmap_to_skeleton"),
+            StageId::Tracker => Some("skeleton_to_tracker"),
+            StageId::Bridge => Some("tracker_to_bridge"),
+        }
+    }
+}
+
+impl core::fmt::Display for StageId {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Largest model the pose and ground-truth messages carry.
@@ -63,7 +169,7 @@ pub struct Stamp {
 #[repr(C)]
 pub struct Trace {
     pub capture_ns: u64,
-    pub stages: [Stamp; stage::COUNT],
+    pub stages: [Stamp; STAGES],
 }
 
 /// What every message starts with.
@@ -111,7 +217,7 @@ pub struct DistHeader {
     pub head: Head,
     pub width: u32,
     pub height: u32,
-    /// The distance method's index in `distmap::Method::ALL`.
+    /// The distance method's index in `skelstream_distmap::Method::ALL`.
     pub method: u32,
     pub _reserved: u32,
 }
@@ -255,7 +361,7 @@ pub struct Quantiles {
 #[type_name("skelstream::StageMetrics/v1")]
 #[repr(C)]
 pub struct StageMetrics {
-    /// Index in [`stage::NAMES`].
+    /// [`StageId::index`] of the process.
     pub stage: u32,
     pub pid: u32,
     /// How many times the launcher restarted this stage before this run.
@@ -391,7 +497,7 @@ pub mod layout {
     pub const STAGE_METRICS: usize = 16 + 8 * 13 + 3 * 48;
 
     const _: () = assert!(size_of::<Stamp>() == 16);
-    const _: () = assert!(size_of::<Trace>() == 8 + 16 * stage::COUNT);
+    const _: () = assert!(size_of::<Trace>() == 8 + 16 * STAGES);
     const _: () = assert!(size_of::<Head>() == HEAD);
     const _: () = assert!(offset_of!(Head, trace) == 16);
     const _: () = assert!(size_of::<FrameHeader>() == FRAME_HEADER);
@@ -540,6 +646,27 @@ pub fn layouts() -> Vec<TypeLayout> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The data flow is one chain: each process waits on what the one
+    /// before it publishes, indices are positions, names round-trip.
+    /// Seen failing with the skeleton's input set to `Topic::Frames`.
+    #[test]
+    fn stages_form_one_chain() {
+        for (i, s) in StageId::ALL.into_iter().enumerate() {
+            assert_eq!(s.index(), i);
+            assert_eq!(StageId::from_name(s.name()), Some(s));
+            assert_eq!(s.is_stage(), StageId::STAGES.contains(&s));
+            match s.upstream() {
+                None => assert_eq!(s.input(), None, "{s}"),
+                Some(u) => {
+                    assert_eq!(u.output(), s.input(), "{u} -> {s}");
+                    assert!(s.hop().unwrap().starts_with(u.name()), "{s}");
+                }
+            }
+        }
+        assert_eq!(StageId::WORKERS.len(), STAGES - 1);
+        assert!(StageId::WORKERS.iter().all(|w| w.upstream().is_some()));
+    }
 
     #[test]
     fn pipeline_names_are_checked() {

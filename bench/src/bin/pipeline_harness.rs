@@ -112,7 +112,7 @@ fn machine() -> String {
                 .map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into());
-    format!("{cpu}, {} cores", runtime::process::cpu_count())
+    format!("{cpu}, {} cores", skelstream_runtime::process::cpu_count())
 }
 
 /// The highest rate (of a doubling then bisecting search) at which a short
@@ -232,7 +232,7 @@ fn main() -> Result<()> {
         run_json(Command::new(bin("wakeup")).args(["--rounds", "2000", "--gap-us", "10000"]))?;
     let mut results = Vec::new();
     let mut rows = Vec::new();
-    let last_cpu = (runtime::process::cpu_count() - 1).to_string();
+    let last_cpu = (skelstream_runtime::process::cpu_count() - 1).to_string();
     for &(w, h) in &o.sizes {
         eprintln!("{w}x{h}: in process ...");
         let (ws, hs) = (w.to_string(), h.to_string());

@@ -13,15 +13,16 @@ use std::os::unix::net::UnixStream;
 use std::process::{Command, Stdio};
 
 use anyhow::{Context, Result, bail};
-use distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance_map};
-use protocol::{Head, Skeleton, Trace, stage};
-use runtime::process::{now_ns, pin_to_cpu};
-use skeleton::message::{read_skeleton, write_skeleton};
-use skeleton::{Graph, Params, Scratch, skeletonize};
-use source::synthetic::{Style, Trajectory, radii, render};
-use tracker::kinematics::Frame;
-use tracker::track::{TrackConfig, Tracker};
-use tracker::{Config, Model, Solver};
+use skelstream_distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance_map};
+use skelstream_model::Model;
+use skelstream_model::kinematics::Frame;
+use skelstream_protocol::{Head, Skeleton, StageId, Trace};
+use skelstream_runtime::process::{now_ns, pin_to_cpu};
+use skelstream_runtime::skeleton_message::{read_skeleton, write_skeleton};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_tracker::track::{TrackConfig, Tracker};
+use skelstream_tracker::{Config, Solver};
 
 struct Args {
     role: String,
@@ -123,7 +124,7 @@ fn stage_main(a: &Args) -> Result<()> {
                     capture_ns: due,
                     ..Trace::default()
                 };
-                trace.stages[stage::SOURCE] = protocol::Stamp {
+                trace.stages[StageId::Source.index()] = skelstream_protocol::Stamp {
                     received_ns: received,
                     published_ns: now_ns(),
                 };
@@ -142,7 +143,7 @@ fn stage_main(a: &Args) -> Result<()> {
                 let received = now_ns();
                 let m = Mask::packed(&buf, w, h)?;
                 distance_map(Method::Edt, &m, Spacing::UNIT, &mut dist, &mut scratch)?;
-                head.trace.stages[stage::DISTMAP] = protocol::Stamp {
+                head.trace.stages[StageId::Distmap.index()] = skelstream_protocol::Stamp {
                     received_ns: received,
                     published_ns: now_ns(),
                 };
@@ -174,7 +175,7 @@ fn stage_main(a: &Args) -> Result<()> {
                     &mut scratch,
                 )?;
                 write_skeleton(&graph, head, &mut msg);
-                head.trace.stages[stage::SKELETON] = protocol::Stamp {
+                head.trace.stages[StageId::Skeleton.index()] = skelstream_protocol::Stamp {
                     received_ns: received,
                     published_ns: now_ns(),
                 };

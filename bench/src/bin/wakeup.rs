@@ -10,7 +10,7 @@ use std::io::{Read, Write};
 use std::process::{Command, Stdio};
 
 use anyhow::{Context, Result};
-use runtime::process::{cpu_count, now_ns, pin_to_cpu};
+use skelstream_runtime::process::{cpu_count, now_ns, pin_to_cpu};
 
 fn echo(cpu: usize) -> Result<()> {
     pin_to_cpu(cpu)?;

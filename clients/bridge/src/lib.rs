@@ -7,7 +7,7 @@
 //! bytes of the message (a frame: its `FrameHeader`, then its pixels).
 //! Key expressions are `skelstream/<pipeline>/<topic>`.
 
-use protocol::{FrameHeader, Pose, Skeleton, StageMetrics};
+use skelstream_protocol::{FrameHeader, Pose, Skeleton, StageMetrics};
 
 pub const MAGIC: [u8; 4] = *b"SKS\0";
 pub const VERSION: u16 = 1;

@@ -4,20 +4,20 @@
 //! `skelstream/<pipeline>/frames` into the local pipeline. Event-driven on
 //! the iceoryx2 side (it waits on the topics' listeners); one copy from
 //! shared memory onto the network, one from the network into a loaned
-//! frame. Its own metrics (stage index `protocol::stage::BRIDGE`) carry the
+//! frame. Its own metrics (stage index `skelstream_protocol::StageId::Bridge.index()`) carry the
 //! hop from the tracker and the age of each pose when it leaves the host.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use protocol::{FrameHeader, Pose, StageMetrics, Topic, stage};
-use runtime::Ipc;
-use runtime::ipc::{drain, notify};
-use runtime::metrics::StageStats;
-use runtime::process::now_ns;
-use runtime::stage::{install_stop_handlers, stop_requested, wait};
 use skelstream_bridge::{Kind, decode, key, message, value};
+use skelstream_protocol::{FrameHeader, Pose, StageId, StageMetrics, Topic};
+use skelstream_runtime::Ipc;
+use skelstream_runtime::ipc::{drain, notify};
+use skelstream_runtime::metrics::StageStats;
+use skelstream_runtime::process::now_ns;
+use skelstream_runtime::stage::{install_stop_handlers, stop_requested, wait};
 use zenoh::Wait;
 
 #[derive(Clone)]
@@ -125,7 +125,7 @@ fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
                 }
                 let (h, pixels): (FrameHeader, &[u8]) =
                     value(k, body, false).map_err(|e| e.to_string())?;
-                runtime::validate::frame(&h, pixels.len(), a.max_pixels)?;
+                skelstream_runtime::validate::frame(&h, pixels.len(), a.max_pixels)?;
                 Ok((h, pixels))
             });
         let (h, pixels) = match parsed {
@@ -196,7 +196,7 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("zenoh publisher {topic}: {e}"))
     };
     let (pose_out, skel_out, metrics_z) = (put("pose")?, put("skeleton")?, put("metrics")?);
-    let mut stats = StageStats::new(stage::BRIDGE, a.restarts);
+    let mut stats = StageStats::new(StageId::Bridge, a.restarts);
     let publish_own = |stats: &mut StageStats| {
         let mut m = StageMetrics::default();
         stats.snapshot(&mut m);
@@ -231,7 +231,7 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             let _ = skel_out.put(bytes).wait();
         }
         while let Ok(Some(m)) = metrics_in.receive() {
-            if m.stage as usize != stage::BRIDGE {
+            if m.stage as usize != StageId::Bridge.index() {
                 let _ = metrics_z.put(message(Kind::Metrics, &*m, &[])).wait();
             }
         }
@@ -255,7 +255,7 @@ fn main() -> ExitCode {
         }
     };
     if let Some(p) = a.parent
-        && !runtime::process::terminate_with_parent(p)
+        && !skelstream_runtime::process::terminate_with_parent(p)
     {
         return ExitCode::from(2);
     }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use skeleton::classify::{NearestNeighbour, describe};
+use skelstream_skeleton::classify::{NearestNeighbour, describe};
 
 use crate::imageio::{self, SilhouetteArgs};
 

@@ -6,12 +6,14 @@
 use std::time::Instant;
 
 use anyhow::{Result, bail};
-use distmap::{Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
-use skeleton::{Graph, Params, Scratch, skeletonize};
-use source::synthetic::{Style, Trajectory, radii, render};
-use tracker::kinematics::{Frame, Point, forward, point};
-use tracker::track::{TrackConfig, Tracker};
-use tracker::{Config, Solver};
+use skelstream_distmap::{
+    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
+};
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_tracker::track::{TrackConfig, Tracker};
+use skelstream_tracker::{Config, Solver};
 
 use crate::ik_cmd::load_model;
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use distmap::{Mask, Method, Scratch, Spacing, distance_map};
+use skelstream_distmap::{Mask, Method, Scratch, Spacing, distance_map};
 
 use crate::imageio::{self, FloatFormat, SilhouetteArgs};
 
@@ -15,10 +15,9 @@ pub struct Args {
     /// Output: .npy (float32), .tiff (float32) or .png (8-bit visualisation).
     #[arg(short, long, value_name = "OUT")]
     output: Option<PathBuf>,
-    /// brute-force-euclidean, brute-force-cityblock, brute-force-chessboard,
-    /// cityblock, chessboard, chamfer-3-4, chamfer-5-7-11, danielsson, edt.
-    #[arg(long, default_value = "edt")]
-    method: String,
+    /// The distance.
+    #[arg(long, value_enum, default_value_t)]
+    method: Method,
     /// Pixel spacing ROW,COL (edt, danielsson, brute-force-euclidean only).
     #[arg(long, value_name = "ROW,COL")]
     spacing: Option<String>,
@@ -43,7 +42,7 @@ pub fn parse_spacing(s: &str) -> Result<Spacing> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let method: Method = args.method.parse()?;
+    let method = args.method;
     let spacing = match &args.spacing {
         Some(s) => {
             let sp = parse_spacing(s)?;

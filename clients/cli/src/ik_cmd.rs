@@ -7,17 +7,18 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use glam::DVec2;
 use serde::Deserialize;
-use tracker::kinematics::{Frame, forward, point};
-use tracker::{Config, Model, Point, Solution, Solver, SolverKind, Status, Target};
+use skelstream_model::kinematics::{Frame, forward, point};
+use skelstream_model::{Model, kinematics::Point};
+use skelstream_tracker::{Config, Solution, Solver, SolverKind, Status, Target};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// The model: a TOML file, or a preset name (arm2, arm3, arm6, stick-figure).
     #[arg(long, value_name = "MODEL.toml")]
     model: String,
-    /// pinv (default), dls, transpose, ccd or analytic.
-    #[arg(long, default_value = "pinv")]
-    solver: String,
+    /// The inverse-kinematics solver.
+    #[arg(long, value_enum, default_value_t)]
+    solver: SolverKind,
     /// Converged when every target is within PX pixels.
     #[arg(
         long,
@@ -48,7 +49,7 @@ pub fn load_model(spec: &str) -> Result<Model> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let kind: SolverKind = args.solver.parse().map_err(anyhow::Error::msg)?;
+    let kind = args.solver;
     if !(args.eps.is_finite() && args.eps > 0.0) {
         bail!("invalid --eps {}: must be finite and > 0", args.eps);
     }

@@ -6,13 +6,13 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use protocol::{StageMetrics, Topic, stage};
-use runtime::Ipc;
-use runtime::iceoryx2::node::NodeView;
-use runtime::iceoryx2::prelude::*;
-use runtime::iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
-use runtime::ipc::iceoryx2_config;
-use runtime::process::now_ns;
+use skelstream_protocol::{STAGES, StageId, StageMetrics, Topic};
+use skelstream_runtime::Ipc;
+use skelstream_runtime::iceoryx2::node::NodeView;
+use skelstream_runtime::iceoryx2::prelude::*;
+use skelstream_runtime::iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+use skelstream_runtime::ipc::iceoryx2_config;
+use skelstream_runtime::process::now_ns;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -122,7 +122,7 @@ pub fn run(args: Args) -> Result<()> {
             .collect();
         // Rates: two snapshots of each stage, `window_ms` apart.
         let metrics = ipc.subscriber(&ipc.metrics()?)?;
-        let mut first: [Option<StageMetrics>; stage::COUNT] = [None; stage::COUNT];
+        let mut first: [Option<StageMetrics>; STAGES] = [None; STAGES];
         let mut last = first;
         let start = Instant::now();
         while start.elapsed() < Duration::from_millis(args.window_ms) {
@@ -135,7 +135,7 @@ pub fn run(args: Args) -> Result<()> {
             std::thread::sleep(Duration::from_millis(20));
         }
         let now = now_ns();
-        let stages: Vec<serde_json::Value> = (0..stage::COUNT)
+        let stages: Vec<serde_json::Value> = (0..STAGES)
             .filter_map(|s| {
                 let (a, b) = (first[s]?, last[s]?);
                 let wall = b.wall_ns.saturating_sub(a.wall_ns) as f64;
@@ -145,7 +145,7 @@ pub fn run(args: Args) -> Result<()> {
                     0.0
                 };
                 Some(serde_json::json!({
-                    "stage": stage::NAMES[s], "pid": b.pid, "restarts": b.restarts,
+                    "stage": StageId::ALL[s].name(), "pid": b.pid, "restarts": b.restarts,
                     "fps": rate, "processed": b.processed, "dropped": b.dropped, "errors": b.errors,
                     "last_seen_ms": now.saturating_sub(b.time_ns) as f64 / 1e6,
                 }))

@@ -7,7 +7,6 @@ mod draw;
 mod ik_cmd;
 mod imageio;
 mod inspect_cmd;
-mod monitor;
 mod record_cmd;
 mod reeb_cmd;
 mod replay_cmd;
@@ -97,7 +96,26 @@ impl PipelineArgs {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version.
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        // One line, like every other error: what was wrong and what is
+        // accepted (clap's own text, its usage and hint lines left out).
+        Err(e) => {
+            let text = e.to_string();
+            let line: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
+                .collect();
+            eprintln!("skelstream: {}", line.join(" "));
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
         Command::Run(args) => run_cmd::run(args),
         Command::Top(args) => top_cmd::run(args),
@@ -119,7 +137,7 @@ fn main() -> ExitCode {
             }
         })(),
         Command::ProtocolLayout => {
-            let all: serde_json::Map<String, serde_json::Value> = protocol::layouts()
+            let all: serde_json::Map<String, serde_json::Value> = skelstream_protocol::layouts()
                 .into_iter()
                 .map(|t| {
                     let fields: serde_json::Map<String, serde_json::Value> = t
@@ -146,9 +164,13 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the error and its causes.
+            // One line: the error and its causes. A run that failed after
+            // it started exits 1; anything refused before the start, 2.
             eprintln!("skelstream: error: {e:#}");
-            ExitCode::from(2)
+            match e.downcast_ref::<run_cmd::Failed>() {
+                Some(_) => ExitCode::from(1),
+                None => ExitCode::from(2),
+            }
         }
     }
 }

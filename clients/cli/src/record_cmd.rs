@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use image::{Rgb, RgbImage};
-use protocol::{GroundTruth, Pose, model_name, pose_status, stage};
 use skelstream_client::Graph;
-use tracker::Model;
-use tracker::kinematics::{Frame, Point, forward, point, rotate};
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point, rotate};
+use skelstream_protocol::{GroundTruth, Pose, StageId, model_name, pose_status};
 
 use crate::draw::{line, marker};
 
@@ -86,12 +86,12 @@ pub fn pose_json(p: &Pose, truth: Option<&GroundTruth>) -> serde_json::Value {
         "capture_ns": t.capture_ns,
         "model": model_name(p),
         "status": match p.status { pose_status::TRACKED => "tracked", pose_status::REACQUIRED => "reacquired", _ => "lost" },
-        "params": &p.params[..dof.min(protocol::MAX_DOF)],
-        "effectors": &p.effectors[..ne.min(protocol::MAX_EFFECTORS)],
-        "matched": p.matched[..ne.min(protocol::MAX_EFFECTORS)].iter().map(|&m| m != 0).collect::<Vec<_>>(),
+        "params": &p.params[..dof.min(skelstream_protocol::MAX_DOF)],
+        "effectors": &p.effectors[..ne.min(skelstream_protocol::MAX_EFFECTORS)],
+        "matched": p.matched[..ne.min(skelstream_protocol::MAX_EFFECTORS)].iter().map(|&m| m != 0).collect::<Vec<_>>(),
         "residual_px": p.residual,
         "latency_us": {
-            "end_to_end": us(t.capture_ns, t.stages[stage::TRACKER].published_ns),
+            "end_to_end": us(t.capture_ns, t.stages[StageId::Tracker.index()].published_ns),
             "source": us(t.stages[0].received_ns, t.stages[0].published_ns),
             "distmap": us(t.stages[1].received_ns, t.stages[1].published_ns),
             "skeleton": us(t.stages[2].received_ns, t.stages[2].published_ns),
@@ -100,8 +100,8 @@ pub fn pose_json(p: &Pose, truth: Option<&GroundTruth>) -> serde_json::Value {
     });
     if let Some(g) = truth {
         v["truth"] = serde_json::json!({
-            "params": &g.params[..(g.dof as usize).min(protocol::MAX_DOF)],
-            "effectors": &g.effectors[..(g.effector_count as usize).min(protocol::MAX_EFFECTORS)],
+            "params": &g.params[..(g.dof as usize).min(skelstream_protocol::MAX_DOF)],
+            "effectors": &g.effectors[..(g.effector_count as usize).min(skelstream_protocol::MAX_EFFECTORS)],
         });
     }
     v
@@ -198,7 +198,7 @@ pub fn annotate(
             );
         }
     }
-    for e in 0..(pose.effector_count as usize).min(protocol::MAX_EFFECTORS) {
+    for e in 0..(pose.effector_count as usize).min(skelstream_protocol::MAX_EFFECTORS) {
         let c = if pose.matched[e] != 0 {
             Rgb([255, 0, 0])
         } else {
@@ -209,7 +209,7 @@ pub fn annotate(
     let t = &pose.head.trace;
     let white = Rgb([255, 255, 255]);
     text(&mut img, 4, 4, &pose.head.seq.to_string(), white);
-    let latency = t.stages[stage::TRACKER]
+    let latency = t.stages[StageId::Tracker.index()]
         .published_ns
         .saturating_sub(t.capture_ns)
         / 1000;
@@ -223,8 +223,8 @@ type FrameCopy = (usize, usize, usize, Vec<u8>);
 /// keyed by frame.
 fn take_side_topics(
     truths: &mut skelstream_client::Stream<GroundTruth, ()>,
-    frames_in: &mut Option<skelstream_client::SliceStream<u8, protocol::FrameHeader>>,
-    skeletons_in: &mut Option<skelstream_client::Stream<protocol::Skeleton, ()>>,
+    frames_in: &mut Option<skelstream_client::SliceStream<u8, skelstream_protocol::FrameHeader>>,
+    skeletons_in: &mut Option<skelstream_client::Stream<skelstream_protocol::Skeleton, ()>>,
     recent_truth: &mut Recent<GroundTruth>,
     recent_frames: &mut Recent<FrameCopy>,
     recent_graphs: &mut Recent<Graph>,
@@ -272,7 +272,7 @@ pub fn run(args: Args) -> Result<()> {
     {
         bail!("--video {}: only .gif is written", v.display());
     }
-    runtime::stage::install_stop_handlers();
+    skelstream_runtime::stage::install_stop_handlers();
     let client = args.target.client()?;
     // The truths first: a pose received later has its truth published
     // before it, and received too unless it was in flight when the
@@ -332,7 +332,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut fk = Vec::new();
     let (mut count, mut last_pose) = (0u64, Instant::now());
     let limit = args.frames.unwrap_or(u64::MAX);
-    while count < limit && !runtime::stage::stop_requested() {
+    while count < limit && !skelstream_runtime::stage::stop_requested() {
         let Some(p) = poses.next(Duration::from_millis(100))? else {
             if last_pose.elapsed() > Duration::from_secs(args.timeout) {
                 bail!(

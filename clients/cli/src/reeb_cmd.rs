@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use image::{Rgb, RgbImage};
-use skeleton::reeb::{ReebGraph, ReebKind, reeb_graph};
+use skelstream_skeleton::reeb::{ReebGraph, ReebKind, reeb_graph};
 
 use crate::draw;
 use crate::imageio::{self, SilhouetteArgs};

@@ -10,9 +10,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use source::synthetic::{Style, render};
-use tracker::Model;
-use tracker::kinematics::Frame;
+use skelstream_model::Model;
+use skelstream_model::kinematics::Frame;
+use skelstream_source::synthetic::{Style, render};
 
 use crate::record_cmd::pose_json;
 
@@ -101,7 +101,8 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
         (None, Some(dir)) => {
-            let files = source::images::list(&dir.to_string_lossy()).map_err(anyhow::Error::msg)?;
+            let files = skelstream_source::images::list(&dir.to_string_lossy())
+                .map_err(anyhow::Error::msg)?;
             for f in files {
                 sources.push(Box::new(move |mask| {
                     let g = image::open(&f)

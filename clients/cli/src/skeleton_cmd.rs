@@ -4,9 +4,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use distmap::{Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
 use image::{Rgb, RgbImage};
-use skeleton::{Graph, Method, NodeKind, Params, Prune, Scratch, skeletonize};
+use skelstream_distmap::{
+    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
+};
+use skelstream_skeleton::{Graph, Method, NodeKind, Params, Scratch, skeletonize};
 
 use crate::distmap_cmd::repeat_timing;
 use crate::draw;
@@ -19,33 +21,21 @@ pub struct Args {
     /// The skeleton as an 8-bit PNG: 255 on skeleton pixels, 0 elsewhere.
     #[arg(short, long, value_name = "SKEL.png")]
     output: Option<PathBuf>,
-    /// medial (default), zhang-suen or guo-hall.
-    #[arg(long, default_value = "medial")]
-    method: String,
-    /// Prune spurs shorter than PX pixels (0: by the relative rule only).
-    #[arg(
-        long,
-        value_name = "PX",
-        default_value_t = 3.0,
-        allow_negative_numbers = true
-    )]
-    prune: f32,
-    /// Prune spurs shorter than K times the radius at their junction (0: off).
-    #[arg(
-        long,
-        value_name = "K",
-        default_value_t = 1.5,
-        allow_negative_numbers = true
-    )]
-    prune_relative: f32,
-    /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels.
-    #[arg(
-        long,
-        value_name = "PX",
-        default_value_t = 1.0,
-        allow_negative_numbers = true
-    )]
-    tolerance: f32,
+    /// The skeleton method.
+    #[arg(long, value_enum, default_value_t)]
+    method: Method,
+    /// Prune spurs shorter than PX pixels (0: by the relative rule only;
+    /// default: `skeleton.prune_min_length` of the config, 3).
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+    prune: Option<f32>,
+    /// Prune spurs shorter than K times the radius at their junction (0:
+    /// off; default 1.5).
+    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    prune_relative: Option<f32>,
+    /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels
+    /// (default 1).
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+    tolerance: Option<f32>,
     /// Write the skeleton graph as JSON.
     #[arg(long, value_name = "GRAPH.json")]
     graph: Option<PathBuf>,
@@ -62,14 +52,12 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let method: Method = args.method.parse()?;
+    let d = Params::default();
     let params = Params {
-        method,
-        prune: Prune {
-            min_length: args.prune,
-            relative: args.prune_relative,
-        },
-        tolerance: args.tolerance,
+        method: args.method,
+        prune_min_length: args.prune.unwrap_or(d.prune_min_length),
+        prune_relative: args.prune_relative.unwrap_or(d.prune_relative),
+        tolerance: args.tolerance.unwrap_or(d.tolerance),
     };
     params.validate()?;
     if args.output.is_none()
@@ -104,7 +92,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut scratch = Scratch::new();
     skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch)?;
     if let Some(n) = args.repeat {
-        let line = repeat_timing(method.name(), w, h, n, || {
+        let line = repeat_timing(params.method.name(), w, h, n, || {
             skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch).map(|_| ())
         })?;
         println!("{line}");

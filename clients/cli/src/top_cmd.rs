@@ -6,12 +6,12 @@ use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use protocol::{StageMetrics, Topic, stage};
-use runtime::Ipc;
-use runtime::ipc::drain;
-use runtime::stage::{install_stop_handlers, stop_requested, wait};
+use skelstream_protocol::{STAGES, StageId, StageMetrics, Topic};
+use skelstream_runtime::Ipc;
+use skelstream_runtime::ipc::drain;
+use skelstream_runtime::stage::{install_stop_handlers, stop_requested, wait};
 
-use crate::monitor::{HOPS, Monitor};
+use skelstream_launcher::Monitor;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -34,7 +34,7 @@ fn ms(ns: u64) -> f64 {
 
 /// The view: one line per stage, then the end-to-end latency. `rates`
 /// holds the per-stage frames per second and CPU % over the last period.
-fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> String {
+fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); STAGES]) -> String {
     let mut o = format!("skelstream top: pipeline `{pipeline}`\n");
     o += &format!(
         "{:<9} {:>7} {:>3} {:>7} {:>9} {:>7} {:>6} {:>9} {:>9} {:>9} {:>9} {:>6}\n",
@@ -51,21 +51,18 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
         "hop p99",
         "cpu %"
     );
-    for (s, rate) in rates.iter().enumerate() {
-        let Some(x) = m.latest[s] else {
-            o += &format!("{:<9} (no metrics yet)\n", stage::NAMES[s]);
+    for (s, rate) in StageId::STAGES.into_iter().zip(rates) {
+        let Some(x) = m.latest(s) else {
+            o += &format!("{s:<9} (no metrics yet)\n");
             continue;
         };
-        let hop = |v: u64| {
-            if s == 0 {
-                "-".to_string()
-            } else {
-                format!("{:.3}", ms(v))
-            }
+        let hop = |v: u64| match s.hop() {
+            None => "-".to_string(),
+            Some(_) => format!("{:.3}", ms(v)),
         };
         o += &format!(
             "{:<9} {:>7} {:>3} {:>7.1} {:>9} {:>7} {:>6} {:>9.3} {:>9.3} {:>9} {:>9} {:>6.1}\n",
-            stage::NAMES[s],
+            s.name(),
             x.pid,
             x.restarts,
             rate.0,
@@ -79,7 +76,7 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
             rate.1,
         );
     }
-    let t = m.latest[stage::TRACKER].unwrap_or_default().end_to_end;
+    let t = m.latest(StageId::Tracker).unwrap_or_default().end_to_end;
     o += &format!(
         "end to end (capture to pose), ms: p50 {:.3}  p90 {:.3}  p99 {:.3}  p99.9 {:.3}  max {:.3}  ({} poses)\n",
         ms(t.p50),
@@ -89,7 +86,8 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); stage::COUNT]) -> St
         ms(t.max),
         t.count
     );
-    o += &format!("latency in ms; hops: {}\n", HOPS.join(", "));
+    let hops: Vec<_> = StageId::STAGES.iter().filter_map(|s| s.hop()).collect();
+    o += &format!("latency in ms; hops: {}\n", hops.join(", "));
     o
 }
 
@@ -103,8 +101,8 @@ pub fn run(args: Args) -> Result<()> {
     let metrics = ipc.subscriber(&ipc.metrics()?)?;
     let listener = ipc.listener(Topic::Metrics)?;
     let mut monitor = Monitor::new(Vec::new());
-    let mut previous: [Option<StageMetrics>; stage::COUNT] = [None; stage::COUNT];
-    let mut rates = [(0.0, 0.0); stage::COUNT];
+    let mut previous: [Option<StageMetrics>; STAGES] = [None; STAGES];
+    let mut rates = [(0.0, 0.0); STAGES];
     let start = Instant::now();
     let mut last = Instant::now();
     let tty = std::io::stdout().is_terminal();
@@ -119,7 +117,7 @@ pub fn run(args: Args) -> Result<()> {
         while let Ok(Some(m)) = metrics.receive() {
             monitor.on_metrics(&m);
         }
-        let complete = monitor.latest.iter().all(Option::is_some);
+        let complete = StageId::STAGES.iter().all(|&s| monitor.latest(s).is_some());
         if args.once {
             if complete {
                 print!("{}", render(&monitor, &args.target.pipeline, &rates));
@@ -136,8 +134,9 @@ pub fn run(args: Args) -> Result<()> {
             continue;
         }
         if last.elapsed() >= Duration::from_millis(args.interval_ms) {
-            for s in 0..stage::COUNT {
-                if let (Some(now), Some(before)) = (monitor.latest[s], previous[s]) {
+            for s in 0..STAGES {
+                let latest = monitor.latest(StageId::STAGES[s]);
+                if let (Some(now), Some(before)) = (latest, previous[s]) {
                     let wall = now.wall_ns.saturating_sub(before.wall_ns) as f64;
                     if now.pid == before.pid && wall > 0.0 {
                         rates[s] = (
@@ -146,7 +145,7 @@ pub fn run(args: Args) -> Result<()> {
                         );
                     }
                 }
-                previous[s] = monitor.latest[s];
+                previous[s] = latest;
             }
             let view = render(&monitor, &args.target.pipeline, &rates);
             let mut out = std::io::stdout().lock();

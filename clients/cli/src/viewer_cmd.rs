@@ -12,12 +12,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use protocol::{StageMetrics, model_name, stage};
 use skelstream_client::Graph;
-use tracker::Model;
+use skelstream_model::Model;
+use skelstream_protocol::{STAGES, StageId, StageMetrics, model_name};
 
-use crate::monitor::{HOPS, quantiles_json};
 use crate::record_cmd::annotate;
+use skelstream_launcher::report::Latency;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -42,7 +42,7 @@ struct Shared {
     frames_drawn: u64,
     poses: u64,
     histogram: Vec<u64>,
-    metrics: [Option<StageMetrics>; stage::COUNT],
+    metrics: [Option<StageMetrics>; STAGES],
 }
 
 const PAGE: &str = r##"<!doctype html>
@@ -137,20 +137,17 @@ fn respond(mut s: TcpStream, shared: &Mutex<Shared>, pipeline: &str) {
         "/stats.json" => {
             let g = shared.lock().expect("viewer state");
             let mut latency = Vec::new();
-            let t = g.metrics[stage::TRACKER].unwrap_or_default();
+            let t = g.metrics[StageId::Tracker.index()].unwrap_or_default();
             latency.push(serde_json::json!([
                 "end to end",
-                quantiles_json(&t.end_to_end)
+                Latency::from(&t.end_to_end)
             ]));
-            for s in 0..stage::COUNT {
-                let m = g.metrics[s].unwrap_or_default();
-                if s > 0 {
-                    latency.push(serde_json::json!([HOPS[s - 1], quantiles_json(&m.hop)]));
+            for s in StageId::STAGES {
+                let m = g.metrics[s.index()].unwrap_or_default();
+                if let Some(hop) = s.hop() {
+                    latency.push(serde_json::json!([hop, Latency::from(&m.hop)]));
                 }
-                latency.push(serde_json::json!([
-                    stage::NAMES[s],
-                    quantiles_json(&m.compute)
-                ]));
+                latency.push(serde_json::json!([s.name(), Latency::from(&m.compute)]));
             }
             let body = serde_json::json!({
                 "pipeline": pipeline,
@@ -200,7 +197,7 @@ fn follow(args: &Args, shared: &Mutex<Shared>) -> Result<()> {
     let period = Duration::from_secs_f64(1.0 / args.max_fps.max(0.1));
     let mut last_draw = Instant::now() - period;
     shared.lock().expect("viewer state").histogram = vec![0; BINS];
-    while !runtime::stage::stop_requested() {
+    while !skelstream_runtime::stage::stop_requested() {
         while let Some(m) = metrics.next(Duration::ZERO)? {
             if let Some(slot) = shared
                 .lock()
@@ -229,7 +226,7 @@ fn follow(args: &Args, shared: &Mutex<Shared>) -> Result<()> {
         let pose = *p;
         drop(p);
         let t = &pose.head.trace;
-        let e2e_us = t.stages[stage::TRACKER]
+        let e2e_us = t.stages[StageId::Tracker.index()]
             .published_ns
             .saturating_sub(t.capture_ns) as f64
             / 1e3;
@@ -265,7 +262,7 @@ fn follow(args: &Args, shared: &Mutex<Shared>) -> Result<()> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    runtime::stage::install_stop_handlers();
+    skelstream_runtime::stage::install_stop_handlers();
     let listener =
         TcpListener::bind(&args.addr).with_context(|| format!("viewer address {}", args.addr))?;
     eprintln!(

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use skelstream_client::{Client, protocol};
+use skelstream_client::{Client, skelstream_protocol};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -14,13 +14,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     loop {
         match poses.next(Duration::from_secs(5))? {
             Some(p) => {
-                let latency_us = (p.head.trace.stages[protocol::stage::TRACKER].published_ns
+                let latency_us = (p.head.trace.stages
+                    [skelstream_protocol::StageId::Tracker.index()]
+                .published_ns
                     - p.head.trace.capture_ns) as f64
                     / 1e3;
                 println!(
                     "frame {:>6} {} status {} residual {:.2} px, {:.0} µs after capture: {:?}",
                     p.head.seq,
-                    protocol::model_name(&p),
+                    skelstream_protocol::model_name(&p),
                     p.status,
                     p.residual,
                     latency_us,

@@ -28,25 +28,25 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use protocol::{
+use skelstream_protocol::{
     DistHeader, FrameHeader, GroundTruth, Head, Pose, Skeleton, StageMetrics, Topic, Trace, pixel,
 };
-use runtime::Ipc;
-use runtime::iceoryx2::port::listener::Listener;
-use runtime::iceoryx2::port::notifier::Notifier;
-use runtime::iceoryx2::port::publisher::Publisher;
-use runtime::iceoryx2::port::subscriber::Subscriber;
-use runtime::iceoryx2::sample::Sample;
-use runtime::ipc::{Sv, drain, notify};
-use runtime::process::now_ns;
+use skelstream_runtime::Ipc;
+use skelstream_runtime::iceoryx2::port::listener::Listener;
+use skelstream_runtime::iceoryx2::port::notifier::Notifier;
+use skelstream_runtime::iceoryx2::port::publisher::Publisher;
+use skelstream_runtime::iceoryx2::port::subscriber::Subscriber;
+use skelstream_runtime::iceoryx2::sample::Sample;
+use skelstream_runtime::ipc::{Sv, drain, notify};
+use skelstream_runtime::process::now_ns;
 
-pub use protocol;
-pub use skeleton::Graph;
+pub use skelstream_protocol;
+pub use skelstream_skeleton::Graph;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     #[error(transparent)]
-    Ipc(#[from] runtime::IpcError),
+    Ipc(#[from] skelstream_runtime::IpcError),
     #[error("{0}")]
     Receive(String),
     #[error("frame of {width}x{height}: {why}")]
@@ -56,7 +56,7 @@ pub enum ClientError {
         why: String,
     },
     #[error(transparent)]
-    Skeleton(#[from] skeleton::message::SkeletonMessageError),
+    Skeleton(#[from] skelstream_runtime::skeleton_message::SkeletonMessageError),
     #[error("pipeline: {0}")]
     Pipeline(String),
     #[error("timed out after {0:?}: {1}")]
@@ -108,7 +108,7 @@ impl Client {
     /// Whether the pipeline's source publishes ground truth (the
     /// synthetic source does).
     pub fn has_truth(&self) -> Result<bool> {
-        use runtime::iceoryx2::service::port_factory::PortFactory;
+        use skelstream_runtime::iceoryx2::service::port_factory::PortFactory;
         Ok(self.ipc.truth()?.dynamic_config().number_of_publishers() > 0)
     }
 
@@ -157,7 +157,7 @@ impl Client {
                 Err(_) => std::thread::sleep(Duration::from_millis(20)),
             }
         };
-        let mut seen = [false; protocol::stage::COUNT];
+        let mut seen = [false; skelstream_protocol::STAGES];
         while !seen.iter().all(|&s| s) {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -189,11 +189,15 @@ impl Client {
 
 /// A borrowed message in shared memory: derefs to the payload; released
 /// to the publisher when dropped.
-pub struct Message<T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend + 'static> {
+pub struct Message<
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend + 'static,
+> {
     sample: Sample<Sv, T, ()>,
 }
 
-impl<T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend> Deref for Message<T> {
+impl<T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend> Deref
+    for Message<T>
+{
     type Target = T;
     fn deref(&self) -> &T {
         self.sample.payload()
@@ -203,27 +207,29 @@ impl<T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend> Deref for Me
 impl Message<Skeleton> {
     /// The skeleton as a graph, checked (counts and indices in range).
     pub fn graph(&self, into: &mut Graph) -> Result<()> {
-        Ok(skeleton::message::read_skeleton(self, into)?)
+        Ok(skelstream_runtime::skeleton_message::read_skeleton(
+            self, into,
+        )?)
     }
 }
 
 /// Blocks until the listener has an event or the deadline passes.
 fn wait_on(listener: &Listener<Sv>, deadline: Instant) {
     let left = deadline.saturating_duration_since(Instant::now());
-    runtime::stage::wait(&[listener], left);
+    skelstream_runtime::stage::wait(&[listener], left);
     drain(listener);
 }
 
 /// A topic of fixed-size messages.
 pub struct Stream<
-    T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend + 'static,
-    H: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend + 'static,
+    H: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
 > {
     subscriber: Subscriber<Sv, T, H>,
     listener: Listener<Sv>,
 }
 
-impl<T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend> Stream<T, ()> {
+impl<T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend> Stream<T, ()> {
     /// The next message, waiting up to `timeout` for it (None then).
     pub fn next(&mut self, timeout: Duration) -> Result<Option<Message<T>>> {
         let deadline = Instant::now() + timeout;
@@ -243,15 +249,15 @@ impl<T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend> Stream<T, ()
 
 /// A borrowed slice message: `header()` and `data()`.
 pub struct SliceMessage<
-    T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend + 'static,
-    H: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend + 'static,
+    H: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
 > {
     sample: Sample<Sv, [T], H>,
 }
 
 impl<
-    T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
-    H: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
+    H: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
 > SliceMessage<T, H>
 {
     pub fn header(&self) -> &H {
@@ -265,16 +271,16 @@ impl<
 /// A topic of slices (frames, distance maps). Latest frame wins: the
 /// buffer holds one, so a slow reader sees the newest.
 pub struct SliceStream<
-    T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend + 'static,
-    H: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend + 'static,
+    H: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
 > {
     subscriber: Subscriber<Sv, [T], H>,
     listener: Listener<Sv>,
 }
 
 impl<
-    T: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
-    H: std::fmt::Debug + runtime::iceoryx2::prelude::ZeroCopySend,
+    T: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
+    H: std::fmt::Debug + skelstream_runtime::iceoryx2::prelude::ZeroCopySend,
 > SliceStream<T, H>
 {
     pub fn next(&mut self, timeout: Duration) -> Result<Option<SliceMessage<T, H>>> {
@@ -325,7 +331,7 @@ impl Injector {
             .loan_slice_uninit(width * height)
             .map_err(|e| err(&format!("loan: {e:?}")))?;
         // SAFETY: shared memory is always initialised and u8 has no invalid
-        // values (see runtime::ipc).
+        // values (see skelstream_runtime::ipc).
         let mut sample = unsafe { sample.assume_init() };
         fill(sample.payload_mut());
         let now = now_ns();
@@ -333,7 +339,7 @@ impl Injector {
             capture_ns: now,
             ..Trace::default()
         };
-        trace.stages[protocol::stage::SOURCE] = protocol::Stamp {
+        trace.stages[skelstream_protocol::StageId::Source.index()] = skelstream_protocol::Stamp {
             received_ns: now,
             published_ns: now,
         };

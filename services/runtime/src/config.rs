@@ -2,9 +2,11 @@
 //! stage (the launcher hands its resolved copy to its children), typed with
 //! serde, unknown keys refused, every value validated with the field named.
 
-use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
-use protocol::check_pipeline_name;
+use serde::{Deserialize, Serialize};
+use skelstream_model::Model;
+use skelstream_protocol::{StageId, check_pipeline_name};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -13,12 +15,12 @@ pub enum ConfigError {
     #[error("config: {0}")]
     Toml(String),
     #[error("config field `{field}`: {why}")]
-    Field { field: &'static str, why: String },
+    Field { field: String, why: String },
 }
 
-fn bad(field: &'static str, why: impl Into<String>) -> ConfigError {
+fn bad(field: impl Into<String>, why: impl Into<String>) -> ConfigError {
     ConfigError::Field {
-        field,
+        field: field.into(),
         why: why.into(),
     }
 }
@@ -27,10 +29,10 @@ fn bad(field: &'static str, why: impl Into<String>) -> ConfigError {
 #[serde(deny_unknown_fields, default)]
 pub struct PipelineConfig {
     pub pipeline: Pipeline,
-    pub source: Source,
-    pub distmap: Distmap,
-    pub skeleton: Skeleton,
-    pub tracker: Tracker,
+    pub source: skelstream_source::Params,
+    pub distmap: skelstream_distmap::Params,
+    pub skeleton: skelstream_skeleton::Params,
+    pub tracker: skelstream_tracker::track::TrackConfig,
     pub launcher: Launcher,
     pub metrics: Metrics,
     pub bridge: Bridge,
@@ -95,148 +97,12 @@ impl Default for Pipeline {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SourceKind {
-    Synthetic,
-    Images,
-    Y4m,
-}
-
-impl std::str::FromStr for SourceKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "synthetic" => Ok(SourceKind::Synthetic),
-            "images" => Ok(SourceKind::Images),
-            "y4m" => Ok(SourceKind::Y4m),
-            _ => Err(format!(
-                "unknown source `{s}` (expected synthetic, images or y4m)"
-            )),
-        }
-    }
-}
-
-/// A gray level, or "otsu".
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Threshold {
-    Level(u8),
-    Named(String),
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Source {
-    pub kind: SourceKind,
-    /// Seed of the synthetic trajectory and limb widths.
-    pub seed: u64,
-    /// Synthetic: limb radius at rest (px), relative width breathing, and
-    /// the probability of flipping an outline pixel.
-    pub radius: f64,
-    pub width_variation: f64,
-    pub boundary_noise: f64,
-    /// Images: a directory, or a file pattern with `*` and `?` in its last
-    /// component; read in name order.
-    pub path: String,
-    /// Images: start again after the last file.
-    pub looped: bool,
-    /// Gray frames to silhouette: foreground is brighter than the
-    /// threshold (a level 0–255, or "otsu"), or darker with `invert`.
-    pub threshold: Threshold,
-    pub invert: bool,
-    /// y4m: hold the input to `pipeline.fps` instead of its own rate.
-    pub pace: bool,
-}
-
-impl Default for Source {
-    fn default() -> Self {
-        Source {
-            kind: SourceKind::Synthetic,
-            seed: 42,
-            radius: 8.0,
-            width_variation: 0.15,
-            boundary_noise: 0.0,
-            path: String::new(),
-            looped: false,
-            threshold: Threshold::Named("otsu".into()),
-            invert: false,
-            pace: false,
-        }
-    }
-}
-
-impl Source {
-    /// The fixed threshold, or None for Otsu.
-    pub fn level(&self) -> Option<u8> {
-        match self.threshold {
-            Threshold::Level(l) => Some(l),
-            Threshold::Named(_) => None,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Distmap {
-    /// A method name of `skelstream distmap` (edt, chamfer-3-4, ...).
-    pub method: String,
-}
-
-impl Default for Distmap {
-    fn default() -> Self {
-        Distmap {
-            method: "edt".into(),
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Skeleton {
-    /// medial, zhang-suen or guo-hall.
-    pub method: String,
-    /// Spurs shorter than this (px) or than `prune_relative` × the radius at
-    /// their junction are pruned.
-    pub prune_min_length: f32,
-    pub prune_relative: f32,
-    /// Polyline tolerance (px).
-    pub tolerance: f32,
-}
-
-impl Default for Skeleton {
-    fn default() -> Self {
-        Skeleton {
-            method: "medial".into(),
-            prune_min_length: 3.0,
-            prune_relative: 1.5,
-            tolerance: 1.0,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Tracker {
-    /// Association gate (px) from frame to frame.
-    pub gate_px: f64,
-}
-
-impl Default for Tracker {
-    fn default() -> Self {
-        Tracker { gate_px: 40.0 }
-    }
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Launcher {
-    /// The CPU of each stage (source, distmap, skeleton, tracker); -1 leaves
-    /// a stage unpinned. Absent: every stage on the last CPU. The stages
-    /// work one after the other on each frame, and a wake-up on the same
-    /// core is cheaper than across cores (measured in bench/README.md),
-    /// which leaves the other cores to the launcher and the consumers.
-    pub cpus: Option<[i32; 4]>,
+    /// Per process (`[launcher.stage.tracker]`, ...; names as in
+    /// `StageId`): its CPU and its binary.
+    pub stage: BTreeMap<String, StageLaunch>,
     /// First restart delay after a crash, doubled on each crash in a row
     /// up to `restart_max_ms`.
     pub restart_backoff_ms: u64,
@@ -247,21 +113,31 @@ pub struct Launcher {
     /// heartbeat, sent every quarter of this) for this long is hung: it is
     /// killed and restarted.
     pub hang_timeout_ms: u64,
-    /// Another binary for a stage (stage name → path), e.g. a build of
-    /// your own or a test fixture; by default `skelstream-<stage>` beside
-    /// the `skelstream` binary.
-    pub binaries: std::collections::BTreeMap<String, String>,
+}
+
+/// How the launcher starts one process.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageLaunch {
+    /// The CPU it is pinned to; -1 leaves it unpinned. Absent: the last
+    /// CPU. The stages work one after the other on each frame, and a
+    /// wake-up on the same core is cheaper than across cores (measured in
+    /// bench/README.md), which leaves the other cores to the launcher and
+    /// the consumers.
+    pub cpu: Option<i32>,
+    /// Another binary (a build of your own, or a test fixture); by default
+    /// `skelstream-<stage>` beside the `skelstream` binary.
+    pub binary: Option<String>,
 }
 
 impl Default for Launcher {
     fn default() -> Self {
         Launcher {
-            cpus: None,
+            stage: BTreeMap::new(),
             restart_backoff_ms: 100,
             restart_max_ms: 3000,
             stop_timeout_ms: 2000,
             hang_timeout_ms: 5000,
-            binaries: Default::default(),
         }
     }
 }
@@ -288,8 +164,20 @@ impl Default for Metrics {
 pub const MAX_SIDE: u32 = 8192;
 
 impl PipelineConfig {
+    /// Parses a config; an error names the field it is about (the path
+    /// of keys, by serde_path_to_error).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        toml::from_str(text).map_err(|e| ConfigError::Toml(e.to_string().trim().replace('\n', " ")))
+        let flat = |e: &dyn std::fmt::Display| e.to_string().trim().replace('\n', " ");
+        let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Toml(flat(&e)))?;
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let why = flat(e.inner());
+            if path.is_empty() || path == "." {
+                ConfigError::Toml(why)
+            } else {
+                ConfigError::Field { field: path, why }
+            }
+        })
     }
 
     pub fn read(path: &str) -> Result<Self, ConfigError> {
@@ -363,59 +251,41 @@ impl PipelineConfig {
                 ),
             ));
         }
-        let s = &self.source;
-        for (field, v, lo, hi) in [
-            ("source.radius", s.radius, 0.5, 1000.0),
-            ("source.width_variation", s.width_variation, 0.0, 0.9),
-            ("source.boundary_noise", s.boundary_noise, 0.0, 1.0),
-        ] {
-            if !(v.is_finite() && v >= lo && v <= hi) {
+        Model::load(&p.model).map_err(|e| bad("pipeline.model", e.to_string()))?;
+        self.source
+            .validate()
+            .map_err(|e| bad(format!("source.{}", e.field), e.why))?;
+        self.skeleton.validate().map_err(|e| match e {
+            skelstream_skeleton::SkeletonError::Parameter { name, value, why } => {
+                bad(format!("skeleton.{name}"), format!("{value} {why}"))
+            }
+            e => bad("skeleton", e.to_string()),
+        })?;
+        self.tracker
+            .validate()
+            .map_err(|e| bad(format!("tracker.{}", e.field), e.why))?;
+        let cores = crate::process::cpu_count() as i32;
+        for (name, launch) in &self.launcher.stage {
+            let field = |f| format!("launcher.stage.{name}.{f}");
+            if StageId::from_name(name).is_none() {
+                let names: Vec<_> = StageId::ALL.iter().map(|s| s.name()).collect();
                 return Err(bad(
-                    field,
-                    format!("{v} must be finite and in [{lo}, {hi}]"),
+                    format!("launcher.stage.{name}"),
+                    format!("not a process of the pipeline ({})", names.join(", ")),
                 ));
             }
-        }
-        if let Threshold::Named(n) = &s.threshold
-            && n != "otsu"
-        {
-            return Err(bad(
-                "source.threshold",
-                format!("{n:?}: expected a level 0-255 or \"otsu\""),
-            ));
-        }
-        if s.kind == SourceKind::Images && s.path.is_empty() {
-            return Err(bad(
-                "source.path",
-                "the images source needs a directory or a file pattern",
-            ));
-        }
-        let k = &self.skeleton;
-        if !["medial", "zhang-suen", "guo-hall"].contains(&k.method.as_str()) {
-            return Err(bad(
-                "skeleton.method",
-                format!("`{}`: expected medial, zhang-suen or guo-hall", k.method),
-            ));
-        }
-        for (field, v) in [
-            ("skeleton.prune_min_length", k.prune_min_length),
-            ("skeleton.prune_relative", k.prune_relative),
-            ("skeleton.tolerance", k.tolerance),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(field, format!("{v} must be finite and >= 0")));
-            }
-        }
-        if !(self.tracker.gate_px.is_finite() && self.tracker.gate_px > 0.0) {
-            return Err(bad("tracker.gate_px", "must be finite and > 0"));
-        }
-        let cores = crate::process::cpu_count() as i32;
-        for &c in self.launcher.cpus.iter().flatten() {
-            if c < -1 || c >= cores {
+            if let Some(c) = launch.cpu
+                && (c < -1 || c >= cores)
+            {
                 return Err(bad(
-                    "launcher.cpus",
+                    field("cpu"),
                     format!("CPU {c} does not exist on this machine (0..{cores}, or -1)"),
                 ));
+            }
+            if let Some(b) = &launch.binary
+                && !std::path::Path::new(b).is_file()
+            {
+                return Err(bad(field("binary"), format!("{b} is not a file")));
             }
         }
         let l = &self.launcher;
@@ -434,16 +304,6 @@ impl PipelineConfig {
             return Err(bad(
                 "launcher.hang_timeout_ms",
                 "must be in 1000..=3600000 and at least 4 × metrics.interval_ms",
-            ));
-        }
-        if let Some(k) = l
-            .binaries
-            .keys()
-            .find(|k| !protocol::stage::NAMES.contains(&k.as_str()))
-        {
-            return Err(bad(
-                "launcher.binaries",
-                format!("`{k}` is not a stage (source, distmap, skeleton, tracker)"),
             ));
         }
         for e in self.bridge.connect.iter().chain(&self.bridge.listen) {
@@ -493,10 +353,19 @@ impl PipelineConfig {
         self.launcher.hang_timeout_ms * 1_000_000 / 4
     }
 
+    /// How the launcher starts `stage`.
+    pub fn launch_of(&self, stage: StageId) -> StageLaunch {
+        self.launcher
+            .stage
+            .get(stage.name())
+            .cloned()
+            .unwrap_or_default()
+    }
+
     /// The CPU a stage is pinned to, if any.
-    pub fn cpu_of(&self, stage: usize) -> Option<usize> {
-        match self.launcher.cpus {
-            Some(c) => usize::try_from(c[stage]).ok(),
+    pub fn cpu_of(&self, stage: StageId) -> Option<usize> {
+        match self.launch_of(stage).cpu {
+            Some(c) => usize::try_from(c).ok(),
             None => Some(crate::process::cpu_count() - 1),
         }
     }
@@ -537,13 +406,23 @@ mod tests {
         assert!(err("[source]\nthreshold = \"mean\"").contains("source.threshold"));
         assert!(err("[source]\nkind = \"webcam\"").contains("webcam"));
         assert!(err("[skeleton]\nmethod = \"x\"").contains("skeleton.method"));
-        assert!(err("[launcher]\ncpus = [0, 0, 0, 99]").contains("launcher.cpus"));
+        assert!(err("[distmap]\nmethod = \"x\"").contains("distmap.method"));
+        assert!(err("[skeleton]\ntolerance = -1.0").contains("skeleton.tolerance"));
+        assert!(err("[tracker]\ngate_px = 0.0").contains("tracker.gate_px"));
+        assert!(err("[tracker]\ngate = 3.0").contains("gate"));
+        assert!(err("[source]\nradius = 0.1").contains("source.radius"));
+        assert!(err("[pipeline]\nmodel = \"arm9\"").contains("pipeline.model"));
+        assert!(err("[launcher.stage.tracker]\ncpu = 4096").contains("launcher.stage.tracker.cpu"));
+        assert!(err("[launcher.stage.tracer]\ncpu = 0").contains("launcher.stage.tracer"));
         assert!(err("[bogus]\n").contains("bogus"));
     }
 
     #[test]
     fn threshold_reads_a_level_or_otsu() {
         let c = PipelineConfig::from_toml("[source]\nthreshold = 100").unwrap();
+        // The method names are the algorithms' own.
+        let c2 = PipelineConfig::from_toml("[distmap]\nmethod = \"chamfer-5-7-11\"").unwrap();
+        assert_eq!(c2.distmap.method, skelstream_distmap::Method::Chamfer5711);
         assert_eq!(c.source.level(), Some(100));
         let c = PipelineConfig::from_toml("[source]\nthreshold = \"otsu\"").unwrap();
         assert_eq!(c.source.level(), None);

@@ -27,7 +27,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use protocol::{
+use skelstream_protocol::{
     DistHeader, FrameHeader, GroundTruth, Pose, Skeleton, StageMetrics, Topic, service_name,
 };
 
@@ -151,7 +151,7 @@ impl Ipc {
     /// Creates the node `<pipeline>.<role>`; dead nodes' resources are
     /// cleaned up on the way (iceoryx2 does it on node creation).
     pub fn new(pipeline: &str, role: &str, prefix: &str) -> Result<Ipc, IpcError> {
-        protocol::check_pipeline_name(pipeline).map_err(|e| IpcError {
+        skelstream_protocol::check_pipeline_name(pipeline).map_err(|e| IpcError {
             what: "pipeline".into(),
             why: e.to_string(),
         })?;

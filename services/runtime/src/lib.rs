@@ -1,7 +1,9 @@
-//! Process plumbing shared by the four stages and the launcher, written
-//! once: the pipeline config, the iceoryx2 node and topics with their QoS,
+//! Process plumbing shared by the stages, the launcher and the clients,
+//! written once: the pipeline config (built from the algorithm crates'
+//! parameter types), the iceoryx2 node and topics with their QoS,
 //! event-driven waiting and the stop signals, per-stage metrics with HDR
-//! histograms, CPU pinning and a counting allocator.
+//! histograms, skeleton graphs to and from their message, CPU pinning and
+//! a counting allocator.
 //!
 //! A stage's `main.rs` is `Stage::start`, its ports, and `Stage::serve`
 //! with a closure that turns one input sample into one output sample.
@@ -10,6 +12,7 @@ pub mod config;
 pub mod ipc;
 pub mod metrics;
 pub mod process;
+pub mod skeleton_message;
 pub mod stage;
 pub mod validate;
 

@@ -2,7 +2,7 @@
 //! `metrics` message. Recording allocates nothing.
 
 use hdrhistogram::Histogram;
-use protocol::{Quantiles, StageMetrics, Trace};
+use skelstream_protocol::{Quantiles, StageId, StageMetrics, Trace};
 
 use crate::process::{allocations, cpu_ns, now_ns};
 
@@ -30,7 +30,7 @@ pub fn quantiles(h: &Histogram<u64>) -> Quantiles {
 }
 
 pub struct StageStats {
-    pub stage: usize,
+    pub stage: StageId,
     pub restarts: u32,
     pub done: bool,
     pub published: u64,
@@ -53,7 +53,7 @@ pub struct StageStats {
 }
 
 impl StageStats {
-    pub fn new(stage: usize, restarts: u32) -> Self {
+    pub fn new(stage: StageId, restarts: u32) -> Self {
         StageStats {
             stage,
             restarts,
@@ -113,8 +113,8 @@ impl StageStats {
         let _ = self
             .compute
             .record(published_ns.saturating_sub(received_ns).max(1));
-        if self.stage > 0 {
-            let up = trace.stages[self.stage - 1].published_ns;
+        if let Some(up) = self.stage.upstream() {
+            let up = trace.stages[up.index()].published_ns;
             let _ = self.hop.record(received_ns.saturating_sub(up).max(1));
         }
         let _ = self
@@ -167,7 +167,7 @@ mod tests {
 
     #[test]
     fn gaps_in_the_input_count_as_drops() {
-        let mut s = StageStats::new(1, 0);
+        let mut s = StageStats::new(StageId::Distmap, 0);
         for i in [1, 2, 5, 6, 10] {
             s.input(i);
         }
@@ -181,7 +181,7 @@ mod tests {
         assert_eq!(s.dropped, 6);
         // A restarted stage leaves what came before its first input to
         // the launcher.
-        let mut s = StageStats::new(1, 1);
+        let mut s = StageStats::new(StageId::Distmap, 1);
         for i in [7, 8, 10] {
             s.input(i);
         }
@@ -190,7 +190,7 @@ mod tests {
 
     #[test]
     fn quantiles_of_recorded_latencies() {
-        let mut s = StageStats::new(1, 0);
+        let mut s = StageStats::new(StageId::Distmap, 0);
         let mut t = Trace::default();
         for i in 1..=1000u64 {
             t.capture_ns = 0;

@@ -14,7 +14,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::FileDescriptorBased;
-use protocol::{StageMetrics, Topic};
+use skelstream_protocol::{StageId, StageMetrics, Topic};
 
 use crate::config::{ConfigError, PipelineConfig};
 use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
@@ -141,10 +141,10 @@ pub enum StartError {
 /// command line or config), runs it, publishes its last metrics, and maps
 /// an error to one line on stderr and exit code 1.
 pub fn main<E: std::fmt::Display>(
-    stage: usize,
+    stage: StageId,
     run: impl FnOnce(&mut Stage) -> Result<(), E>,
 ) -> std::process::ExitCode {
-    let name = protocol::stage::NAMES[stage];
+    let name = stage.name();
     let mut s = match Stage::start(stage) {
         Ok(s) => s,
         Err(e) => {
@@ -199,8 +199,8 @@ impl Stage {
     /// Parses `--config FILE [--restarts N] [--parent PID]`, validates the
     /// config, pins the process to the stage's CPU, installs the stop
     /// handlers and opens the node and the metrics topic.
-    pub fn start(stage: usize) -> Result<Stage, StartError> {
-        let name = protocol::stage::NAMES[stage];
+    pub fn start(stage: StageId) -> Result<Stage, StartError> {
+        let name = stage.name();
         let usage = || StartError::Usage(format!("skelstream-{name}"));
         let mut args = std::env::args().skip(1);
         let (mut path, mut restarts, mut parent) = (None, 0u32, None);
@@ -244,7 +244,7 @@ impl Stage {
     }
 
     pub fn name(&self) -> &'static str {
-        protocol::stage::NAMES[self.stats.stage]
+        self.stats.stage.name()
     }
 
     /// Publishes the metrics now.

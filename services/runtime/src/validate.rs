@@ -1,7 +1,7 @@
 //! Checks of the headers read from shared memory, before any stage trusts
 //! them: another process wrote them, perhaps a broken or a rogue one.
 
-use protocol::{DistHeader, FrameHeader, pixel};
+use skelstream_protocol::{DistHeader, FrameHeader, pixel};
 
 /// Why a frame is refused, if it is: an unknown pixel format, an empty
 /// size or one beyond `max_pixels`, a stride below the width, or a payload

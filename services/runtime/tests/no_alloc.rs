@@ -7,11 +7,11 @@
 
 use std::time::Duration;
 
-use protocol::{FrameHeader, Topic, Trace};
-use runtime::ipc::{Ipc, drain, notify};
-use runtime::metrics::StageStats;
-use runtime::process::{CountingAlloc, allocations};
-use runtime::stage::wait;
+use skelstream_protocol::{FrameHeader, StageId, Topic, Trace};
+use skelstream_runtime::ipc::{Ipc, drain, notify};
+use skelstream_runtime::metrics::StageStats;
+use skelstream_runtime::process::{CountingAlloc, allocations};
+use skelstream_runtime::stage::wait;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -25,7 +25,7 @@ fn a_frame_round_trip_allocates_nothing() {
     let notifier = ipc.notifier(Topic::Frames).unwrap();
     let subscriber = ipc.slice_subscriber(&frames).unwrap();
     let listener = ipc.listener(Topic::Frames).unwrap();
-    let mut stats = StageStats::new(1, 0);
+    let mut stats = StageStats::new(StageId::Distmap, 0);
     let (mut in_loans, mut elsewhere) = (0u64, 0u64);
     let mut step = |i: u64, count: bool| {
         let a0 = allocations();

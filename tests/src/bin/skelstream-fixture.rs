@@ -6,8 +6,8 @@
 
 use std::process::ExitCode;
 
-use protocol::{Topic, stage};
-use runtime::Stage;
+use skelstream_protocol::{StageId, Topic};
+use skelstream_runtime::Stage;
 
 fn run(stage: &mut Stage) -> Result<(), String> {
     let spec = std::env::var("SKELSTREAM_FIXTURE").unwrap_or_default();
@@ -27,7 +27,7 @@ fn run(stage: &mut Stage) -> Result<(), String> {
         .listener(Topic::Frames)
         .map_err(|e| e.to_string())?;
     stage.serve(&listener, |stage| {
-        if let Some(f) = runtime::latest!(input, stage) {
+        if let Some(f) = skelstream_runtime::latest!(input, stage) {
             stage.stats.input(f.user_header().head.index);
             stage.stats.processed += 1;
             stage.stats.dirty = true;
@@ -46,5 +46,5 @@ fn run(stage: &mut Stage) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
-    runtime::stage::main(stage::DISTMAP, run)
+    skelstream_runtime::stage::main(StageId::Distmap, run)
 }

@@ -1,0 +1,190 @@
+//! Skeletons of binary shapes: topology-preserving extraction, spur
+//! pruning, a vectorized graph, the Reeb graph of horizontal slices, and
+//! shape categories from Reeb graphs.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`topology`] | simple points, components and holes (8/4 connectivity) |
+//! | [`thinning`] | `medial`, `zhang-suen`, `guo-hall` |
+//! | [`graph`] | the skeleton graph, Ramer–Douglas–Peucker, spur pruning |
+//! | [`reeb`] | the Reeb graph of horizontal slices, and its simplification |
+//! | [`classify`] | Reeb-graph descriptors, their distance, nearest neighbour |
+//!
+//! Every function takes its buffers from the caller and a reusable
+//! [`Scratch`]: a stream allocates nothing per frame once the buffers have
+//! grown to the frame size.
+
+pub mod classify;
+pub mod graph;
+pub mod reeb;
+pub mod thinning;
+pub mod topology;
+
+pub use graph::{Edge, Graph, Node, NodeKind, Point, Prune};
+pub use skelstream_distmap::Mask;
+pub use thinning::Method;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SkeletonError {
+    #[error("unknown skeleton method `{0}` (expected medial, zhang-suen or guo-hall)")]
+    UnknownMethod(String),
+    #[error("{what} holds {got} values, the {width}x{height} mask needs {needed}")]
+    Size {
+        what: &'static str,
+        width: usize,
+        height: usize,
+        needed: usize,
+        got: usize,
+    },
+    #[error("invalid parameter {name} = {value}: {why}")]
+    Parameter {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+}
+
+pub(crate) fn check_len(
+    what: &'static str,
+    width: usize,
+    height: usize,
+    got: usize,
+) -> Result<(), SkeletonError> {
+    if got != width * height {
+        return Err(SkeletonError::Size {
+            what,
+            width,
+            height,
+            needed: width * height,
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// Working memory, reused from frame to frame.
+#[derive(Default, Debug)]
+pub struct Scratch {
+    pub(crate) pad: Vec<u8>,
+    /// The foreground of `pad` (padded indices, raster order).
+    pub(crate) skel: Vec<u32>,
+    /// Radii of the foreground of `pad`, padded like it (0 elsewhere).
+    pub(crate) rad: Vec<f32>,
+    pub(crate) buckets: Vec<Vec<u32>>,
+    pub(crate) list: Vec<u32>,
+    pub(crate) marked: Vec<u32>,
+    pub(crate) node_of: Vec<u32>,
+    pub(crate) stack: Vec<u32>,
+    pub(crate) chain: Vec<u32>,
+    pub(crate) keep: Vec<bool>,
+    pub(crate) spurs: Vec<(f32, u32)>,
+    pub(crate) budget: Vec<i64>,
+    pub(crate) cluster: Vec<u32>,
+    pub(crate) local: Vec<u8>,
+    pub(crate) loops: Vec<u32>,
+}
+
+impl Scratch {
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+/// Everything a frame's skeleton needs: `[skeleton]` of the pipeline
+/// config, every field optional (the default below).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    pub method: Method,
+    /// Spurs shorter than this (px) or than `prune_relative` × the radius
+    /// at their junction are pruned (see [`Prune`]).
+    pub prune_min_length: f32,
+    pub prune_relative: f32,
+    /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels.
+    pub tolerance: f32,
+}
+
+impl Default for Params {
+    /// Medial thinning; spurs shorter than 3 px or than 1.5 × the radius at
+    /// their junction pruned; polylines within 1 px.
+    fn default() -> Self {
+        Params {
+            method: Method::Medial,
+            prune_min_length: 3.0,
+            prune_relative: 1.5,
+            tolerance: 1.0,
+        }
+    }
+}
+
+impl Params {
+    pub fn prune(&self) -> Prune {
+        Prune {
+            min_length: self.prune_min_length,
+            relative: self.prune_relative,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), SkeletonError> {
+        let check = |name, v: f32| {
+            if !v.is_finite() || v < 0.0 {
+                return Err(SkeletonError::Parameter {
+                    name,
+                    value: v as f64,
+                    why: "must be finite and >= 0",
+                });
+            }
+            Ok(())
+        };
+        check("prune_min_length", self.prune_min_length)?;
+        check("prune_relative", self.prune_relative)?;
+        check("tolerance", self.tolerance)
+    }
+}
+
+/// Extraction, pruning and vectorization of one frame: the skeleton pixels
+/// into `out` (1 on the skeleton), the graph into `graph`. `dist` is the
+/// shape's distance map (the radius of every pixel). Returns the number of
+/// spurs pruned.
+pub fn skeletonize(
+    mask: &Mask,
+    dist: &[f32],
+    params: &Params,
+    out: &mut [u8],
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> Result<usize, SkeletonError> {
+    params.validate()?;
+    let (w, h) = (mask.width(), mask.height());
+    check_len("distance map", w, h, dist.len())?;
+    check_len("skeleton output", w, h, out.len())?;
+    graph.width = w;
+    graph.height = h;
+    if w == 0 || h == 0 {
+        graph.nodes.clear();
+        graph.edges.clear();
+        graph.points.clear();
+        graph.pixels.clear();
+        return Ok(0);
+    }
+    thinning::load_padded(mask, dist, scratch);
+    thinning::thin_padded(params.method, w, scratch);
+    let spurs = graph::prune(w, h, dist, params.prune(), params.tolerance, graph, scratch);
+    thinning::store_padded(&scratch.pad, w, h, out);
+    Ok(spurs)
+}
+
+/// The graph of a skeleton image (nonzero = skeleton), with radii from `dist`.
+pub fn graph_of(
+    skeleton: &Mask,
+    dist: &[f32],
+    tolerance: f32,
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> Result<(), SkeletonError> {
+    let (w, h) = (skeleton.width(), skeleton.height());
+    check_len("distance map", w, h, dist.len())?;
+    thinning::load_padded(skeleton, dist, scratch);
+    graph::build(w, h, dist, tolerance, graph, scratch);
+    Ok(())
+}

@@ -1,0 +1,334 @@
+//! The synthetic source: an articulated model drawn as capsules along a
+//! smooth trajectory, with its ground truth.
+
+use glam::DVec2;
+use skelstream_model::JointKind;
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+
+/// How the figure looks and moves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Style {
+    /// Limb radius in pixels at rest.
+    pub radius: f64,
+    /// Relative amplitude of the limb-width breathing (0: rigid).
+    pub width_variation: f64,
+    /// Probability of flipping a pixel on the outline (0: clean).
+    pub boundary_noise: f64,
+    /// Fraction of each joint's range (around its initial value) swept.
+    pub amplitude: f64,
+    /// Frames per trajectory period, roughly.
+    pub period: f64,
+}
+
+impl Default for Style {
+    fn default() -> Self {
+        Style {
+            radius: 8.0,
+            width_variation: 0.15,
+            boundary_noise: 0.0,
+            amplitude: 0.35,
+            period: 240.0,
+        }
+    }
+}
+
+/// A deterministic, smooth trajectory: each joint a sum of two sines with
+/// frequencies and phases drawn from the seed, inside its limits, starting
+/// at the initial pose (every sine starts at 0).
+pub struct Trajectory {
+    terms: Vec<[(f64, f64); 2]>,
+    centre: Vec<f64>,
+    range: Vec<f64>,
+}
+
+fn mix(seed: u64, i: u64) -> f64 {
+    let mut x = seed ^ i.wrapping_mul(0x9e3779b97f4a7c15);
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xff51afd7ed558ccd);
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xc4ceb9fe1a85ec53);
+    x ^= x >> 33;
+    (x >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl Trajectory {
+    pub fn new(model: &Model, style: &Style, seed: u64) -> Self {
+        let (mut terms, mut centre, mut range) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, j) in model.joints.iter().enumerate() {
+            let i = i as u64 * 8;
+            let w = 2.0 * std::f64::consts::PI / style.period;
+            terms.push([
+                (w * (0.6 + 0.8 * mix(seed, i)), mix(seed, i + 1) * 0.5 + 0.5),
+                (w * (1.3 + 1.2 * mix(seed, i + 2)), mix(seed, i + 3) * 0.5),
+            ]);
+            let (lo, hi) = j.limits;
+            // Swing around the initial value, never past a limit.
+            let span = match j.kind {
+                JointKind::Revolute => {
+                    (hi.min(j.initial + 180.0) - lo.max(j.initial - 180.0)).min(360.0)
+                }
+                JointKind::Prismatic => {
+                    (hi.min(j.initial + 100.0) - lo.max(j.initial - 100.0)).min(200.0)
+                }
+            };
+            let room = (j.initial - lo).min(hi - j.initial).max(0.0);
+            centre.push(j.initial);
+            range.push((style.amplitude * span * 0.5).min(room));
+        }
+        Trajectory {
+            terms,
+            centre,
+            range,
+        }
+    }
+
+    /// The parameters at frame `t` (frame 0 is the initial pose).
+    pub fn params(&self, t: usize, out: &mut [f64]) {
+        let t = t as f64;
+        for (i, o) in out.iter_mut().enumerate() {
+            let [(w1, a1), (w2, a2)] = self.terms[i];
+            let s = (a1 * (w1 * t).sin() + a2 * (w2 * t).sin()) / (a1 + a2);
+            *o = self.centre[i] + self.range[i] * s;
+        }
+    }
+}
+
+/// Draws the model at `params` into `mask` (`width × height`, 1 on the
+/// figure): a capsule along every link of non-zero length, and a disc at
+/// each effector, of radius `radius(link)`.
+pub fn render(
+    model: &Model,
+    params: &[f64],
+    radii: &[f64],
+    frames: &mut [Frame],
+    mask: &mut [u8],
+    width: usize,
+    height: usize,
+) {
+    forward(model, params, frames);
+    mask.fill(0);
+    for (i, f) in frames.iter().enumerate() {
+        // The link runs from the joint's moved origin (the pivot, or the
+        // slide's end) to the frame's origin.
+        let start = f.origin - skelstream_model::kinematics::rotate(model.joints[i].link, f.angle);
+        capsule(mask, width, height, start, f.origin, radii[i]);
+    }
+    for e in 0..model.effectors.len() {
+        let (p, _) = point(model, frames, Point::Effector(e));
+        let j = model.effectors[e].joint;
+        let base = frames[j].origin;
+        capsule(mask, width, height, base, p, radii[j]);
+    }
+}
+
+/// How far apart the drawn limbs are, in pixels: the smallest gap between
+/// two capsules of the drawing (as [`render`] draws them at `params`) that
+/// do not meet at a joint, and between the outer halves of two that do.
+/// Below 0, limbs touch or overlap: a forearm across the torso, legs
+/// crossing, two thighs closed together. The silhouette then no longer
+/// shows them apart, which leg is which or where a hidden elbow is, and the
+/// pose cannot be read from it whatever the tracker (a self-occlusion).
+/// `frames` is scratch of the model's dof. +inf for a single limb.
+pub fn clearance(model: &Model, params: &[f64], radii: &[f64], frames: &mut [Frame]) -> f64 {
+    forward(model, params, frames);
+    // The capsules: (start, end, radius), as `render` draws them.
+    let link = |i: usize| {
+        let f = &frames[i];
+        let start = f.origin - skelstream_model::kinematics::rotate(model.joints[i].link, f.angle);
+        (start, f.origin, radii[i])
+    };
+    let effector = |e: usize| {
+        let j = model.effectors[e].joint;
+        (
+            frames[j].origin,
+            point(model, frames, Point::Effector(e)).0,
+            radii[j],
+        )
+    };
+    let capsules = (0..model.dof())
+        .map(link)
+        .chain((0..model.effectors.len()).map(effector))
+        .filter(|(a, b, _)| (*b - *a).length() > 1e-9);
+    let mut gap = f64::INFINITY;
+    for (k, (a0, a1, ra)) in capsules.clone().enumerate() {
+        for (b0, b1, rb) in capsules.clone().skip(k + 1) {
+            let close = |p: DVec2, q: DVec2| (p - q).length() < 1e-6;
+            // Two limbs meeting at a joint always touch there: what counts
+            // is whether their outer halves do (they do when the angle
+            // between them closes).
+            let shared = [(a0, b0), (a0, b1), (a1, b0), (a1, b1)]
+                .into_iter()
+                .position(|(p, q)| close(p, q));
+            let d = match shared {
+                None => segment_distance(a0, a1, b0, b1),
+                Some(s) => {
+                    let (pa, fa) = if s < 2 { (a0, a1) } else { (a1, a0) };
+                    let (pb, fb) = if s % 2 == 0 { (b0, b1) } else { (b1, b0) };
+                    segment_distance((pa + fa) * 0.5, fa, (pb + fb) * 0.5, fb)
+                }
+            };
+            gap = gap.min(d - ra - rb);
+        }
+    }
+    gap
+}
+
+/// The distance between segments ab and cd (0 when they cross).
+fn segment_distance(a: DVec2, b: DVec2, c: DVec2, d: DVec2) -> f64 {
+    let to_segment = |p: DVec2, a: DVec2, b: DVec2| {
+        let ab = b - a;
+        let t = if ab.length_squared() > 0.0 {
+            ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (p - (a + ab * t)).length()
+    };
+    let side = |p: DVec2, a: DVec2, b: DVec2| (b - a).perp_dot(p - a);
+    let crosses = side(c, a, b) * side(d, a, b) < 0.0 && side(a, c, d) * side(b, c, d) < 0.0;
+    if crosses {
+        return 0.0;
+    }
+    to_segment(a, c, d)
+        .min(to_segment(b, c, d))
+        .min(to_segment(c, a, b))
+        .min(to_segment(d, a, b))
+}
+
+/// The radius of every link at frame `t`: the style's radius, breathing by
+/// `width_variation` with a phase per link.
+pub fn radii(model: &Model, style: &Style, seed: u64, t: usize, out: &mut [f64]) {
+    for (i, o) in out.iter_mut().enumerate().take(model.dof()) {
+        let phase = 2.0 * std::f64::consts::PI * mix(seed, 1000 + i as u64);
+        *o = style.radius
+            * (1.0
+                + style.width_variation
+                    * (2.0 * std::f64::consts::PI * t as f64 / (0.7 * style.period) + phase).sin());
+    }
+}
+
+/// Flips outline pixels with probability `p` (deterministic for `seed`, `t`).
+pub fn boundary_noise(
+    mask: &mut [u8],
+    width: usize,
+    height: usize,
+    p: f64,
+    seed: u64,
+    t: usize,
+    scratch: &mut Vec<u8>,
+) {
+    if p <= 0.0 || width < 3 || height < 3 {
+        return;
+    }
+    scratch.clear();
+    scratch.extend_from_slice(mask);
+    for y in 1..height - 1 {
+        for x in 1..width - 1 {
+            let i = y * width + x;
+            let v = scratch[i];
+            if (scratch[i - 1] != v
+                || scratch[i + 1] != v
+                || scratch[i - width] != v
+                || scratch[i + width] != v)
+                && mix(seed ^ (t as u64) << 20, i as u64) < p
+            {
+                mask[i] ^= 1;
+            }
+        }
+    }
+}
+
+fn capsule(mask: &mut [u8], w: usize, h: usize, a: DVec2, b: DVec2, r: f64) {
+    if r <= 0.0 {
+        return;
+    }
+    let (lo, hi) = (a.min(b) - DVec2::splat(r), a.max(b) + DVec2::splat(r));
+    let clampi = |v: f64, n: usize| (v.max(0.0) as usize).min(n);
+    let d = b - a;
+    let len2 = d.length_squared();
+    for y in clampi(lo.y.floor(), h)..clampi(hi.y.ceil() + 1.0, h) {
+        for x in clampi(lo.x.floor(), w)..clampi(hi.x.ceil() + 1.0, w) {
+            let p = DVec2::new(x as f64, y as f64) - a;
+            let t = if len2 > 0.0 {
+                (p.dot(d) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            if (p - d * t).length_squared() <= r * r {
+                mask[y * w + x] = 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectory_starts_at_the_initial_pose_and_stays_in_the_limits() {
+        for name in Model::PRESET_NAMES {
+            let m = Model::preset(name).unwrap();
+            let tr = Trajectory::new(&m, &Style::default(), 7);
+            let mut q = vec![0.0; m.dof()];
+            tr.params(0, &mut q);
+            assert_eq!(q, m.initial());
+            for t in 0..2000 {
+                tr.params(t, &mut q);
+                for (v, j) in q.iter().zip(&m.joints) {
+                    assert!(*v >= j.limits.0 && *v <= j.limits.1, "{name} t={t}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn clearance_measures_how_far_apart_the_limbs_are() {
+        let m = Model::preset("stick-figure").unwrap();
+        let mut frames = vec![Frame::default(); m.dof()];
+        let radii = vec![8.0; m.dof()];
+        let hip = |q: &mut Vec<f64>, left: f64, right: f64| {
+            q[8] = left;
+            q[10] = right;
+        };
+        // At rest the thighs, 30° apart, are the closest pair: their outer
+        // halves start 37.5 px from the hip, 2·37.5·sin 15° apart, less
+        // two radii of 8.
+        let mut q = m.initial();
+        let rest = clearance(&m, &q, &radii, &mut frames);
+        let expected = 75.0 * 15f64.to_radians().sin() - 16.0;
+        assert!((rest - expected).abs() < 1e-9, "{rest} vs {expected}");
+        // Legs closed: the thighs lie on each other.
+        hip(&mut q, 0.0, 0.0);
+        let closed = clearance(&m, &q, &radii, &mut frames);
+        assert!((closed + 16.0).abs() < 1e-9, "{closed}");
+        // Wider apart, further apart; thinner limbs, further apart.
+        hip(&mut q, 30.0, -30.0);
+        let wide = clearance(&m, &q, &radii, &mut frames);
+        assert!(wide > rest, "{wide} vs {rest}");
+        assert!(clearance(&m, &q, &vec![4.0; m.dof()], &mut frames) > wide);
+        // A forearm folded back across the torso touches it.
+        let mut q = m.initial();
+        q[4] = -80.0; // left upper arm down along the side
+        q[5] = -150.0; // forearm folded back, towards the body
+        assert!(clearance(&m, &q, &radii, &mut frames) < 0.0);
+        // A chain alone: its straight links meet only at their joints.
+        let arm = Model::preset("arm2").unwrap();
+        let mut f2 = vec![Frame::default(); arm.dof()];
+        assert!(clearance(&arm, &arm.initial(), &[8.0, 8.0], &mut f2) > 0.0);
+    }
+
+    #[test]
+    fn render_covers_the_effectors() {
+        let m = Model::preset("arm2").unwrap();
+        let (w, h) = (640, 480);
+        let mut mask = vec![0u8; w * h];
+        let mut frames = vec![Frame::default(); m.dof()];
+        render(&m, &m.initial(), &[8.0, 8.0], &mut frames, &mut mask, w, h);
+        let (p, _) = point(&m, &frames, Point::Effector(0));
+        assert_eq!(mask[p.y.round() as usize * w + p.x.round() as usize], 1);
+        assert_eq!(mask[240 * w + 320], 1, "the base");
+        assert_eq!(mask[0], 0);
+    }
+}

@@ -1,0 +1,16 @@
+//! The tracker's core: inverse kinematics and tracking an articulated
+//! model (the `skelstream-model` crate) on skeleton graphs.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
+//! | [`track`] | features of a skeleton graph, association (Hungarian), tracking from frame to frame |
+//! | [`assign`] | optimal assignment |
+//! | [`chains`] | generated chains and trees, for tests and benchmarks |
+
+pub mod assign;
+pub mod chains;
+pub mod solver;
+pub mod track;
+
+pub use solver::{Config, Solution, Solver, SolverKind, Status, Target};

@@ -1,0 +1,780 @@
+//! Tracking: the model fitted to each frame's skeleton graph, starting from
+//! the previous frame's pose.
+//!
+//! Per frame:
+//! 1. Features from the graph: end points, junctions, and the bends of the
+//!    polylines (vertices turning by more than `bend_deg`; a run of close
+//!    ones, as at a rounded elbow, is one bend where the straight pieces on
+//!    either side meet).
+//! 2. Slots of the model: every effector (matched with end points) and the
+//!    visible pivots: the pivot of every revolute joint, siblings sharing
+//!    one, matched with junctions where three or more limbs meet, with bends
+//!    or ends elsewhere. The pivots of prismatic
+//!    joints are not drawn and have no slot.
+//! 3. Association: slots and features matched by the distance between a
+//!    feature and the slot's position predicted from the previous pose, with
+//!    an optimal assignment (Hungarian) in which leaving a slot unmatched
+//!    costs `gate_px`: nothing further than the gate is matched, and a
+//!    feature without a match gives no target.
+//! 4. Points along every bone, and the pivots left unmatched, are pulled
+//!    onto the skeleton's polylines as line targets: the residual is the
+//!    distance to the nearest curve point, along the direction from it (the
+//!    gradient of the distance to the curves), so a bone point keeps to its
+//!    limb's axis and stays free to slide along it. This is chamfer matching
+//!    against the skeleton's curves, computed exactly from the polylines
+//!    rather than sampled from a distance map. The pose is solved twice,
+//!    re-projecting in between; feature targets left more than `outlier_px`
+//!    away are then dropped and the pose solved once more.
+//! 5. Solve from the previous pose; a fit whose residual exceeds
+//!    `suspect_px` (a local minimum, as a limb left bent the wrong way after
+//!    it touched another) is fitted again from the initial pose, and that
+//!    fit kept if it matches as many effectors and is good. Report the pose,
+//!    the residual (largest target distance), which slots were matched and
+//!    tracked / lost. A frame
+//!    is lost when fewer than half the slots are matched or the residual
+//!    exceeds `lost_px`. After a loss, the next frame is associated
+//!    without a gate from several seeds (the last pose, the initial pose,
+//!    poses spread inside the limits) and the best fit is kept. Jumps
+//!    beyond `jump_deg` are flagged. Nothing is allocated per frame.
+//!
+//! The weights: an end point 1, a bend 0.3, a curve target 0.5, a junction
+//! 0 (junctions only associate: where thick limbs meet, the skeleton's
+//! junction lies off the pivot, 9 to 15 px below the hips of the stick figure, and
+//! pulling the pivot there biased the torso and the neck; bends, placed on
+//! the vectorised polyline, are off their pivot by about 2 px, while the
+//! curves lie within half a pixel of the bones away from the junctions).
+
+use glam::DVec2;
+use skelstream_skeleton::{Graph, NodeKind};
+
+use crate::assign::Hungarian;
+use crate::{Solution, Solver, Status, Target};
+use skelstream_model::JointKind;
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FeatureKind {
+    End,
+    Junction,
+    Bend,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Feature {
+    pub kind: FeatureKind,
+    pub position: DVec2,
+}
+
+/// The tracker's parameters: `[tracker]` of the pipeline config, every
+/// field optional (the default below).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackConfig {
+    /// Association gate (px) from frame to frame.
+    pub gate_px: f64,
+    /// A fit whose residual exceeds this (px) is lost.
+    pub lost_px: f64,
+    /// A joint that moves more than this (degrees) from one frame to the
+    /// next is a jump: the fit is suspect.
+    pub jump_deg: f64,
+    /// A polyline vertex is a bend when the path turns there by more than this.
+    pub bend_deg: f64,
+    /// Weights of the targets by feature kind (a weight of 0: the feature is
+    /// matched, and counts as matched, but does not pull the pose).
+    pub end_weight: f64,
+    pub junction_weight: f64,
+    pub bend_weight: f64,
+    /// Weight of a pivot pulled onto the nearest skeleton curve when no
+    /// feature matches it (a limb nearly straight has no bend).
+    pub curve_weight: f64,
+    /// A feature target further than this from its point after the fit is
+    /// taken for a wrong match and dropped.
+    pub outlier_px: f64,
+    /// A bone point or pivot is pulled onto a curve only within this
+    /// distance (so not onto a neighbouring limb).
+    pub curve_gate_px: f64,
+    /// A frame-to-frame fit whose residual exceeds this is fitted again
+    /// from the initial pose; the new fit is taken if it matches as many
+    /// effectors and its residual is below this.
+    pub suspect_px: f64,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        TrackConfig {
+            gate_px: 40.0,
+            lost_px: 12.0,
+            jump_deg: 25.0,
+            bend_deg: 12.0,
+            end_weight: 1.0,
+            junction_weight: 0.0,
+            bend_weight: 0.3,
+            curve_weight: 0.5,
+            outlier_px: 8.0,
+            curve_gate_px: 12.0,
+            suspect_px: 4.0,
+        }
+    }
+}
+
+/// A parameter out of its range: the field, as written in the config, and why.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("`{field}`: {why}")]
+pub struct InvalidParam {
+    pub field: &'static str,
+    pub why: String,
+}
+
+impl TrackConfig {
+    /// Every distance and angle finite and > 0, every weight finite and >= 0.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        let positive = [
+            ("gate_px", self.gate_px),
+            ("lost_px", self.lost_px),
+            ("jump_deg", self.jump_deg),
+            ("bend_deg", self.bend_deg),
+            ("outlier_px", self.outlier_px),
+            ("curve_gate_px", self.curve_gate_px),
+            ("suspect_px", self.suspect_px),
+        ];
+        let weights = [
+            ("end_weight", self.end_weight),
+            ("junction_weight", self.junction_weight),
+            ("bend_weight", self.bend_weight),
+            ("curve_weight", self.curve_weight),
+        ];
+        let bad = positive
+            .iter()
+            .find(|(_, v)| !(v.is_finite() && *v > 0.0))
+            .map(|&(f, v)| (f, format!("{v} must be finite and > 0")))
+            .or_else(|| {
+                weights
+                    .iter()
+                    .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+                    .map(|&(f, v)| (f, format!("{v} must be finite and >= 0")))
+            });
+        match bad {
+            Some((field, why)) => Err(InvalidParam { field, why }),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The features of a skeleton graph, into `out`.
+pub fn features(graph: &Graph, bend_deg: f64, out: &mut Vec<Feature>) {
+    out.clear();
+    for n in &graph.nodes {
+        let kind = match n.kind {
+            NodeKind::End => FeatureKind::End,
+            NodeKind::Junction => FeatureKind::Junction,
+            NodeKind::Isolated | NodeKind::Cycle => continue,
+        };
+        out.push(Feature {
+            kind,
+            position: DVec2::new(n.x as f64, n.y as f64),
+        });
+    }
+    let cos_max = bend_deg.to_radians().cos();
+    let v = |p: &skelstream_skeleton::Point| DVec2::new(p.x as f64, p.y as f64);
+    for e in &graph.edges {
+        let pts = graph.edge_points(e);
+        // Bends: the vertices where the polyline turns by more than
+        // `bend_deg`. A joint whose medial axis rounds its corner gives
+        // several close vertices: a run of bends closer than MERGE_PX is one
+        // bend, placed where the straight pieces on either side meet.
+        let mut k = 1;
+        while k + 1 < pts.len() {
+            if !turns(v(&pts[k - 1]), v(&pts[k]), v(&pts[k + 1]), cos_max) {
+                k += 1;
+                continue;
+            }
+            let first = k;
+            while k + 2 < pts.len()
+                && (v(&pts[k + 1]) - v(&pts[k])).length() < MERGE_PX
+                && turns(v(&pts[k]), v(&pts[k + 1]), v(&pts[k + 2]), cos_max)
+            {
+                k += 1;
+            }
+            let last = k;
+            let position = if first == last {
+                v(&pts[first])
+            } else {
+                intersect(
+                    v(&pts[first - 1]),
+                    v(&pts[first]),
+                    v(&pts[last]),
+                    v(&pts[last + 1]),
+                )
+                .unwrap_or_else(|| (v(&pts[first]) + v(&pts[last])) * 0.5)
+            };
+            out.push(Feature {
+                kind: FeatureKind::Bend,
+                position,
+            });
+            k += 1;
+        }
+    }
+}
+
+/// The nearest point to `p` on the polylines of `g`, and the unit normal
+/// of the curve there: the gradient of the distance to the curves at `p`
+/// (the direction from that point to `p`), or the segment's normal when `p`
+/// is on it.
+fn nearest_on_curves(g: &Graph, p: DVec2) -> Option<(DVec2, DVec2)> {
+    let mut best: Option<(f64, DVec2, DVec2)> = None;
+    for e in &g.edges {
+        for w in g.edge_points(e).windows(2) {
+            let (a, b) = (
+                DVec2::new(w[0].x as f64, w[0].y as f64),
+                DVec2::new(w[1].x as f64, w[1].y as f64),
+            );
+            let d = b - a;
+            let t = if d.length_squared() > 0.0 {
+                ((p - a).dot(d) / d.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let q = a + d * t;
+            let dist = (q - p).length_squared();
+            if best.is_none_or(|b| dist < b.0) {
+                best = Some((dist, q, d));
+            }
+        }
+    }
+    let (dist, q, d) = best?;
+    let normal = if dist > 1e-12 {
+        (p - q) / dist.sqrt()
+    } else if d.length_squared() > 0.0 {
+        d.perp().normalize()
+    } else {
+        DVec2::ZERO // a one-pixel curve: a point target
+    };
+    Some((q, normal))
+}
+
+/// Bends closer than this along a polyline are one bend.
+const MERGE_PX: f64 = 12.0;
+
+fn turns(a: DVec2, b: DVec2, c: DVec2, cos_max: f64) -> bool {
+    let (u, w) = (b - a, c - b);
+    let (lu, lw) = (u.length(), w.length());
+    lu > 0.0 && lw > 0.0 && u.dot(w) / (lu * lw) < cos_max
+}
+
+/// Where the line through a, b meets the line through c, d.
+fn intersect(a: DVec2, b: DVec2, c: DVec2, d: DVec2) -> Option<DVec2> {
+    let (r, s) = (b - a, d - c);
+    let den = r.perp_dot(s);
+    if den.abs() < 1e-9 * r.length() * s.length() {
+        return None;
+    }
+    let t = (c - a).perp_dot(s) / den;
+    let p = a + r * t;
+    // Only a meeting near the bend: not far along nearly parallel pieces.
+    ((p - b).length() < 2.0 * MERGE_PX).then_some(p)
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Slot {
+    Effector(usize),
+    Pivot(usize),
+}
+
+/// One frame's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackResult {
+    pub params: Vec<f64>,
+    pub residual: f64,
+    /// Effectors matched with an end point.
+    pub matched_effectors: Vec<bool>,
+    pub matched_pivots: usize,
+    pub tracked: bool,
+    pub jump: bool,
+    pub status: Status,
+}
+
+/// Where bones are sampled for the refinement, in thousandths of a link.
+const BONE_SAMPLES: [u16; 3] = [250, 500, 750];
+
+/// Seeds tried when re-initialising after a loss, and the solver's own
+/// restarts from each.
+const REINIT_SEEDS: usize = 8;
+const REINIT_RESTARTS: usize = 2;
+
+pub struct Tracker {
+    pub config: TrackConfig,
+    solver: Solver,
+    slots: Vec<Slot>,
+    /// Per slot: a pivot where three or more limbs meet.
+    meeting: Vec<bool>,
+    previous: Vec<f64>,
+    seed: Vec<f64>,
+    best: Vec<f64>,
+    /// The frame-to-frame fit, while a suspect frame is searched again.
+    first: Vec<f64>,
+    kept: Vec<f64>,
+    lost: bool,
+    frames: Vec<Frame>,
+    cost: Vec<f64>,
+    assignment: Vec<usize>,
+    matched: Vec<bool>,
+    features: Vec<Feature>,
+    hungarian: Hungarian,
+    targets: Vec<Target>,
+    /// Per target: from an end or a bend (not a junction or a curve).
+    from_feature: Vec<bool>,
+    solution: Solution,
+    pub result: TrackResult,
+}
+
+impl Tracker {
+    pub fn new(solver: Solver, config: TrackConfig) -> Self {
+        let model = solver.model().clone();
+        let mut slots: Vec<Slot> = (0..model.effectors.len()).map(Slot::Effector).collect();
+        for (j, joint) in model.joints.iter().enumerate() {
+            let sibling_first = model.joints[..j]
+                .iter()
+                .any(|k| k.parent == joint.parent && k.kind == JointKind::Revolute);
+            if joint.kind == JointKind::Revolute && !sibling_first {
+                slots.push(Slot::Pivot(j));
+            }
+        }
+        // Limbs meeting at each pivot: the joints turning about it, and the
+        // link that leads to it.
+        let meeting = slots
+            .iter()
+            .map(|s| match *s {
+                Slot::Pivot(j) => {
+                    let parent = model.joints[j].parent;
+                    let turning = model
+                        .joints
+                        .iter()
+                        .filter(|k| k.parent == parent && k.kind == JointKind::Revolute)
+                        .count();
+                    let incoming =
+                        parent.is_some_and(|p| model.joints[p].link.length() > 0.0) as usize;
+                    turning + incoming >= 3
+                }
+                Slot::Effector(_) => false,
+            })
+            .collect();
+        let n = model.dof();
+        Tracker {
+            config,
+            meeting,
+            slots,
+            previous: model.initial(),
+            seed: model.initial(),
+            best: model.initial(),
+            first: model.initial(),
+            kept: model.initial(),
+            lost: false,
+            frames: vec![Frame::default(); n],
+            cost: Vec::new(),
+            assignment: Vec::new(),
+            matched: Vec::new(),
+            features: Vec::new(),
+            hungarian: Hungarian::default(),
+            targets: Vec::new(),
+            from_feature: Vec::new(),
+            solution: Solution {
+                params: Vec::with_capacity(n),
+                error: 0.0,
+                iterations: 0,
+                status: Status::MaxIterations,
+            },
+            result: TrackResult {
+                params: model.initial(),
+                residual: 0.0,
+                matched_effectors: vec![false; model.effectors.len()],
+                matched_pivots: 0,
+                tracked: false,
+                jump: false,
+                status: Status::MaxIterations,
+            },
+            solver,
+        }
+    }
+
+    pub fn model(&self) -> &Model {
+        self.solver.model()
+    }
+
+    /// Forgets the pose (as after a loss): the next frame re-initialises.
+    pub fn reset(&mut self, pose: &[f64]) {
+        self.previous.copy_from_slice(pose);
+        self.lost = true;
+    }
+
+    /// Associates `features` with the slots predicted from `pose`, into
+    /// `self.targets`; returns (matched effectors, matched pivots).
+    fn associate(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        pose: &[f64],
+        gate: f64,
+    ) -> (usize, usize) {
+        let model = self.solver.model();
+        forward(model, pose, &mut self.frames);
+        let (rows, cols) = (self.slots.len(), features.len() + self.slots.len());
+        self.cost.clear();
+        self.cost.resize(rows * cols, 0.0);
+        const NO: f64 = 1e12;
+        for (r, slot) in self.slots.iter().enumerate() {
+            let (pos, kinds): (DVec2, &[FeatureKind]) = match *slot {
+                Slot::Effector(e) => (
+                    point(model, &self.frames, Point::Effector(e)).0,
+                    &[FeatureKind::End],
+                ),
+                // Where three or more limbs meet the skeleton has a
+                // junction; along a limb (an elbow, a knee), a bend; at the
+                // base of a lone limb, an end.
+                Slot::Pivot(j) if self.meeting[r] => (
+                    point(model, &self.frames, Point::Joint(j)).0,
+                    &[FeatureKind::Junction],
+                ),
+                Slot::Pivot(j) => (
+                    point(model, &self.frames, Point::Joint(j)).0,
+                    &[FeatureKind::Bend, FeatureKind::End],
+                ),
+            };
+            for (c, f) in features.iter().enumerate() {
+                let d = (f.position - pos).length();
+                self.cost[r * cols + c] = if kinds.contains(&f.kind) && d <= gate {
+                    d
+                } else {
+                    NO
+                };
+            }
+            // The dummy columns: leaving the slot unmatched.
+            for k in 0..rows {
+                self.cost[r * cols + features.len() + k] =
+                    if k == r { gate.min(NO / 2.0) } else { NO };
+            }
+        }
+        self.hungarian
+            .solve(&self.cost, rows, cols, &mut self.assignment);
+        self.targets.clear();
+        self.from_feature.clear();
+        self.matched.clear();
+        self.matched.resize(rows, false);
+        let (mut eff, mut piv) = (0, 0);
+        self.result
+            .matched_effectors
+            .iter_mut()
+            .for_each(|m| *m = false);
+        for (r, &c) in self.assignment.iter().enumerate() {
+            if c >= features.len() || self.cost[r * cols + c] >= NO {
+                continue;
+            }
+            let f = features[c];
+            let weight = match f.kind {
+                FeatureKind::End => self.config.end_weight,
+                FeatureKind::Junction => self.config.junction_weight,
+                FeatureKind::Bend => self.config.bend_weight,
+            };
+            let point = match self.slots[r] {
+                Slot::Effector(e) => {
+                    eff += 1;
+                    self.result.matched_effectors[e] = true;
+                    Point::Effector(e)
+                }
+                Slot::Pivot(j) => {
+                    piv += 1;
+                    Point::Joint(j)
+                }
+            };
+            self.targets.push(Target::at(point, f.position, weight));
+            self.from_feature.push(f.kind != FeatureKind::Junction);
+            self.matched[r] = true;
+        }
+        // An effector left without an end point while end points are left
+        // over (a limb the last pose put on the wrong side, its end out of
+        // the gate): the nearest leftover end, whatever its distance. If it
+        // was a wrong guess, the outlier rejection after the fit drops it.
+        for r in 0..rows {
+            let Slot::Effector(e) = self.slots[r] else {
+                continue;
+            };
+            if self.matched[r] {
+                continue;
+            }
+            let pos = point(model, &self.frames, Point::Effector(e)).0;
+            let taken = |c: usize| {
+                self.assignment
+                    .iter()
+                    .enumerate()
+                    .any(|(rr, &cc)| cc == c && self.matched[rr])
+            };
+            let nearest = features
+                .iter()
+                .enumerate()
+                .filter(|(c, f)| f.kind == FeatureKind::End && !taken(*c))
+                .min_by(|a, b| {
+                    (a.1.position - pos)
+                        .length()
+                        .total_cmp(&(b.1.position - pos).length())
+                });
+            if let Some((c, f)) = nearest {
+                self.targets.push(Target::at(
+                    Point::Effector(e),
+                    f.position,
+                    self.config.end_weight,
+                ));
+                self.from_feature.push(true);
+                self.matched[r] = true;
+                self.assignment[r] = c;
+                self.result.matched_effectors[e] = true;
+                eff += 1;
+            }
+        }
+        // Chamfer matching: points along every bone, and the pivots that
+        // matched no feature, held on the skeleton's curves within the gate
+        // by line targets (a bone lies on its limb's axis; where along it,
+        // the links decide). This is what fixes a
+        // limb's direction between its features, and a nearly straight
+        // limb, which has no bend.
+        if let Some(g) = curves {
+            for (r, slot) in self.slots.iter().enumerate() {
+                let Slot::Pivot(j) = *slot else { continue };
+                if self.matched[r] || model.joints[j].parent.is_none() {
+                    continue;
+                }
+                let p = point(model, &self.frames, Point::Joint(j)).0;
+                if let Some((q, normal)) = nearest_on_curves(g, p)
+                    .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                {
+                    self.targets.push(Target {
+                        normal,
+                        ..Target::at(Point::Joint(j), q, self.config.curve_weight)
+                    });
+                    self.from_feature.push(false);
+                }
+            }
+            for (joint, jt) in model.joints.iter().enumerate() {
+                if jt.link.length() < 1.0 {
+                    continue;
+                }
+                for permille in BONE_SAMPLES {
+                    let at = Point::Along { joint, permille };
+                    let p = point(model, &self.frames, at).0;
+                    if let Some((q, normal)) = nearest_on_curves(g, p)
+                        .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
+                    {
+                        self.targets.push(Target {
+                            normal,
+                            ..Target::at(at, q, self.config.curve_weight)
+                        });
+                        self.from_feature.push(false);
+                    }
+                }
+            }
+        }
+        (eff, piv)
+    }
+
+    /// Associates from `self.seed` and solves from it; with curves, once
+    /// more from that solution (the pivots re-projected from where they went).
+    fn fit_from_seed(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        gate: f64,
+    ) -> (f64, usize, usize, Status) {
+        let seed = std::mem::take(&mut self.seed);
+        let (mut eff, mut piv) = self.associate(features, curves, &seed, gate);
+        self.solver.solve(&self.targets, &seed, &mut self.solution);
+        self.seed = seed;
+        if curves.is_some() {
+            self.best.copy_from_slice(&self.solution.params);
+            let again = std::mem::take(&mut self.best);
+            // The counts are those of the targets solved for: this
+            // association's, not the first one's.
+            (eff, piv) = self.associate(features, curves, &again, gate);
+            self.solver.solve(&self.targets, &again, &mut self.solution);
+            self.best = again;
+        }
+        // One round of outlier rejection: a feature target left further
+        // than `outlier_px` from its point after the fit (a wrong match: a
+        // spur's end taken for a hand, a bend on the wrong limb) is dropped
+        // and the pose solved again without it.
+        let (eff, piv) = self.reject_outliers(eff, piv);
+        (self.solution.error, eff, piv, self.solution.status)
+    }
+
+    /// Drops the feature targets further than `outlier_px` from their points
+    /// at the solution and re-solves if any; returns the matches left.
+    fn reject_outliers(&mut self, mut eff: usize, mut piv: usize) -> (usize, usize) {
+        let model = self.solver.model();
+        forward(model, &self.solution.params, &mut self.frames);
+        let mut dropped = false;
+        for (t, f) in self.targets.iter_mut().zip(self.from_feature.iter_mut()) {
+            if *f
+                && t.weight > 0.0
+                && (t.position - point(model, &self.frames, t.point).0).length()
+                    > self.config.outlier_px
+            {
+                t.weight = 0.0;
+                *f = false;
+                dropped = true;
+                match t.point {
+                    Point::Effector(e) => {
+                        eff -= 1;
+                        self.result.matched_effectors[e] = false;
+                    }
+                    _ => piv -= 1,
+                }
+            }
+        }
+        if dropped {
+            self.best.copy_from_slice(&self.solution.params);
+            let from = std::mem::take(&mut self.best);
+            self.solver.solve(&self.targets, &from, &mut self.solution);
+            self.best = from;
+        }
+        (eff, piv)
+    }
+
+    /// The largest distance from an end or bend target to its point.
+    fn feature_residual(&mut self) -> Option<f64> {
+        let model = self.solver.model();
+        forward(model, &self.solution.params, &mut self.frames);
+        self.targets
+            .iter()
+            .zip(&self.from_feature)
+            .filter(|(_, f)| **f)
+            .map(|(t, _)| (t.position - point(model, &self.frames, t.point).0).length())
+            .reduce(f64::max)
+    }
+
+    /// Re-initialisation seed k: the last pose, the initial pose, then
+    /// poses spread inside the limits (deterministic).
+    fn reinit_seed(&mut self, k: usize) {
+        let model = self.solver.model();
+        match k {
+            0 => self.seed.copy_from_slice(&self.previous),
+            1 => {
+                for (s, j) in self.seed.iter_mut().zip(&model.joints) {
+                    *s = j.initial;
+                }
+            }
+            _ => {
+                for (i, (s, j)) in self.seed.iter_mut().zip(&model.joints).enumerate() {
+                    let u = (((k * 2654435761 + i * 40503) % 1000) as f64 + 0.5) / 1000.0;
+                    let (lo, hi) = match j.kind {
+                        JointKind::Revolute => (j.limits.0.max(-180.0), j.limits.1.min(180.0)),
+                        JointKind::Prismatic => (self.previous[i], self.previous[i]),
+                    };
+                    *s = lo + u * (hi - lo);
+                }
+            }
+        }
+    }
+
+    /// Re-initialisation: no gate, from the last pose, the initial one and
+    /// seeds spread inside the limits; the fit that matches most effectors,
+    /// then the smallest residual, is refined with the curves.
+    fn reinitialise(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+    ) -> (f64, usize, usize, Status) {
+        // A bounded search: the seeds, each with few restarts of its own
+        // (a re-initialisation must fit in a frame or two, not seconds).
+        let restarts = std::mem::replace(&mut self.solver.config.restarts, REINIT_RESTARTS);
+        let mut best: Option<(usize, f64)> = None;
+        for k in 0..REINIT_SEEDS {
+            self.reinit_seed(k);
+            // Features alone first: the curves, matched from a wrong
+            // pose without a gate, would pull bones onto other limbs.
+            let (residual, eff, _, _) = self.fit_from_seed(features, None, 1e6);
+            if best.is_none_or(|(be, br)| (eff, -residual) > (be, -br)) {
+                best = Some((eff, residual));
+                self.kept.copy_from_slice(&self.solution.params);
+            }
+        }
+        // Then the usual fit, curves included, from the best of them.
+        self.seed.copy_from_slice(&self.kept);
+        let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+        self.solver.config.restarts = restarts;
+        fit
+    }
+
+    /// A fit from `self.seed` without restarts (from frame to frame, a
+    /// random seed is no better guess than the last pose).
+    fn fit_without_restarts(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+    ) -> (f64, usize, usize, Status) {
+        let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+        let fit = self.fit_from_seed(features, curves, self.config.gate_px);
+        self.solver.config.restarts = restarts;
+        fit
+    }
+
+    /// Tracks one frame's skeleton graph; the result is in `self.result`.
+    pub fn track(&mut self, graph: &Graph) -> &TrackResult {
+        let mut feats = std::mem::take(&mut self.features);
+        features(graph, self.config.bend_deg, &mut feats);
+        self.track_features(&feats, Some(graph));
+        self.features = feats;
+        &self.result
+    }
+
+    /// Tracks one frame's features (and the curves they came from, if any,
+    /// for the pivots that match no feature).
+    pub fn track_features(&mut self, features: &[Feature], curves: Option<&Graph>) -> &TrackResult {
+        let (residual, eff, piv, status) = if !self.lost {
+            self.seed.copy_from_slice(&self.previous);
+            let fit = self.fit_without_restarts(features, curves);
+            let first = self.feature_residual().unwrap_or(fit.0);
+            if first <= self.config.suspect_px {
+                fit
+            } else {
+                // A poor fit from the last pose may be a local minimum (a
+                // limb left bent the wrong way after it touched another):
+                // fit again from the initial pose, and take that fit only
+                // if it matches as many effectors and is a good one. (The
+                // full search of a re-initialisation, on every such frame,
+                // costs ~10× a frame: not in the real-time budget.)
+                self.first.copy_from_slice(&self.solution.params);
+                self.reinit_seed(1); // the initial pose
+                let again = self.fit_without_restarts(features, curves);
+                let second = self.feature_residual().unwrap_or(again.0);
+                if again.1 >= fit.1 && second < first.min(self.config.suspect_px) {
+                    again
+                } else {
+                    self.seed.copy_from_slice(&self.first);
+                    self.fit_without_restarts(features, curves)
+                }
+            }
+        } else {
+            self.reinitialise(features, curves)
+        };
+        // The residual that decides a loss: over the ends and bends (the
+        // junctions of a thick body sit off its pivots by design, and the
+        // curve targets only hold bones onto the axes).
+        let residual = self.feature_residual().unwrap_or(residual);
+        let tracked = 2 * (eff + piv) >= self.slots.len() && residual <= self.config.lost_px;
+        let jump = self
+            .solution
+            .params
+            .iter()
+            .zip(&self.previous)
+            .any(|(a, b)| (a - b).abs() > self.config.jump_deg);
+        self.result.params.copy_from_slice(&self.solution.params);
+        self.result.residual = residual;
+        self.result.matched_pivots = piv;
+        self.result.tracked = tracked;
+        self.result.jump = jump && !self.lost;
+        self.result.status = status;
+        self.lost = !tracked;
+        if tracked {
+            self.previous.copy_from_slice(&self.solution.params);
+        }
+        &self.result
+    }
+}

@@ -1,0 +1,5 @@
+//! The tracker crate's tests, one binary: IK solvers, tracking rendered
+//! sequences through the real EDT and skeleton.
+
+mod ik;
+mod tracking;

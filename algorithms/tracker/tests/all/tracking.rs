@@ -1,0 +1,357 @@
+//! Tracking a rendered sequence with known ground truth: the synthetic
+//! source's frames through the EDT, the skeleton and its graph, into the
+//! tracker.
+
+use skelstream_distmap::{
+    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
+};
+use skelstream_model::JointKind;
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_source::synthetic::{Style, Trajectory, clearance, radii, render};
+use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
+use skelstream_tracker::{Config, Solver};
+
+/// Limbs closer than this (in pixels, between their capsules) are taken
+/// as touching: the silhouette may not show them apart.
+const APART_PX: f64 = 2.0;
+
+struct Run {
+    /// Over the revolute joints: the joint-angle RMSE.
+    rmse_deg: f64,
+    /// The same over the frames whose limbs are apart (the synthetic
+    /// source's `clearance` at least `APART_PX`), and their share.
+    rmse_apart_deg: f64,
+    apart: f64,
+    /// Over the prismatic joints (the stick figure's root), in pixels.
+    rmse_px: f64,
+    /// Per joint, in the model's units.
+    per_joint: Vec<f64>,
+    median_px: f64,
+    tracked: f64,
+    recovered_after: Option<usize>,
+}
+
+fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) -> Run {
+    run_with_gaps(model_name, frames_n, lose_at, style, None)
+}
+
+/// `gaps: Some((every, skip))`: after every `every` frames, `skip` frames
+/// of the sequence are never shown (a pipeline dropping frames, or a stage
+/// restarting).
+fn run_with_gaps(
+    model_name: &str,
+    frames_n: usize,
+    lose_at: Option<usize>,
+    style: Style,
+    gaps: Option<(usize, usize)>,
+) -> Run {
+    let m = Model::preset(model_name).unwrap();
+    let (w, h) = (640, 480);
+    let n = m.dof();
+    let tr = Trajectory::new(&m, &style, 42);
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
+    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
+    let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
+    let mut feats: Vec<Feature> = Vec::new();
+    let (mut sq, mut count, mut tracked) = (vec![0.0; n], 0usize, 0usize);
+    let (mut sq_apart, mut count_apart) = (0.0, 0usize);
+    let mut eff_err = Vec::new();
+    let mut recovered_after = None;
+    for k in 0..frames_n {
+        let t = gaps.map_or(k, |(every, skip)| k + skip * (k / every));
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        render(&m, &truth, &r, &mut fr, &mut mask, w, h);
+        let mk = Mask::packed(&mask, w, h).unwrap();
+        distance_map(DistMethod::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
+        skeletonize(
+            &mk,
+            &dist,
+            &Params::default(),
+            &mut skel,
+            &mut graph,
+            &mut sk,
+        )
+        .unwrap();
+        skelstream_tracker::track::features(&graph, tracker.config.bend_deg, &mut feats);
+        if Some(k) == lose_at {
+            // A forced loss: the tracker believes a wrong pose.
+            let wrong: Vec<f64> = m
+                .joints
+                .iter()
+                .map(|j| (j.initial + 70.0).clamp(j.limits.0, j.limits.1))
+                .collect();
+            tracker.reset(&wrong);
+        }
+        let res = tracker.track(&graph).clone();
+        let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
+        if let Some(l) = lose_at
+            && k >= l
+            && recovered_after.is_none()
+            && res.tracked
+            && within(&res.params)
+        {
+            recovered_after = Some(k - l);
+        }
+        if res.tracked {
+            tracked += 1;
+        }
+        if lose_at.is_some_and(|l| k >= l && k < l + 5) {
+            continue; // the recovery frames are not scored
+        }
+        for (i, (a, b)) in res.params.iter().zip(&truth).enumerate() {
+            sq[i] += (a - b).powi(2);
+        }
+        count += 1;
+        if clearance(&m, &truth, &r, &mut fr) >= APART_PX {
+            for ((a, b), j) in res.params.iter().zip(&truth).zip(&m.joints) {
+                if j.kind == JointKind::Revolute {
+                    sq_apart += (a - b).powi(2);
+                    count_apart += 1;
+                }
+            }
+        }
+        forward(&m, &truth, &mut fr);
+        let truth_eff: Vec<_> = (0..m.effectors.len())
+            .map(|e| point(&m, &fr, Point::Effector(e)).0)
+            .collect();
+        forward(&m, &res.params, &mut fr);
+        for (e, te) in truth_eff.iter().enumerate() {
+            eff_err.push((point(&m, &fr, Point::Effector(e)).0 - *te).length());
+        }
+    }
+    eff_err.sort_by(f64::total_cmp);
+    let revolute = m
+        .joints
+        .iter()
+        .filter(|j| j.kind == JointKind::Revolute)
+        .count();
+    let rmse = |kind: JointKind| {
+        let (s, k) = m
+            .joints
+            .iter()
+            .zip(&sq)
+            .filter(|(j, _)| j.kind == kind)
+            .fold((0.0, 0), |(s, k), (_, q)| (s + q, k + 1));
+        if k == 0 {
+            0.0
+        } else {
+            (s / (k * count) as f64).sqrt()
+        }
+    };
+    Run {
+        rmse_deg: rmse(JointKind::Revolute),
+        rmse_px: rmse(JointKind::Prismatic),
+        rmse_apart_deg: (sq_apart / count_apart.max(1) as f64).sqrt(),
+        apart: count_apart as f64 / (count * revolute).max(1) as f64,
+        per_joint: sq.iter().map(|q| (q / count as f64).sqrt()).collect(),
+        median_px: eff_err[eff_err.len() / 2],
+        tracked: tracked as f64 / frames_n as f64,
+        recovered_after,
+    }
+}
+
+#[test]
+fn tracks_rendered_arms_within_the_accuracy_bounds() {
+    for name in ["arm2", "arm3"] {
+        let r = run(name, 300, None, Style::default());
+        println!(
+            "{name}: joint RMSE {:.3}°, effector median {:.3} px, tracked {:.1} %",
+            r.rmse_deg,
+            r.median_px,
+            100.0 * r.tracked
+        );
+        assert!(r.rmse_deg <= 1.0, "{name}: RMSE {}", r.rmse_deg);
+        assert!(r.median_px <= 1.0, "{name}: median {}", r.median_px);
+        assert!(r.tracked >= 0.99, "{name}: tracked {}", r.tracked);
+    }
+}
+
+/// Frames missing from the sequence (20 shown, 25 skipped, over and over):
+/// the motion between two frames is then large, and tracking must hold.
+#[test]
+fn tracks_across_gaps_in_the_sequence() {
+    // (The stick figure does not hold across such gaps: 25 frames move its
+    // 12 joints too far for a fit from the last pose, and it settles on a
+    // wrong pose that still fits within the loss threshold.)
+    for name in ["arm2", "arm3"] {
+        let r = run_with_gaps(name, 200, None, Style::default(), Some((20, 25)));
+        println!(
+            "{name} with gaps: RMSE {:.3}°, tracked {:.1} %",
+            r.rmse_deg,
+            100.0 * r.tracked
+        );
+        assert!(r.rmse_deg <= 2.0, "{name}: RMSE {}", r.rmse_deg);
+        assert!(r.tracked >= 0.95, "{name}: tracked {}", r.tracked);
+    }
+}
+
+#[test]
+fn recovers_within_five_frames_after_a_forced_loss() {
+    for name in ["arm2", "arm3", "stick-figure"] {
+        let r = run(name, 200, Some(100), Style::default());
+        println!("{name}: recovered after {:?} frames", r.recovered_after);
+        assert!(
+            r.recovered_after.is_some_and(|f| f <= 5),
+            "{name}: {:?}",
+            r.recovered_after
+        );
+    }
+}
+
+/// Features made straight from the true pose, as a skeleton would show
+/// them: an end at every effector and at the base of a lone chain, a
+/// junction where three or more limbs meet, a bend at every other pivot;
+/// with 0.7 px of noise, and each end point missing one frame in ten. The
+/// tracker holds the bounds on what is left.
+#[test]
+fn tracks_noisy_features_with_missing_end_points() {
+    for name in ["arm2", "arm3", "stick-figure"] {
+        let m = Model::preset(name).unwrap();
+        let n = m.dof();
+        let tr = Trajectory::new(&m, &Style::default(), 9);
+        let mut tracker = Tracker::new(
+            Solver::new(m.clone(), Config::default()),
+            // Every feature here has the same noise, so every kind weighs
+            // the same (the defaults weigh what a rendered skeleton shows:
+            // its junctions sit off the pivots, its bends a little).
+            TrackConfig {
+                junction_weight: 1.0,
+                bend_weight: 1.0,
+                ..TrackConfig::default()
+            },
+        );
+        let (mut truth, mut fr) = (vec![0.0; n], vec![Frame::default(); n]);
+        let mut seed = 12345u64;
+        let mut noise = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1.4
+        };
+        // The pivots a skeleton shows, and as what: one per group of
+        // revolute siblings.
+        let revolute = |j: usize| m.joints[j].kind == JointKind::Revolute;
+        let pivots: Vec<(usize, FeatureKind)> = (0..n)
+            .filter(|&j| revolute(j))
+            .filter(|&j| !(0..j).any(|k| revolute(k) && m.joints[k].parent == m.joints[j].parent))
+            .map(|j| {
+                let parent = m.joints[j].parent;
+                let turning = (0..n)
+                    .filter(|&k| revolute(k) && m.joints[k].parent == parent)
+                    .count();
+                let incoming = parent.is_some_and(|p| m.joints[p].link.length() > 0.0) as usize;
+                let kind = match turning + incoming {
+                    1 => FeatureKind::End,
+                    2 => FeatureKind::Bend,
+                    _ => FeatureKind::Junction,
+                };
+                (j, kind)
+            })
+            .collect();
+        let (mut sq, mut count, mut tracked, mut eff) = (0.0, 0, 0, Vec::new());
+        let frames_n = 400;
+        for t in 0..frames_n {
+            tr.params(t, &mut truth);
+            forward(&m, &truth, &mut fr);
+            let mut feats = Vec::new();
+            let jitter = |p: glam::DVec2, noise: &mut dyn FnMut() -> f64| {
+                p + glam::DVec2::new(noise(), noise())
+            };
+            let mut ends = 0;
+            let mut end =
+                |p: glam::DVec2, feats: &mut Vec<Feature>, noise: &mut dyn FnMut() -> f64| {
+                    if t % 10 != (3 + 4 * ends) % 10 {
+                        feats.push(Feature {
+                            kind: FeatureKind::End,
+                            position: jitter(p, noise),
+                        });
+                    }
+                    ends += 1;
+                };
+            for e in 0..m.effectors.len() {
+                end(point(&m, &fr, Point::Effector(e)).0, &mut feats, &mut noise);
+            }
+            for &(j, kind) in &pivots {
+                let p = point(&m, &fr, Point::Joint(j)).0;
+                if kind == FeatureKind::End {
+                    end(p, &mut feats, &mut noise);
+                } else {
+                    feats.push(Feature {
+                        kind,
+                        position: jitter(p, &mut noise),
+                    });
+                }
+            }
+            let res = tracker.track_features(&feats, None).clone();
+            tracked += res.tracked as usize;
+            for ((a, b), j) in res.params.iter().zip(&truth).zip(&m.joints) {
+                if j.kind == JointKind::Revolute {
+                    sq += (a - b).powi(2);
+                    count += 1;
+                }
+            }
+            let mut f2 = fr.clone();
+            forward(&m, &res.params, &mut f2);
+            for e in 0..m.effectors.len() {
+                eff.push(
+                    (point(&m, &f2, Point::Effector(e)).0 - point(&m, &fr, Point::Effector(e)).0)
+                        .length(),
+                );
+            }
+        }
+        eff.sort_by(f64::total_cmp);
+        let rmse = (sq / count as f64).sqrt();
+        println!(
+            "{name} from noisy features: joint RMSE {rmse:.3}°, effector median {:.3} px, tracked {:.1} %",
+            eff[eff.len() / 2],
+            100.0 * tracked as f64 / frames_n as f64
+        );
+        assert!(
+            rmse <= 1.0 && eff[eff.len() / 2] <= 1.0 && tracked as f64 >= 0.99 * frames_n as f64,
+            "{name}"
+        );
+    }
+}
+
+/// The stick figure (12 joints: root slides, torso, head, two arms, two
+/// legs) at the demo's settings, over 600 frames. Its limbs touch in about
+/// 40 % of them: a forearm across the torso, the thighs closed together,
+/// the shins crossing. The silhouette then does not show where the hidden
+/// part is, so the accuracy bounds are held on the frames whose limbs are
+/// apart (`clearance` ≥ 2 px); the tracker must hold through the others
+/// (tracked, no swap, back on the truth once the limbs part), and the RMSE
+/// over every frame is bounded too.
+#[test]
+fn tracks_the_rendered_stick_figure_within_the_accuracy_bounds() {
+    let r = run("stick-figure", 600, None, Style::default());
+    println!(
+        "stick-figure: joint RMSE {:.3}° where the limbs are apart ({:.1} % of the frames), {:.3}° over all, root RMSE {:.3} px, effector median {:.3} px, tracked {:.1} %",
+        r.rmse_apart_deg,
+        100.0 * r.apart,
+        r.rmse_deg,
+        r.rmse_px,
+        r.median_px,
+        100.0 * r.tracked
+    );
+    let m = Model::preset("stick-figure").unwrap();
+    for (j, e) in m.joints.iter().zip(&r.per_joint) {
+        println!("  {:<15} {e:.3}", j.name);
+    }
+    assert!(
+        r.apart > 0.4,
+        "the sequence has frames to score: {}",
+        r.apart
+    );
+    assert!(r.rmse_apart_deg <= 1.0, "RMSE {}", r.rmse_apart_deg);
+    assert!(r.median_px <= 1.0, "median {}", r.median_px);
+    assert!(r.tracked >= 0.99, "tracked {}", r.tracked);
+    assert!(r.rmse_deg <= 3.5, "RMSE over all frames {}", r.rmse_deg);
+    assert!(r.rmse_px <= 1.0, "root RMSE {}", r.rmse_px);
+}

@@ -1,0 +1,467 @@
+//! The launcher's processes and loop: it writes the resolved config for
+//! its children, starts the bridge (when enabled), the workers, and the
+//! source once every worker's ports are up; it feeds the [`Supervisor`]
+//! what it sees (exits, signs of life) and carries out its actions; it
+//! watches metrics, poses and ground truth in a [`Monitor`], serves
+//! Prometheus text, shows a status line, and on a stop signal or the end
+//! of a finite run stops every child and returns the [`Report`].
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use skelstream_model::{JointKind, Model};
+use skelstream_protocol::{StageId, Topic};
+use skelstream_runtime::Ipc;
+use skelstream_runtime::config::PipelineConfig;
+use skelstream_runtime::ipc::drain;
+use skelstream_runtime::process::signal;
+use skelstream_runtime::stage::{install_stop_handlers, stop_requested, wait};
+
+use crate::monitor::Monitor;
+use crate::report::Report;
+use crate::supervisor::{Action, Exit, Policy, Supervisor};
+
+/// How `launch` reports as it runs.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// No status line.
+    pub quiet: bool,
+}
+
+/// The outcome of a run: its report, and the failure that ended it early,
+/// if any (the report is written either way).
+pub struct Outcome {
+    pub report: Report,
+    pub failure: Option<anyhow::Error>,
+}
+
+/// The binary that runs `stage`: the configured one, or
+/// `skelstream-<stage>` beside the running executable.
+pub fn binary_of(stage: StageId, config: &PipelineConfig) -> Result<PathBuf> {
+    if let Some(custom) = config.launch_of(stage).binary {
+        return Ok(PathBuf::from(custom));
+    }
+    let exe = std::env::current_exe().context("locate the skelstream binary")?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    let bin = dir.join(format!("skelstream-{stage}"));
+    if !bin.exists() {
+        bail!(
+            "the {stage} binary {} is missing (build the workspace: cargo build --release --workspace --bins)",
+            bin.display()
+        );
+    }
+    Ok(bin)
+}
+
+/// The processes a config runs: its stages, and the bridge when enabled.
+pub fn processes(config: &PipelineConfig) -> Vec<StageId> {
+    StageId::ALL
+        .into_iter()
+        .filter(|&s| s.is_stage() || (s == StageId::Bridge && config.bridge.enabled))
+        .collect()
+}
+
+/// The command line of a process (a stage reads the config file; the
+/// bridge takes flags).
+fn arguments(stage: StageId, config: &PipelineConfig, config_path: &Path) -> Vec<String> {
+    if stage != StageId::Bridge {
+        return vec!["--config".into(), config_path.display().to_string()];
+    }
+    let (p, b) = (&config.pipeline, &config.bridge);
+    let mut args = vec![
+        "--pipeline".to_string(),
+        p.name.clone(),
+        "--ipc-prefix".into(),
+        p.ipc_prefix.clone(),
+        "--consumers".into(),
+        p.consumers.to_string(),
+        "--max-pixels".into(),
+        config.max_frame_pixels().to_string(),
+    ];
+    for e in &b.connect {
+        args.extend(["--connect".to_string(), e.clone()]);
+    }
+    for e in &b.listen {
+        args.extend(["--listen".to_string(), e.clone()]);
+    }
+    if !b.zenoh_config.is_empty() {
+        args.extend(["--zenoh-config".to_string(), b.zenoh_config.clone()]);
+    }
+    args
+}
+
+/// The child processes, by `StageId::index`.
+struct Children {
+    binaries: Vec<(StageId, PathBuf, Vec<String>)>,
+    running: [Option<Child>; StageId::ALL.len()],
+}
+
+impl Children {
+    fn spawn(&mut self, s: StageId, restarts: u32, sup: &mut Supervisor) -> Result<()> {
+        let (_, binary, args) = self
+            .binaries
+            .iter()
+            .find(|(id, ..)| *id == s)
+            .expect("a supervised process has a binary");
+        let mut cmd = Command::new(binary);
+        cmd.args(args)
+            .arg("--restarts")
+            .arg(restarts.to_string())
+            .arg("--parent")
+            .arg(std::process::id().to_string())
+            .stdout(Stdio::null());
+        // Only the source reads stdin (the y4m source).
+        if s != StageId::Source {
+            cmd.stdin(Stdio::null());
+        }
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("start {}", binary.display()))?;
+        sup.started(s, child.id(), Instant::now());
+        self.running[s.index()] = Some(child);
+        Ok(())
+    }
+
+    /// The processes that exited since the last call.
+    fn exited(&mut self) -> Vec<(StageId, std::process::ExitStatus)> {
+        let mut out = Vec::new();
+        for s in StageId::ALL {
+            if let Some(c) = self.running[s.index()].as_mut()
+                && let Ok(Some(status)) = c.try_wait()
+            {
+                self.running[s.index()] = None;
+                out.push((s, status));
+            }
+        }
+        out
+    }
+
+    /// SIGTERM to every child, SIGKILL to those still there after `timeout`.
+    fn stop(&mut self, timeout: Duration) {
+        for c in self.running.iter().flatten() {
+            signal(c.id(), libc::SIGTERM);
+        }
+        let deadline = Instant::now() + timeout;
+        for s in StageId::ALL {
+            let Some(c) = self.running[s.index()].as_mut() else {
+                continue;
+            };
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) | Err(_) => break,
+                    Ok(None) if Instant::now() > deadline => {
+                        eprintln!(
+                            "skelstream: stage {s} did not stop within {} ms: killed",
+                            timeout.as_millis()
+                        );
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        break;
+                    }
+                    Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                }
+            }
+            self.running[s.index()] = None;
+        }
+    }
+}
+
+/// The Prometheus endpoint: a thread answering every GET with the latest
+/// text (one short response per connection, no keep-alive).
+fn serve_metrics(addr: &str, text: Arc<Mutex<String>>) -> Result<()> {
+    let listener =
+        std::net::TcpListener::bind(addr).with_context(|| format!("metrics address {addr}"))?;
+    std::thread::spawn(move || {
+        for stream in listener.incoming().flatten() {
+            let mut stream = stream;
+            let _ = stream.set_read_timeout(Some(Duration::from_secs(2)));
+            let mut buf = [0u8; 1024];
+            let n = std::io::Read::read(&mut stream, &mut buf).unwrap_or(0);
+            let req = String::from_utf8_lossy(&buf[..n]);
+            let (status, body) = if req.starts_with("GET /metrics") || req.starts_with("GET / ") {
+                ("200 OK", text.lock().map(|t| t.clone()).unwrap_or_default())
+            } else {
+                ("404 Not Found", "not found: try /metrics\n".to_string())
+            };
+            let _ = write!(
+                stream,
+                "HTTP/1.1 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+                body.len()
+            );
+        }
+    });
+    Ok(())
+}
+
+fn status_line(m: &Monitor, sup: &Supervisor, fps: f64) -> String {
+    let t = m.latest(StageId::Tracker).unwrap_or_default();
+    let rmse = m
+        .joint_rmse_deg()
+        .map_or("-".to_string(), |r| format!("{r:.2}°"));
+    let restarts: u32 = sup.processes().map(|s| sup.restarts(s)).sum();
+    format!(
+        "{fps:6.1} fps | end to end p50 {:7.0} µs p99 {:7.0} µs | poses {} | dropped {} | errors {} | restarts {restarts} | joint RMSE {rmse}",
+        t.end_to_end.p50 as f64 / 1e3,
+        t.end_to_end.p99 as f64 / 1e3,
+        m.total(StageId::Tracker).processed,
+        m.dropped(),
+        m.errors(),
+    )
+}
+
+/// The subscriptions the launcher watches.
+struct Watch {
+    metrics: skelstream_runtime::iceoryx2::port::subscriber::Subscriber<
+        skelstream_runtime::Sv,
+        skelstream_protocol::StageMetrics,
+        (),
+    >,
+    poses: skelstream_runtime::iceoryx2::port::subscriber::Subscriber<
+        skelstream_runtime::Sv,
+        skelstream_protocol::Pose,
+        (),
+    >,
+    truths: skelstream_runtime::iceoryx2::port::subscriber::Subscriber<
+        skelstream_runtime::Sv,
+        skelstream_protocol::GroundTruth,
+        (),
+    >,
+    events: [skelstream_runtime::iceoryx2::port::listener::Listener<skelstream_runtime::Sv>; 3],
+}
+
+impl Watch {
+    /// Waits up to `timeout` for news, then takes it all into `monitor`
+    /// and the supervisor's signs of life.
+    fn poll(&self, monitor: &mut Monitor, sup: &mut Supervisor, timeout: Duration) {
+        let [a, b, c] = &self.events;
+        if wait(&[a, b, c], timeout) != 0 {
+            for l in &self.events {
+                drain(l);
+            }
+        }
+        while let Ok(Some(m)) = self.metrics.receive() {
+            monitor.on_metrics(&m);
+            if let Some(s) = StageId::from_index(m.stage as usize)
+                && sup.processes().any(|p| p == s)
+            {
+                sup.alive(s, m.pid, Instant::now());
+            }
+        }
+        // Truth first: a pose is matched with the truth of its frame.
+        while let Ok(Some(t)) = self.truths.receive() {
+            monitor.on_truth(&t);
+        }
+        while let Ok(Some(p)) = self.poses.receive() {
+            monitor.on_pose(&p);
+        }
+    }
+}
+
+/// Runs the pipeline of `config` (validated) until a stop signal or the
+/// end of a finite run. An error: refused before any process started (a
+/// missing binary, a metrics address taken, shared memory that cannot be
+/// opened); a failure once processes ran is in the [`Outcome`].
+pub fn launch(config: &PipelineConfig, options: &Options) -> Result<Outcome> {
+    let name = config.pipeline.name.clone();
+    let model = Model::load(&config.pipeline.model)?;
+    let revolute = model
+        .joints
+        .iter()
+        .map(|j| j.kind == JointKind::Revolute)
+        .collect();
+    let run_dir = std::env::temp_dir().join(format!("skelstream-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
+    let config_path = run_dir.join("pipeline.toml");
+    let result = std::fs::write(&config_path, config.to_toml())
+        .with_context(|| format!("write {}", config_path.display()))
+        .and_then(|()| run(config, options, revolute, &config_path));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    result
+}
+
+fn run(
+    config: &PipelineConfig,
+    options: &Options,
+    revolute: Vec<bool>,
+    config_path: &Path,
+) -> Result<Outcome> {
+    let name = &config.pipeline.name;
+    let processes = processes(config);
+    let binaries = processes
+        .iter()
+        .map(|&s| Ok((s, binary_of(s, config)?, arguments(s, config, config_path))))
+        .collect::<Result<Vec<_>>>()?;
+    install_stop_handlers();
+    let ipc = Ipc::new(name, "launcher", &config.pipeline.ipc_prefix)?;
+    let cleaned = ipc.node.try_cleanup_dead_nodes();
+    if cleaned.cleanups > 0 {
+        eprintln!(
+            "skelstream: removed the stale resources of {} dead process(es)",
+            cleaned.cleanups
+        );
+    }
+    let watch = (|| -> Result<Watch> {
+        Ok(Watch {
+            metrics: ipc.subscriber(&ipc.metrics()?)?,
+            poses: ipc.subscriber(&ipc.pose()?)?,
+            truths: ipc.subscriber(&ipc.truth()?)?,
+            events: [
+                ipc.listener(Topic::Metrics)?,
+                ipc.listener(Topic::Pose)?,
+                ipc.listener(Topic::Truth)?,
+            ],
+        })
+    })()?;
+    let prometheus = Arc::new(Mutex::new(String::new()));
+    if !config.metrics.addr.is_empty() {
+        serve_metrics(&config.metrics.addr, prometheus.clone())?;
+    }
+    let mut monitor = Monitor::new(revolute);
+    let mut sup = Supervisor::new(Policy::from_config(&config.launcher), &processes);
+    let mut children = Children {
+        binaries,
+        running: Default::default(),
+    };
+    let result = start_and_supervise(
+        config,
+        options,
+        &watch,
+        &mut monitor,
+        &mut sup,
+        &mut children,
+        &prometheus,
+    );
+    children.stop(Duration::from_millis(config.launcher.stop_timeout_ms));
+    // The processes' last snapshots.
+    watch.poll(&mut monitor, &mut sup, Duration::ZERO);
+    // A killed child leaves its resources: remove them now.
+    ipc.node.try_cleanup_dead_nodes();
+    if !options.quiet && std::io::stderr().is_terminal() {
+        eprintln!();
+    }
+    let report = monitor.report(name, true, |s| sup.restarts(s), |s| sup.hangs(s));
+    Ok(Outcome {
+        report,
+        failure: result.err(),
+    })
+}
+
+/// Starts the processes in order (the bridge, then the workers, then the
+/// source once every worker is up), then supervises until the end.
+fn start_and_supervise(
+    config: &PipelineConfig,
+    options: &Options,
+    watch: &Watch,
+    monitor: &mut Monitor,
+    sup: &mut Supervisor,
+    children: &mut Children,
+    prometheus: &Mutex<String>,
+) -> Result<()> {
+    // The bridge first, when there is one: what the pipeline sends first
+    // must find it (and its peers) there.
+    let mut waves: Vec<(Vec<StageId>, Duration)> = Vec::new();
+    if config.bridge.enabled {
+        waves.push((vec![StageId::Bridge], Duration::from_secs(30)));
+    }
+    waves.push((
+        StageId::WORKERS.iter().rev().copied().collect(),
+        Duration::from_secs(20),
+    ));
+    for (wave, within) in waves {
+        for &s in &wave {
+            children.spawn(s, 0, sup)?;
+        }
+        let deadline = Instant::now() + within;
+        while !wave.iter().all(|&s| monitor.latest(s).is_some()) {
+            if stop_requested() {
+                return Ok(());
+            }
+            if let Some((s, status)) = children.exited().first() {
+                bail!("stage {s} exited at start ({status}); its error is above");
+            }
+            if Instant::now() > deadline {
+                let names: Vec<_> = wave.iter().map(|s| s.name()).collect();
+                bail!(
+                    "{} did not come up within {} s",
+                    names.join(", "),
+                    within.as_secs()
+                );
+            }
+            watch.poll(monitor, sup, Duration::from_millis(50));
+        }
+    }
+    children.spawn(StageId::Source, 0, sup)?;
+    supervise(config, options, watch, monitor, sup, children, prometheus)
+}
+
+fn supervise(
+    config: &PipelineConfig,
+    options: &Options,
+    watch: &Watch,
+    monitor: &mut Monitor,
+    sup: &mut Supervisor,
+    children: &mut Children,
+    prometheus: &Mutex<String>,
+) -> Result<()> {
+    let tty = std::io::stderr().is_terminal();
+    let (mut last_status, mut last_poses) = (Instant::now(), 0u64);
+    let mut last_progress = (Instant::now(), 0u64);
+    while !stop_requested() {
+        watch.poll(monitor, sup, Duration::from_millis(100));
+        let now = Instant::now();
+        for (s, status) in children.exited() {
+            match sup.exited(s, now) {
+                Exit::RestartIn(d) => eprintln!(
+                    "skelstream: stage {s} exited ({status}); restarting in {} ms",
+                    d.as_millis()
+                ),
+                Exit::GiveUp { streak } => {
+                    bail!("stage {s} crashed {streak} times in a row ({status}); giving up")
+                }
+            }
+        }
+        for action in sup.tick(now) {
+            match action {
+                Action::KillHung { stage, pid, silent } => {
+                    eprintln!(
+                        "skelstream: stage {stage} (pid {pid}) hung: no sign of life for {} ms; killing it",
+                        silent.as_millis()
+                    );
+                    signal(pid, libc::SIGKILL);
+                }
+                Action::Restart { stage, restarts } => children.spawn(stage, restarts, sup)?,
+            }
+        }
+        if let Ok(mut t) = prometheus.lock() {
+            *t = monitor.prometheus(&config.pipeline.name, |s| sup.restarts(s));
+        }
+        // A finite run ends when every frame is accounted for, or when
+        // nothing moved for 3 s after the source finished (the frames
+        // still missing were lost in flight).
+        let seen = monitor.progress();
+        if seen != last_progress.1 {
+            last_progress = (Instant::now(), seen);
+        }
+        let source_done = monitor.latest(StageId::Source).is_some_and(|m| m.done == 1);
+        if monitor.drained() || (source_done && last_progress.0.elapsed() > Duration::from_secs(3))
+        {
+            break;
+        }
+        if !options.quiet && last_status.elapsed() >= Duration::from_secs(1) {
+            let poses = monitor.total(StageId::Tracker).processed;
+            let fps = (poses - last_poses.min(poses)) as f64 / last_status.elapsed().as_secs_f64();
+            let line = status_line(monitor, sup, fps);
+            if tty {
+                eprint!("\r{line}\x1b[K");
+            } else {
+                eprintln!("{line}");
+            }
+            (last_status, last_poses) = (Instant::now(), poses);
+        }
+    }
+    Ok(())
+}

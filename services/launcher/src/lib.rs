@@ -1,0 +1,18 @@
+//! The launcher of a skelstream pipeline: what `skelstream run` does
+//! between reading its config and printing its report.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`supervisor`] | restart, backoff, hang and give-up decisions: a pure state machine |
+//! | [`monitor`] | the processes' metrics, poses against the ground truth, the Prometheus text |
+//! | [`report`] | the typed run report (`--report FILE`), its summary |
+//! | [`launch`] | the child processes and the loop that runs them |
+
+pub mod launch;
+pub mod monitor;
+pub mod report;
+pub mod supervisor;
+
+pub use launch::{Options, Outcome, launch};
+pub use monitor::Monitor;
+pub use report::Report;

@@ -1,0 +1,451 @@
+//! What the launcher and `skelstream top` watch of a running pipeline: the
+//! processes' metrics, and the poses against the ground truth. It turns
+//! them into the status line, the [`Report`] and the Prometheus text.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use hdrhistogram::Histogram;
+use skelstream_protocol::{GroundTruth, Pose, Quantiles, StageId, StageMetrics, pose_status};
+
+use crate::report::{
+    Accuracy, BridgeReport, EffectorError, Frames, Report, StageReport, SteadyState, Tracking,
+};
+
+const PROCESSES: usize = StageId::ALL.len();
+
+#[derive(Default)]
+struct Errors {
+    /// Squared errors of the revolute parameters (degrees²).
+    sq: f64,
+    count: u64,
+    tracked: u64,
+    poses: u64,
+    /// Effector errors in thousandths of a pixel.
+    effector: Option<Histogram<u64>>,
+}
+
+/// Counters of a process summed over its incarnations (a restarted
+/// process starts its counters again).
+#[derive(Clone, Copy, Default, Debug, PartialEq)]
+pub struct Counts {
+    pub published: u64,
+    pub processed: u64,
+    pub dropped: u64,
+    pub errors: u64,
+    pub overflows: u64,
+}
+
+impl Counts {
+    fn of(m: &StageMetrics) -> Self {
+        Counts {
+            published: m.published,
+            processed: m.processed,
+            dropped: m.dropped,
+            errors: m.errors,
+            overflows: m.overflows,
+        }
+    }
+
+    fn add(self, o: Counts) -> Self {
+        Counts {
+            published: self.published + o.published,
+            processed: self.processed + o.processed,
+            dropped: self.dropped + o.dropped,
+            errors: self.errors + o.errors,
+            overflows: self.overflows + o.overflows,
+        }
+    }
+
+    /// Inputs the process accounted for.
+    pub fn seen(&self) -> u64 {
+        self.processed + self.errors + self.dropped
+    }
+}
+
+pub struct Monitor {
+    /// Each process's newest snapshot (by `StageId::index`).
+    latest: [Option<StageMetrics>; PROCESSES],
+    /// When each process's newest snapshot arrived, and from which pid.
+    seen_at: [Option<(Instant, u32)>; PROCESSES],
+    /// What the incarnations before the current one counted.
+    carried: [Counts; PROCESSES],
+    /// Which parameters are angles (the others are lengths).
+    revolute: Vec<bool>,
+    truths: VecDeque<GroundTruth>,
+    errors: Errors,
+}
+
+/// How many ground truths are kept to pair with poses: a slow consumer
+/// drains up to a buffer of poses ahead.
+const TRUTHS: usize = 256;
+
+impl Monitor {
+    pub fn new(revolute: Vec<bool>) -> Self {
+        Monitor {
+            latest: [None; PROCESSES],
+            seen_at: [None; PROCESSES],
+            carried: [Counts::default(); PROCESSES],
+            revolute,
+            truths: VecDeque::with_capacity(TRUTHS),
+            errors: Errors::default(),
+        }
+    }
+
+    pub fn latest(&self, s: StageId) -> Option<StageMetrics> {
+        self.latest[s.index()]
+    }
+
+    /// When `s` last showed a sign of life, and from which pid.
+    pub fn seen_at(&self, s: StageId) -> Option<(Instant, u32)> {
+        self.seen_at[s.index()]
+    }
+
+    pub fn on_metrics(&mut self, m: &StageMetrics) {
+        let Some(id) = StageId::from_index(m.stage as usize) else {
+            return;
+        };
+        let s = id.index();
+        // The newest snapshot of the newest process: a snapshot of a dead
+        // incarnation that arrives late is ignored.
+        if let Some(old) = &self.latest[s] {
+            if old.pid == m.pid && old.snapshot >= m.snapshot {
+                return;
+            }
+            if old.pid != m.pid {
+                if m.restarts < old.restarts {
+                    return;
+                }
+                // A new incarnation: keep what the last one counted.
+                self.carried[s] = self.carried[s].add(Counts::of(old));
+            }
+        }
+        self.latest[s] = Some(*m);
+        self.seen_at[s] = Some((Instant::now(), m.pid));
+    }
+
+    pub fn on_truth(&mut self, t: &GroundTruth) {
+        if self.truths.len() == TRUTHS {
+            self.truths.pop_front();
+        }
+        self.truths.push_back(*t);
+    }
+
+    pub fn on_pose(&mut self, p: &Pose) {
+        let a = &mut self.errors;
+        a.poses += 1;
+        if p.status != pose_status::LOST {
+            a.tracked += 1;
+        }
+        let Some(t) = self.truths.iter().find(|t| t.seq == p.head.seq) else {
+            return;
+        };
+        let dof = (p.dof.min(t.dof) as usize).min(self.revolute.len());
+        for i in 0..dof {
+            if self.revolute[i] {
+                let d = p.params[i] - t.params[i];
+                a.sq += d * d;
+                a.count += 1;
+            }
+        }
+        let h = a.effector.get_or_insert_with(|| {
+            Histogram::new_with_bounds(1, 1_000_000_000, 3).expect("valid bounds")
+        });
+        let ne = p.effector_count.min(t.effector_count) as usize;
+        for e in 0..ne.min(skelstream_protocol::MAX_EFFECTORS) {
+            let (dx, dy) = (
+                p.effectors[e][0] - t.effectors[e][0],
+                p.effectors[e][1] - t.effectors[e][1],
+            );
+            let err = (dx * dx + dy * dy).sqrt();
+            if err.is_finite() {
+                let _ = h.record(((err * 1000.0) as u64).max(1));
+            }
+        }
+    }
+
+    pub fn joint_rmse_deg(&self) -> Option<f64> {
+        let a = &self.errors;
+        (a.count > 0).then(|| (a.sq / a.count as f64).sqrt())
+    }
+
+    fn tracked_fraction(&self) -> f64 {
+        let a = &self.errors;
+        if a.poses > 0 {
+            a.tracked as f64 / a.poses as f64
+        } else {
+            0.0
+        }
+    }
+
+    pub fn accuracy(&self) -> Option<Accuracy> {
+        let h = self.errors.effector.as_ref()?;
+        Some(Accuracy {
+            joint_rmse_deg: self.joint_rmse_deg(),
+            effector_error_px: EffectorError {
+                median: h.value_at_quantile(0.5) as f64 / 1000.0,
+                p95: h.value_at_quantile(0.95) as f64 / 1000.0,
+            },
+            tracked_fraction: self.tracked_fraction(),
+            poses: self.errors.poses,
+        })
+    }
+
+    /// A process's counters over all its incarnations.
+    pub fn total(&self, s: StageId) -> Counts {
+        let m = self.latest[s.index()].as_ref().map(Counts::of);
+        self.carried[s.index()].add(m.unwrap_or_default())
+    }
+
+    /// Inputs that reached stage `s`: what its upstream published (0 for
+    /// the source). A killed upstream process may have published more
+    /// after its last snapshot: what this stage saw is then the better
+    /// count.
+    fn received(&self, s: StageId) -> u64 {
+        match s.upstream() {
+            None => 0,
+            Some(up) => self.total(up).published.max(self.total(s).seen()),
+        }
+    }
+
+    /// Inputs of stage `s` not accounted for by the stage itself: in
+    /// flight, lost while it restarted, or lost at the end of the run.
+    pub fn unaccounted(&self, s: StageId) -> u64 {
+        self.received(s).saturating_sub(self.total(s).seen())
+    }
+
+    /// Whether a finite source is done and every frame it sent has been
+    /// accounted for by every stage.
+    pub fn drained(&self) -> bool {
+        let Some(src) = self.latest(StageId::Source) else {
+            return false;
+        };
+        src.done == 1
+            && StageId::WORKERS
+                .iter()
+                .all(|&s| self.latest(s).is_some() && self.unaccounted(s) == 0)
+    }
+
+    /// Inputs every stage accounted for, summed: it grows while frames move.
+    pub fn progress(&self) -> u64 {
+        StageId::STAGES.iter().map(|&s| self.total(s).seen()).sum()
+    }
+
+    pub fn dropped(&self) -> u64 {
+        StageId::STAGES.iter().map(|&s| self.total(s).dropped).sum()
+    }
+
+    pub fn errors(&self) -> u64 {
+        StageId::STAGES.iter().map(|&s| self.total(s).errors).sum()
+    }
+
+    /// The report. `final_run`: the inputs still unaccounted for are
+    /// counted as dropped (they were in flight when the run ended).
+    /// `restarts` and `hangs` per process come from the supervisor.
+    pub fn report(
+        &self,
+        pipeline: &str,
+        final_run: bool,
+        restarts: impl Fn(StageId) -> u32,
+        hangs: impl Fn(StageId) -> u32,
+    ) -> Report {
+        let mut r = Report {
+            pipeline: pipeline.into(),
+            ..Report::default()
+        };
+        let (mut dropped, mut errors) = (0, 0);
+        for s in StageId::STAGES {
+            let m = self.latest(s).unwrap_or_default();
+            let t = self.total(s);
+            let lost = if final_run { self.unaccounted(s) } else { 0 };
+            dropped += t.dropped + lost;
+            errors += t.errors;
+            r.stages.insert(
+                s.name().into(),
+                StageReport {
+                    received: s.upstream().map(|_| self.received(s)),
+                    processed: t.processed,
+                    published: t.published,
+                    dropped: t.dropped + lost,
+                    dropped_seen: t.dropped,
+                    errors: t.errors,
+                    overflows: t.overflows,
+                    late: m.late,
+                    steady_state: SteadyState {
+                        frames: m.steady_frames,
+                        allocations: m.steady_allocs,
+                        allocations_per_frame: if m.steady_frames > 0 {
+                            m.steady_allocs as f64 / m.steady_frames as f64
+                        } else {
+                            0.0
+                        },
+                    },
+                    cpu_percent: if m.wall_ns > 0 {
+                        100.0 * m.cpu_ns as f64 / m.wall_ns as f64
+                    } else {
+                        0.0
+                    },
+                    pid: m.pid,
+                },
+            );
+            r.latency_us.insert(s.name().into(), (&m.compute).into());
+            if let Some(hop) = s.hop() {
+                r.latency_us.insert(hop.into(), (&m.hop).into());
+            }
+        }
+        let tracker = self.latest(StageId::Tracker).unwrap_or_default();
+        r.latency_us
+            .insert("end_to_end".into(), (&tracker.end_to_end).into());
+        let bridge = self.latest(StageId::Bridge);
+        r.bridge = bridge.map(|b| BridgeReport {
+            poses_forwarded: b.published,
+            errors: b.errors,
+            dropped: b.dropped,
+            tracker_to_bridge: (&b.hop).into(),
+            capture_to_network: (&b.end_to_end).into(),
+        });
+        for s in StageId::ALL {
+            if s.is_stage() || bridge.is_some() {
+                r.restarts.insert(s.name().into(), restarts(s));
+                r.hangs.insert(s.name().into(), hangs(s));
+            }
+        }
+        r.frames = Frames {
+            published: self.total(StageId::Source).published,
+            processed: self.total(StageId::Tracker).processed,
+            dropped,
+            errors,
+        };
+        r.accuracy = self.accuracy();
+        r.tracking = Tracking {
+            poses: self.errors.poses,
+            tracked_fraction: self.tracked_fraction(),
+        };
+        r
+    }
+
+    /// The Prometheus text exposition of the current state.
+    pub fn prometheus(&self, pipeline: &str, restarts: impl Fn(StageId) -> u32) -> String {
+        use std::fmt::Write;
+        let mut o = String::new();
+        type Get = fn(&Counts) -> u64;
+        let counters: [(&str, &str, Get); 4] = [
+            ("published", "frames published", |c| c.published),
+            ("processed", "inputs processed", |c| c.processed),
+            ("dropped", "inputs dropped before processing", |c| c.dropped),
+            ("errors", "inputs refused", |c| c.errors),
+        ];
+        let mut counter = |c: &str, help: &str, value: &dyn Fn(StageId) -> u64| {
+            let _ = writeln!(o, "# HELP skelstream_{c}_total {help}");
+            let _ = writeln!(o, "# TYPE skelstream_{c}_total counter");
+            for s in StageId::STAGES {
+                let _ = writeln!(
+                    o,
+                    "skelstream_{c}_total{{pipeline=\"{pipeline}\",stage=\"{s}\"}} {}",
+                    value(s)
+                );
+            }
+        };
+        for (c, help, get) in counters {
+            counter(c, help, &|s| get(&self.total(s)));
+        }
+        counter("restarts", "restarts by the launcher", &|s| {
+            restarts(s) as u64
+        });
+        let _ = writeln!(
+            o,
+            "# HELP skelstream_latency_seconds latency quantiles: compute per stage, hop between stages, end to end"
+        );
+        let _ = writeln!(o, "# TYPE skelstream_latency_seconds summary");
+        let mut series = |kind: &str, name: &str, q: &Quantiles| {
+            for (label, v) in [
+                ("0.5", q.p50),
+                ("0.9", q.p90),
+                ("0.99", q.p99),
+                ("0.999", q.p999),
+                ("1", q.max),
+            ] {
+                let _ = writeln!(
+                    o,
+                    "skelstream_latency_seconds{{pipeline=\"{pipeline}\",kind=\"{kind}\",name=\"{name}\",quantile=\"{label}\"}} {}",
+                    v as f64 * 1e-9
+                );
+            }
+            let _ = writeln!(
+                o,
+                "skelstream_latency_seconds_count{{pipeline=\"{pipeline}\",kind=\"{kind}\",name=\"{name}\"}} {}",
+                q.count
+            );
+        };
+        for s in StageId::STAGES {
+            let m = self.latest(s).unwrap_or_default();
+            series("compute", s.name(), &m.compute);
+            if let Some(hop) = s.hop() {
+                series("hop", hop, &m.hop);
+            }
+        }
+        let t = self.latest(StageId::Tracker).unwrap_or_default();
+        series("end_to_end", "capture_to_pose", &t.end_to_end);
+        if let Some(r) = self.joint_rmse_deg() {
+            let _ = writeln!(
+                o,
+                "# HELP skelstream_joint_rmse_degrees tracking error against the ground truth"
+            );
+            let _ = writeln!(o, "# TYPE skelstream_joint_rmse_degrees gauge");
+            let _ = writeln!(
+                o,
+                "skelstream_joint_rmse_degrees{{pipeline=\"{pipeline}\"}} {r}"
+            );
+        }
+        o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snapshot(s: StageId, pid: u32, n: u64, published: u64, processed: u64) -> StageMetrics {
+        StageMetrics {
+            stage: s as u32,
+            pid,
+            snapshot: n,
+            published,
+            processed,
+            ..StageMetrics::default()
+        }
+    }
+
+    /// A restarted stage's counters add to those of its earlier
+    /// incarnations; a late snapshot of a dead one is ignored. Seen failing
+    /// with the carried counts left out (totals of 5, not 12).
+    #[test]
+    fn restarts_carry_the_counts_of_earlier_incarnations() {
+        let mut m = Monitor::new(Vec::new());
+        m.on_metrics(&snapshot(StageId::Distmap, 10, 1, 7, 7));
+        let mut second = snapshot(StageId::Distmap, 11, 1, 5, 5);
+        second.restarts = 1;
+        m.on_metrics(&second);
+        // The old process's last word, arriving late.
+        m.on_metrics(&snapshot(StageId::Distmap, 10, 2, 9, 9));
+        assert_eq!(m.total(StageId::Distmap).published, 12);
+        assert_eq!(m.total(StageId::Distmap).processed, 12);
+        assert_eq!(m.seen_at(StageId::Distmap).unwrap().1, 11);
+    }
+
+    /// Inputs a stage never accounted for are dropped in the final report,
+    /// and only there. Seen failing with `final_run` ignored.
+    #[test]
+    fn in_flight_inputs_count_as_dropped_at_the_end() {
+        let mut m = Monitor::new(Vec::new());
+        m.on_metrics(&snapshot(StageId::Source, 1, 1, 10, 0));
+        m.on_metrics(&snapshot(StageId::Distmap, 2, 1, 8, 8));
+        let during = m.report("p", false, |_| 0, |_| 0);
+        let end = m.report("p", true, |_| 0, |_| 0);
+        assert_eq!(during.stage(StageId::Distmap).dropped, 0);
+        assert_eq!(end.stage(StageId::Distmap).dropped, 2);
+        assert_eq!(end.stage(StageId::Distmap).received, Some(10));
+        assert_eq!(end.stage(StageId::Source).received, None);
+        assert!(!m.drained());
+    }
+}

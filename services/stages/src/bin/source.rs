@@ -1,0 +1,363 @@
+//! `skelstream-source`: the frame-source process. It renders (synthetic),
+//! reads (images, y4m on stdin) and thresholds each frame straight into a
+//! loaned `frames` sample, publishes the ground truth of synthetic frames,
+//! and keeps to the configured rate by sleeping until each frame's time.
+//! Bad input is reported, counted and skipped.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+use skelstream_protocol::{
+    FrameHeader, GroundTruth, Head, MAX_DOF, MAX_EFFECTORS, StageId, Topic, Trace, pixel,
+};
+use skelstream_runtime::Stage;
+use skelstream_runtime::iceoryx2::port::notifier::Notifier;
+use skelstream_runtime::iceoryx2::port::publisher::Publisher;
+use skelstream_runtime::ipc::{Sv, notify};
+use skelstream_runtime::process::{CountingAlloc, now_ns};
+use skelstream_runtime::stage::stop_requested;
+use skelstream_source::SourceKind;
+use skelstream_source::silhouette::{binarize, histogram, otsu};
+use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+fn main() -> ExitCode {
+    skelstream_runtime::stage::main(StageId::Source, run)
+}
+
+/// The frame publisher and the frame counter.
+struct Out {
+    frames: Publisher<Sv, [u8], FrameHeader>,
+    notifier: Notifier<Sv>,
+    max_pixels: usize,
+    seq: u64,
+}
+
+impl Out {
+    /// Loans a `w × h` mask sample, lets `fill` write it (returning false
+    /// to refuse the frame) and publishes it with its trace.
+    fn publish(
+        &mut self,
+        stage: &mut Stage,
+        (w, h): (usize, usize),
+        capture_ns: u64,
+        fill: impl FnOnce(&mut [u8]) -> bool,
+    ) -> Result<()> {
+        if w == 0 || h == 0 || w * h > self.max_pixels {
+            stage.refuse(format_args!(
+                "frame {w}x{h} is empty or larger than the configured maximum of {} pixels",
+                self.max_pixels
+            ));
+            return Ok(());
+        }
+        let received_ns = now_ns();
+        let sample = self
+            .frames
+            .loan_slice_uninit(w * h)
+            .map_err(|e| anyhow::anyhow!("loan a frame: {e:?}"))?;
+        // SAFETY: shared memory is always initialised and u8 has no invalid
+        // values (see skelstream_runtime::ipc); `fill` writes every byte.
+        let mut sample = unsafe { sample.assume_init() };
+        if !fill(sample.payload_mut()) {
+            return Ok(());
+        }
+        let mut trace = Trace {
+            capture_ns,
+            ..Trace::default()
+        };
+        trace.stages[StageId::Source.index()].received_ns = received_ns;
+        *sample.user_header_mut() = FrameHeader {
+            head: Head {
+                seq: self.seq,
+                index: self.seq,
+                trace,
+            },
+            width: w as u32,
+            height: h as u32,
+            stride: w as u32,
+            format: pixel::MASK8,
+        };
+        let published_ns = now_ns();
+        sample.user_header_mut().head.trace.stages[StageId::Source.index()].published_ns =
+            published_ns;
+        sample
+            .send()
+            .map_err(|e| anyhow::anyhow!("send a frame: {e:?}"))?;
+        notify(&self.notifier);
+        stage.stats.published(&trace, received_ns, published_ns);
+        self.seq += 1;
+        Ok(())
+    }
+}
+
+/// Frame times at a fixed rate, like a camera's clock. A frame that
+/// cannot be made on time (the process did not run: a stall of the
+/// machine) is made at once and the clock re-anchored there, so that a
+/// stall makes one late frame, counted, instead of a burst of frames that
+/// the latest-frame-wins stages downstream would drop.
+struct Pacer {
+    anchor_ns: u64,
+    anchor_frame: u64,
+    period_ns: u64,
+}
+
+impl Pacer {
+    fn new(period_ns: u64) -> Self {
+        Pacer {
+            anchor_ns: now_ns(),
+            anchor_frame: 0,
+            period_ns,
+        }
+    }
+
+    /// Sleeps until frame `t`'s time and returns it; None on a stop.
+    fn wait(&mut self, t: u64, stage: &mut Stage) -> Option<u64> {
+        let due = self.anchor_ns + (t - self.anchor_frame) * self.period_ns;
+        if !stage.sleep_until(due) {
+            return None;
+        }
+        let now = now_ns();
+        if now > due + self.period_ns {
+            stage.stats.late += 1;
+            (self.anchor_ns, self.anchor_frame) = (now, t);
+            return Some(now);
+        }
+        Some(due)
+    }
+}
+
+fn run(stage: &mut Stage) -> Result<()> {
+    let cfg = stage.config.clone();
+    let mut out = Out {
+        frames: stage.ipc.frames_publisher(cfg.max_frame_pixels())?,
+        notifier: stage.ipc.notifier(Topic::Frames)?,
+        max_pixels: cfg.max_frame_pixels(),
+        seq: 0,
+    };
+    let limit = if cfg.pipeline.frames == 0 {
+        u64::MAX
+    } else {
+        cfg.pipeline.frames
+    };
+    let period_ns = (1e9 / cfg.pipeline.fps) as u64;
+    // Up: the first snapshot (a y4m source may wait long for its input).
+    stage.publish_metrics();
+    match cfg.source.kind {
+        SourceKind::Synthetic => synthetic(stage, &mut out, limit, period_ns)?,
+        SourceKind::Images => images(stage, &mut out, limit, period_ns)?,
+        SourceKind::Y4m => y4m(stage, &mut out, limit, period_ns)?,
+    }
+    // A finite source is done: say so, then idle until stopped (the
+    // launcher stops the pipeline once the last frame went through).
+    stage.stats.done = true;
+    stage.publish_metrics();
+    while stage.sleep_until(now_ns() + 3_600_000_000_000) {}
+    Ok(())
+}
+
+fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    let cfg = stage.config.clone();
+    let model = Model::load(&cfg.pipeline.model)?;
+    let (dof, ne) = (model.dof(), model.effectors.len());
+    anyhow::ensure!(
+        dof <= MAX_DOF && ne <= MAX_EFFECTORS,
+        "model {}: {dof} parameters and {ne} effectors exceed the messages' {MAX_DOF} and {MAX_EFFECTORS}",
+        model.name
+    );
+    let style = cfg.source.style();
+    let seed = cfg.source.seed;
+    let trajectory = Trajectory::new(&model, &style, seed);
+    let truth_service = stage.ipc.truth()?;
+    let truth = stage.ipc.publisher(&truth_service)?;
+    let truth_notifier = stage.ipc.notifier(Topic::Truth)?;
+    let (w, h) = (cfg.pipeline.width as usize, cfg.pipeline.height as usize);
+    let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
+    let mut frames = vec![Frame::default(); dof];
+    let mut scratch = Vec::with_capacity(w * h);
+    let mut pacer = Pacer::new(period_ns);
+    for t in 0..limit {
+        let Some(capture_ns) = pacer.wait(t, stage) else {
+            break;
+        };
+        trajectory.params(t as usize, &mut q);
+        radii(&model, &style, seed, t as usize, &mut r);
+        let mut gt = GroundTruth {
+            seq: out.seq,
+            capture_ns,
+            dof: dof as u32,
+            effector_count: ne as u32,
+            params: [0.0; MAX_DOF],
+            effectors: [[0.0; 2]; MAX_EFFECTORS],
+        };
+        gt.params[..dof].copy_from_slice(&q);
+        // The truth goes first: a consumer pairing poses with their truth
+        // must have it when the pose comes (on one core, the frame's
+        // notification may run the whole pipeline before the source goes on).
+        forward(&model, &q, &mut frames);
+        for e in 0..ne {
+            let p = point(&model, &frames, Point::Effector(e)).0;
+            gt.effectors[e] = [p.x, p.y];
+        }
+        if truth.send_copy(gt).is_ok() {
+            notify(&truth_notifier);
+        }
+        out.publish(stage, (w, h), capture_ns, |mask| {
+            render(&model, &q, &r, &mut frames, mask, w, h);
+            boundary_noise(
+                mask,
+                w,
+                h,
+                style.boundary_noise,
+                seed,
+                t as usize,
+                &mut scratch,
+            );
+            true
+        })?;
+        stage.tick();
+    }
+    Ok(())
+}
+
+/// Thresholds a gray frame into a mask, by the configured level or Otsu's.
+fn silhouette(level: Option<u8>, invert: bool, gray: &[u8], w: usize, h: usize, mask: &mut [u8]) {
+    let level = level.unwrap_or_else(|| otsu(&histogram(gray, w, h, w)));
+    binarize(gray, w, h, w, level, invert, mask);
+}
+
+fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    let files =
+        skelstream_source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
+    let mut pacer = Pacer::new(period_ns);
+    let mut t = 0u64;
+    'outer: loop {
+        for f in &files {
+            if t >= limit {
+                break 'outer;
+            }
+            if pacer.wait(t, stage).is_none() {
+                break 'outer;
+            }
+            t += 1;
+            // Decoding allocates (the image crate owns its buffers); the
+            // silhouette is then written straight into the sample.
+            let gray = match image::open(f) {
+                Ok(img) => img.into_luma8(),
+                Err(e) => {
+                    stage.refuse(format_args!("{}: {e}", f.display()));
+                    continue;
+                }
+            };
+            let (w, h) = (gray.width() as usize, gray.height() as usize);
+            let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+            out.publish(stage, (w, h), now_ns(), |mask| {
+                silhouette(level, invert, gray.as_raw(), w, h, mask);
+                true
+            })?;
+            stage.tick();
+        }
+        if !stage.config.source.looped {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// What the stdin reader thread hands over.
+enum Y4mEvent {
+    Header(usize, usize),
+    Frame(Vec<u8>),
+    Failed(skelstream_source::y4m::Y4mError),
+    End,
+}
+
+/// Reads y4m frames from stdin on a thread of its own, so that the
+/// process keeps publishing its metrics and sees a stop while stdin is
+/// silent. Frame buffers go round between the two threads: none is
+/// allocated per frame.
+fn y4m_reader(
+    events: std::sync::mpsc::SyncSender<Y4mEvent>,
+    buffers: std::sync::mpsc::Receiver<Vec<u8>>,
+) {
+    let mut reader = match skelstream_source::y4m::Reader::new(std::io::stdin().lock()) {
+        Ok(r) => r,
+        Err(e) => return drop(events.send(Y4mEvent::Failed(e))),
+    };
+    let (w, h) = (reader.header.width, reader.header.height);
+    if events.send(Y4mEvent::Header(w, h)).is_err() {
+        return;
+    }
+    while let Ok(mut buf) = buffers.recv() {
+        buf.resize(w * h, 0);
+        let event = match reader.next_frame(&mut buf) {
+            Ok(true) => Y4mEvent::Frame(buf),
+            Ok(false) => Y4mEvent::End,
+            Err(e) => Y4mEvent::Failed(e),
+        };
+        let last = !matches!(event, Y4mEvent::Frame(_));
+        if events.send(event).is_err() || last {
+            return;
+        }
+    }
+}
+
+fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
+    use std::sync::mpsc::{RecvTimeoutError, sync_channel};
+    let (events_tx, events) = sync_channel(2);
+    let (buffers, buffers_rx) = sync_channel(3);
+    for _ in 0..3 {
+        buffers.send(Vec::with_capacity(out.max_pixels))?;
+    }
+    std::thread::spawn(move || y4m_reader(events_tx, buffers_rx));
+    let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
+    let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+    let (mut size, mut t) = (None, 0u64);
+    let mut pacer = Pacer::new(period_ns);
+    while t < limit && !stop_requested() {
+        let event = match events.recv_timeout(tick) {
+            Ok(e) => e,
+            Err(RecvTimeoutError::Timeout) => {
+                stage.tick();
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        match event {
+            Y4mEvent::Header(w, h) if w * h > out.max_pixels => {
+                let (mw, mh) = (
+                    stage.config.pipeline.max_width,
+                    stage.config.pipeline.max_height,
+                );
+                stage.refuse(format_args!(
+                    "stdin: y4m frames of {w}x{h} exceed the configured maximum {mw}x{mh}"
+                ));
+                break;
+            }
+            Y4mEvent::Header(w, h) => size = Some((w, h)),
+            Y4mEvent::Frame(gray) => {
+                let Some((w, h)) = size else { break };
+                if stage.config.source.pace && pacer.wait(t, stage).is_none() {
+                    break;
+                }
+                t += 1;
+                out.publish(stage, (w, h), now_ns(), |mask| {
+                    silhouette(level, invert, &gray, w, h, mask);
+                    true
+                })?;
+                let _ = buffers.send(gray);
+                stage.tick();
+            }
+            // A stream cut or garbled in mid-frame cannot be resynchronised.
+            Y4mEvent::Failed(e) => {
+                stage.refuse(format_args!("stdin: {e}"));
+                break;
+            }
+            Y4mEvent::End => break,
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,307 @@
+//! Faults: hung and crashing stages, a killed source, a killed launcher,
+//! and hostile messages from a rogue publisher on the pipeline's services.
+
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use skelstream_protocol::{FrameHeader, Head, MAX_EDGES, StageId, StageMetrics, Topic, pixel};
+use skelstream_runtime::Ipc;
+use skelstream_runtime::ipc::notify;
+use skelstream_tests::*;
+
+fn fixture_config(dir: &std::path::Path, name: &str, prefix: &str) -> std::path::PathBuf {
+    let fixture = bin("skelstream-fixture");
+    let path = dir.join("pipeline.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[pipeline]\nname = \"{name}\"\nipc_prefix = \"{prefix}\"\nfps = 100.0\nframes = 400\n\
+             [launcher]\nhang_timeout_ms = 1500\nstop_timeout_ms = 500\n\
+             [launcher.stage.distmap]\nbinary = \"{}\"\n",
+            fixture.display()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+fn run_with_fixture(test: &str, fixture: &str) -> (Value, String) {
+    let dir = scratch_dir(test);
+    let (name, prefix) = names(test);
+    let config = fixture_config(&dir, &name, &prefix);
+    let report = dir.join("report.json");
+    let child = std::process::Command::new(bin("skelstream"))
+        .args([
+            "run",
+            "--quiet",
+            "--config",
+            config.to_str().unwrap(),
+            "--report",
+        ])
+        .arg(&report)
+        .env("SKELSTREAM_FIXTURE", fixture)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+    (read_report(&report), stderr(&out))
+}
+
+#[test]
+fn a_hung_stage_is_detected_by_its_deadline_killed_and_restarted() {
+    let (r, err) = run_with_fixture("hung", "hang-after=50");
+    assert!(
+        err.contains("stage distmap") && err.contains("hung"),
+        "{err}"
+    );
+    assert!(r["hangs"]["distmap"].as_u64().unwrap() >= 1, "{r}");
+    assert!(r["restarts"]["distmap"].as_u64().unwrap() >= 1, "{r}");
+    for s in ["source", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s} kept running: {r}");
+        assert_eq!(r["hangs"][s], 0, "{s}: {r}");
+    }
+    assert_eq!(
+        r["frames"]["published"], 400,
+        "the source kept running: {r}"
+    );
+}
+
+#[test]
+fn a_crashing_stage_is_restarted_with_backoff_and_the_others_keep_running() {
+    let (r, err) = run_with_fixture("crash", "crash-after=60");
+    assert!(err.contains("stage distmap exited"), "{err}");
+    assert!(err.contains("restarting in 100 ms"), "{err}");
+    assert!(r["restarts"]["distmap"].as_u64().unwrap() >= 2, "{r}");
+    for s in ["source", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s}: {r}");
+    }
+    // Every frame the fixture took is counted across its incarnations.
+    let d = &r["stages"]["distmap"];
+    assert!(d["processed"].as_u64().unwrap() >= 120, "{d}");
+    assert_accounted(&r);
+}
+
+#[test]
+fn a_killed_source_is_restarted() {
+    let dir = scratch_dir("source-kill");
+    let (name, prefix) = names("srckill");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend([
+        "--frames".into(),
+        "600".into(),
+        "--fps".into(),
+        "100".into(),
+    ]);
+    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let child = spawn(&args);
+    wait_for_poses(port, 100);
+    let victim = child_running(child.id(), "skelstream-source").expect("a source child");
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    assert_eq!(r["restarts"]["source"], 1, "{r}");
+    for s in ["distmap", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s}: {r}");
+    }
+    // The new source starts its sequence again and runs its 600 frames;
+    // the frames of the first one count too.
+    assert!(r["frames"]["published"].as_u64().unwrap() > 600, "{r}");
+    assert_accounted(&r);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+#[test]
+fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
+    let dir = scratch_dir("launcher-kill");
+    let (name, prefix) = names("lnchkill");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let mut child = spawn(&args);
+    wait_for_poses(port, 20);
+    let stages = children(child.id());
+    assert_eq!(stages.len(), 4, "{stages:?}");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while stages.iter().any(|&p| alive(p)) {
+        assert!(Instant::now() < deadline, "stages outlived their launcher");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The launcher's own node was left behind by the SIGKILL; the stages,
+    // exiting, removed it (iceoryx2 cleans dead nodes up when a node goes).
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+    // And the same pipeline starts again.
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames".into(), "30".into()]);
+    run_ok(&args);
+    assert_eq!(read_report(&report)["frames"]["published"], 30);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+/// Waits (bounded) until the distance-map worker has accounted for one
+/// more input than `before` (processed or refused).
+fn next_distmap_count(
+    metrics: &skelstream_runtime::iceoryx2::port::subscriber::Subscriber<
+        skelstream_runtime::Sv,
+        StageMetrics,
+        (),
+    >,
+    latest: &mut [StageMetrics; 4],
+    s: usize,
+    before: u64,
+) -> u64 {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        while let Ok(Some(m)) = metrics.receive() {
+            if (m.stage as usize) < 4 {
+                latest[m.stage as usize] = *m;
+            }
+        }
+        let now = latest[s].processed + latest[s].errors;
+        if now > before {
+            return now;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "stage {s} did not take the input"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
+    let dir = scratch_dir("hostile");
+    let (name, prefix) = names("hostile");
+    let report = dir.join("report.json");
+    // A y4m source that never gets a byte: the only frames are ours.
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend([
+        "--source".into(),
+        "y4m".into(),
+        "--model".into(),
+        "arm2".into(),
+    ]);
+    let mut child = std::process::Command::new(bin("skelstream"))
+        .args(&args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take();
+    let ipc = Ipc::new(&name, "rogue", &prefix).unwrap();
+    let metrics = ipc.subscriber(&ipc.metrics().unwrap()).unwrap();
+    let mut latest = [StageMetrics::default(); 4];
+    // Up when every stage has reported.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while latest.iter().any(|m| m.pid == 0) {
+        while let Ok(Some(m)) = metrics.receive() {
+            if (m.stage as usize) < 4 {
+                latest[m.stage as usize] = *m;
+            }
+        }
+        assert!(Instant::now() < deadline, "the pipeline did not come up");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let frames = ipc.frames_publisher(640 * 480).unwrap();
+    let notifier = ipc.notifier(Topic::Frames).unwrap();
+    let (w, h) = (640usize, 480usize);
+    // (header width, height, stride, format, payload length, fill)
+    let cases: [(u32, u32, u32, u32, usize, u8); 6] = [
+        (640, 480, 640, pixel::MASK8, 100, 1), // header disagrees with payload
+        (0, 0, 0, pixel::MASK8, 16, 1),        // zero-size frame
+        (10000, 10000, 10000, pixel::MASK8, 64, 1), // beyond the configured maximum
+        (640, 480, 640, 77, w * h, 1),         // unknown pixel format
+        (640, 480, 640, pixel::MASK8, w * h, 0), // empty mask
+        (640, 480, 640, pixel::MASK8, w * h, 1), // all foreground
+    ];
+    let mut count = 0;
+    for (i, &(fw, fh, stride, format, len, fill)) in cases.iter().enumerate() {
+        let sample = frames.loan_slice_uninit(len).unwrap();
+        let mut sample = sample.write_from_fn(|_| fill);
+        *sample.user_header_mut() = FrameHeader {
+            head: Head {
+                seq: i as u64,
+                index: i as u64,
+                ..Head::default()
+            },
+            width: fw,
+            height: fh,
+            stride,
+            format,
+        };
+        sample.send().unwrap();
+        notify(&notifier);
+        count = next_distmap_count(&metrics, &mut latest, StageId::Distmap.index(), count);
+    }
+    // A rogue skeleton: an edge to a node that does not exist.
+    let skeletons = ipc.publisher(&ipc.skeleton().unwrap()).unwrap();
+    let skel_notifier = ipc.notifier(Topic::Skeleton).unwrap();
+    let tracker_before =
+        latest[StageId::Tracker.index()].processed + latest[StageId::Tracker.index()].errors;
+    let sample = skeletons.loan_uninit().unwrap();
+    // SAFETY: shared memory is initialised and a Skeleton is plain numbers.
+    let mut sample = unsafe { sample.assume_init() };
+    let m = sample.payload_mut();
+    (m.width, m.height, m.node_count, m.edge_count, m.point_count) = (640, 480, 2, 1, 0);
+    m.edges[0].a = 0;
+    m.edges[0].b = 9;
+    m.edges[MAX_EDGES - 1].a = u32::MAX;
+    m.head.index = 1_000_000;
+    sample.send().unwrap();
+    notify(&skel_notifier);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        while let Ok(Some(m)) = metrics.receive() {
+            if (m.stage as usize) < 4 {
+                latest[m.stage as usize] = *m;
+            }
+        }
+        if latest[StageId::Tracker.index()].errors >= 1
+            && latest[StageId::Tracker.index()].processed + latest[StageId::Tracker.index()].errors
+                > tracker_before
+        {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the tracker did not take the rogue skeleton"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(stdin);
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    let r = read_report(&report);
+    let d = &r["stages"]["distmap"];
+    assert_eq!(d["errors"], 4, "{err}\n{d}");
+    assert_eq!(d["processed"], 2, "{d}");
+    assert!(err.contains("payload has 100 bytes"), "{err}");
+    assert!(err.contains("beyond the configured maximum"), "{err}");
+    assert!(err.contains("unknown pixel format 77"), "{err}");
+    assert!(err.contains("edge 0 joins node 9"), "{err}");
+    assert_eq!(r["stages"]["tracker"]["errors"], 1, "{r}");
+    // The empty mask gives a lost pose, not a crash.
+    assert!(
+        r["tracking"]["tracked_fraction"].as_f64().unwrap() < 1.0,
+        "{r}"
+    );
+    for s in ["source", "distmap", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s}: {err}");
+    }
+    drop((frames, notifier, skeletons, skel_notifier, metrics, ipc));
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}

@@ -1,0 +1,766 @@
+//! The pipeline as its users run it: `skelstream run` spawning the four
+//! stage processes over real iceoryx2 shared memory. Every test has its own
+//! pipeline name and iceoryx2 resource prefix, so they run in parallel.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use skelstream_model::Model;
+use skelstream_model::kinematics::Frame;
+use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_tests::*;
+
+#[test]
+fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame() {
+    let dir = scratch_dir("pipeline-synthetic");
+    let (name, prefix) = names("synthetic");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "300", "--fps", "100", "--model", "arm3"].map(String::from));
+    run_ok(&args);
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 300, "{r}");
+    assert_accounted(&r);
+    assert_every_drop_seen(&r);
+    let processed = r["frames"]["processed"].as_u64().unwrap();
+    assert!(processed >= 270, "most frames reach the tracker: {r}");
+    let a = &r["accuracy"];
+    assert!(a["joint_rmse_deg"].as_f64().unwrap() <= 1.0, "{a}");
+    assert!(
+        a["effector_error_px"]["median"].as_f64().unwrap() <= 1.0,
+        "{a}"
+    );
+    assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.97, "{a}");
+    for s in ["source", "distmap", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0);
+        // iceoryx2 allocates once per loaned sample (the source loans a
+        // frame and a ground truth); the stages' code adds nothing per
+        // frame beyond the metrics snapshots (a few a second).
+        let st = &r["stages"][s]["steady_state"];
+        let loans = if s == "source" { 2.0 } else { 1.0 };
+        let per_frame = st["allocations_per_frame"].as_f64().unwrap();
+        assert!(per_frame <= loans + 0.25, "{s}: {st}");
+    }
+    let l = &r["latency_us"];
+    assert_eq!(l["end_to_end"]["count"].as_u64().unwrap(), processed);
+    assert!(l["end_to_end"]["p50"].as_f64().unwrap() > 0.0);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+#[test]
+fn two_pipelines_run_side_by_side_without_interfering() {
+    let dir = scratch_dir("pipeline-two");
+    // One resource prefix, two pipeline names: the service names keep them
+    // apart.
+    let (name, prefix) = names("twopipes");
+    let start = |which: &str, model: &str| {
+        let report = dir.join(format!("{which}.json"));
+        let name = format!("{name}-{which}");
+        let mut args = run_args(&name, &prefix, &report);
+        args.extend(["--frames", "200", "--fps", "60", "--model", model].map(String::from));
+        (spawn(&args), report)
+    };
+    let (a, ra) = start("a", "arm2");
+    let (b, rb) = start("b", "arm3");
+    let (oa, ob) = (wait_with_timeout(a, TIMEOUT), wait_with_timeout(b, TIMEOUT));
+    assert!(oa.status.success(), "{}", stderr(&oa));
+    assert!(ob.status.success(), "{}", stderr(&ob));
+    for (report, dof) in [(ra, 2), (rb, 3)] {
+        let r = read_report(&report);
+        assert_eq!(r["frames"]["published"], 200, "{r}");
+        assert_accounted(&r);
+        assert_every_drop_seen(&r);
+        // Each tracked its own figure: a pose of the other model would
+        // not match this pipeline's ground truth.
+        let a = &r["accuracy"];
+        assert!(
+            a["joint_rmse_deg"].as_f64().unwrap() <= 1.5,
+            "dof {dof}: {a}"
+        );
+        assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.95, "{a}");
+    }
+}
+
+#[test]
+fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
+    let dir = scratch_dir("pipeline-sigterm");
+    let (name, prefix) = names("sigterm");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let child = spawn(&args);
+    let pid = child.id();
+    // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
+    wait_for_poses(port, 20);
+    let text = http_get(port).unwrap();
+    assert!(text.contains("skelstream_latency_seconds{"), "{text}");
+    // Shared memory and sockets are the user's alone (iceoryx2's node
+    // counter excepted, by its design).
+    assert_eq!(world_writable(&prefix), Vec::<String>::new());
+    let mut stages = Vec::new();
+    stages.extend(children(pid));
+    assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", stderr(&out));
+    for s in &stages {
+        assert!(!alive(*s), "stage {s} outlived the launcher");
+    }
+    let r = read_report(&report);
+    assert!(r["frames"]["published"].as_u64().unwrap() >= 20, "{r}");
+    assert_accounted(&r);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+/// Frames of arm2 along its trajectory, as gray images: figure 200 on 40.
+fn gray_frames(n: usize, w: usize, h: usize) -> Vec<Vec<u8>> {
+    let model = Model::preset("arm2").unwrap();
+    let style = Style::default();
+    let tr = Trajectory::new(&model, &style, 42);
+    let (mut q, mut r) = (vec![0.0; 2], vec![0.0; 2]);
+    let mut frames = vec![Frame::default(); 2];
+    let mut mask = vec![0u8; w * h];
+    (0..n)
+        .map(|t| {
+            tr.params(t, &mut q);
+            radii(&model, &style, 42, t, &mut r);
+            render(&model, &q, &r, &mut frames, &mut mask, w, h);
+            mask.iter()
+                .map(|&m| if m != 0 { 200 } else { 40 })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn an_image_directory_runs_end_to_end_and_a_corrupt_file_is_counted() {
+    let dir = scratch_dir("pipeline-images");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (i, g) in gray_frames(24, 640, 480).into_iter().enumerate() {
+        image::GrayImage::from_raw(640, 480, g)
+            .unwrap()
+            .save(frames.join(format!("f{i:04}.png")))
+            .unwrap();
+    }
+    std::fs::write(frames.join("f0010b.png"), b"not a png at all").unwrap();
+    let (name, prefix) = names("images");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--source",
+            "images",
+            "--path",
+            frames.to_str().unwrap(),
+            "--model",
+            "arm2",
+            "--fps",
+            "50",
+        ]
+        .map(String::from),
+    );
+    let out = run_ok(&args);
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 24, "{r}");
+    assert_eq!(r["stages"]["source"]["errors"], 1, "the corrupt file: {r}");
+    assert!(stderr(&out).contains("f0010b.png"), "{}", stderr(&out));
+    assert_accounted(&r);
+    assert!(r["accuracy"].is_null(), "no ground truth for image files");
+    assert!(
+        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
+        "{r}"
+    );
+}
+
+fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
+    let mut s = format!("YUV4MPEG2 W{w} H{h} F30:1 Ip A1:1 C420jpeg\n").into_bytes();
+    for f in frames {
+        s.extend_from_slice(b"FRAME\n");
+        s.extend_from_slice(f);
+        s.extend(std::iter::repeat_n(
+            128u8,
+            2 * w.div_ceil(2) * h.div_ceil(2),
+        ));
+    }
+    s
+}
+
+fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
+    let dir = scratch_dir(test);
+    let (name, prefix) = names(test);
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    let mut child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(&stream);
+    });
+    let out = wait_with_timeout(child, TIMEOUT);
+    writer.join().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    (read_report(&report), stderr(&out))
+}
+
+#[test]
+fn a_y4m_stream_on_stdin_runs_end_to_end() {
+    let (w, h) = (640, 480);
+    let frames = gray_frames(30, w, h);
+    let (r, _) = run_y4m("y4m", y4m(&frames, w, h));
+    assert_eq!(r["frames"]["published"], 30, "{r}");
+    assert_eq!(r["frames"]["errors"], 0, "{r}");
+    assert_accounted(&r);
+    assert!(
+        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
+        "{r}"
+    );
+}
+
+#[test]
+fn a_y4m_stream_cut_in_mid_frame_is_reported_and_the_rest_goes_through() {
+    let (w, h) = (640, 480);
+    let frames = gray_frames(10, w, h);
+    let mut stream = y4m(&frames, w, h);
+    stream.truncate(stream.len() - 1000);
+    let (r, err) = run_y4m("y4mcut", stream);
+    assert_eq!(r["frames"]["published"], 9, "{r}");
+    assert_eq!(r["stages"]["source"]["errors"], 1, "{r}");
+    assert!(
+        err.contains("frame 9") && err.contains("ends after"),
+        "{err}"
+    );
+    assert_accounted(&r);
+}
+
+#[test]
+fn bad_configs_are_refused_with_the_field_named() {
+    let dir = scratch_dir("pipeline-badconfig");
+    let cases = [
+        ("[pipeline]\nfsp = 60.0\n", "fsp"),
+        ("[pipeline]\nfps = -3.0\n", "pipeline.fps"),
+        ("[pipeline]\nwidth = 100000\n", "pipeline.width"),
+        ("[pipeline]\nname = \"a b\"\n", "pipeline.name"),
+        ("[pipeline]\nmodel = \"no-such-model\"\n", "pipeline.model"),
+        ("[distmap]\nmethod = \"fastest\"\n", "distmap.method"),
+        ("[skeleton]\nmethod = \"fastest\"\n", "skeleton.method"),
+        (
+            "[source]\nkind = \"images\"\npath = \"/nonexistent/frames\"\n",
+            "source.path",
+        ),
+        (
+            "[launcher.stage.tracker]\ncpu = 4096\n",
+            "launcher.stage.tracker.cpu",
+        ),
+        (
+            "[launcher.stage.tracer]\ncpu = 0\n",
+            "launcher.stage.tracer",
+        ),
+        ("[tracker]\ngate_px = -1.0\n", "tracker.gate_px"),
+        ("[metrics]\naddr = \"everywhere\"\n", "metrics.addr"),
+        ("[pipeline\n", "TOML"),
+    ];
+    for (i, (text, field)) in cases.iter().enumerate() {
+        let path = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = skelstream_tests::skelstream(&["run", "--config", path.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2), "{text}");
+        let err = stderr(&out);
+        assert!(err.contains(field), "{text:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "one line: {err}");
+    }
+    let out = skelstream_tests::skelstream(&["run", "--fps", "nan"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("pipeline.fps"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
+    let dir = scratch_dir("pipeline-restart");
+    let (name, prefix) = names("restart");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        ["--frames", "900", "--fps", "100", "--metrics-addr"]
+            .map(String::from)
+            .into_iter()
+            .chain([format!("127.0.0.1:{port}")]),
+    );
+    let child = spawn(&args);
+    wait_for_poses(port, 100);
+    let victim = child_running(child.id(), "skelstream-distmap").expect("a distmap child");
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stage distmap exited"),
+        "{}",
+        stderr(&out)
+    );
+    let r = read_report(&report);
+    let err = stderr(&out);
+    assert_eq!(r["restarts"]["distmap"], 1, "{err}\n{r}");
+    for s in ["source", "skeleton", "tracker"] {
+        assert_eq!(r["restarts"][s], 0, "{s}: {err}\n{r}");
+    }
+    assert_eq!(r["frames"]["published"], 900, "{r}");
+    assert_accounted(&r);
+    // Only what was in flight while distmap was down is lost: the backoff
+    // is 100 ms, the restart well under a second at 100 fps.
+    let lost = r["stages"]["distmap"]["dropped"].as_u64().unwrap();
+    assert!(lost < 300, "{r}");
+    assert!(r["frames"]["processed"].as_u64().unwrap() >= 600, "{r}");
+    assert!(
+        r["accuracy"]["tracked_fraction"].as_f64().unwrap() >= 0.95,
+        "{r}"
+    );
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+/// CPU time (user + system) of a process so far, in clock ticks.
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    // After the command: state is field 3, utime 14 and stime 15 (1-based).
+    let get = |i: usize| {
+        fields
+            .get(i - 3)
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    get(14) + get(15)
+}
+
+/// An idle pipeline (a y4m source waiting for its first byte) sleeps: the
+/// workers block on their listeners and wake only for the metrics timer.
+/// A busy-polling stage would use a whole core; the bound is a tenth.
+#[test]
+fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
+    let (name, prefix) = names("idle");
+    let mut child = Command::new(bin("skelstream"))
+        .args([
+            "run",
+            "--quiet",
+            "--source",
+            "y4m",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while children(child.id()).len() < 4 {
+        assert!(Instant::now() < deadline, "the stages did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let top = Command::new(bin("skelstream"))
+        .args([
+            "top",
+            "--once",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--timeout",
+            "30",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let top = wait_with_timeout(top, Duration::from_secs(60));
+    assert!(top.status.success(), "{}", stderr(&top));
+    let view = String::from_utf8_lossy(&top.stdout);
+    for s in ["source", "distmap", "skeleton", "tracker", "end to end"] {
+        assert!(view.contains(s), "{view}");
+    }
+    // inspect sees the pipeline: its services, its four stages alive.
+    let inspect = Command::new(bin("skelstream"))
+        .args([
+            "inspect",
+            "--json",
+            "--window-ms",
+            "2000",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let inspect = wait_with_timeout(inspect, Duration::from_secs(60));
+    assert!(inspect.status.success(), "{}", stderr(&inspect));
+    let v: Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let p = &v[&name];
+    let frames = p["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["topic"] == "frames")
+        .unwrap();
+    assert_eq!(frames["publishers"], 1, "{p}");
+    assert!(frames["subscribers"].as_u64().unwrap() >= 1, "{p}");
+    let alive = p["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|n| n["state"] == "alive")
+        .count();
+    assert_eq!(alive, 5, "four stages and the launcher: {p}");
+    assert_eq!(p["stages"].as_array().unwrap().len(), 4, "{p}");
+    let stages = children(child.id());
+    let before: Vec<u64> = stages.iter().map(|&p| cpu_ticks(p)).collect();
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(2));
+    let window_ticks = t0.elapsed().as_secs_f64() * 100.0; // USER_HZ = 100
+    for (p, b) in stages.iter().zip(before) {
+        let used = cpu_ticks(*p) - b;
+        assert!(
+            (used as f64) < window_ticks / 10.0,
+            "stage {p} used {used} ticks of {window_ticks:.0} while idle"
+        );
+    }
+    drop(stdin);
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
+/// Files of this prefix that group or others may write, except iceoryx2's
+/// node counter (`*.global_mgmt`, world-writable by its design).
+fn world_writable(prefix: &str) -> Vec<String> {
+    use std::os::unix::fs::PermissionsExt;
+    let mut found = Vec::new();
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/services",
+        "/tmp/iceoryx2/nodes",
+    ] {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mode = e.metadata().map(|m| m.permissions().mode()).unwrap_or(0);
+            if name.starts_with(prefix) && !name.ends_with(".global_mgmt") && mode & 0o022 != 0 {
+                found.push(format!("{dir}/{name} {mode:o}"));
+            }
+        }
+    }
+    found
+}
+
+/// Resident memory of a process, kB.
+fn rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+fn open_fds(pid: u32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
+}
+
+/// Overload: frames come five times faster than the distance map can go
+/// (Danielsson's, ~4 ms a frame, at 1000 fps). Latest frame wins: the
+/// drops are counted, no queue grows (a frame waits less than one frame's
+/// computation before the distance map takes it), and neither
+/// memory nor descriptors grow from the middle of the run to its end.
+#[test]
+fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
+    let dir = scratch_dir("pipeline-overload");
+    let (name, prefix) = names("overload");
+    let config = dir.join("pipeline.toml");
+    std::fs::write(&config, "[distmap]\nmethod = \"danielsson\"\n").unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--config",
+            config.to_str().unwrap(),
+            "--frames",
+            "5000",
+            "--fps",
+            "1000",
+        ]
+        .map(String::from),
+    );
+    let child = spawn(&args);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while children(child.id()).len() < 4 {
+        assert!(Instant::now() < deadline, "the stages did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Mid-run, then near the end (5 s of frames).
+    std::thread::sleep(Duration::from_millis(1500));
+    let stages = children(child.id());
+    let mid: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    std::thread::sleep(Duration::from_millis(2500));
+    let end: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for ((p, a), b) in stages.iter().zip(&mid).zip(&end) {
+        if b.0 == 0 {
+            continue; // already gone
+        }
+        assert!(
+            b.0 <= a.0 + 2048,
+            "stage {p}: RSS {} kB then {} kB",
+            a.0,
+            b.0
+        );
+        assert_eq!(a.1, b.1, "stage {p}: open descriptors");
+    }
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 5000, "{r}");
+    assert_accounted(&r);
+    let d = &r["stages"]["distmap"];
+    assert!(d["dropped"].as_u64().unwrap() > 1000, "overloaded: {d}");
+    assert!(d["processed"].as_u64().unwrap() > 100, "{d}");
+    // No queue: the frame the distance map takes is the newest one, so it
+    // waited less than the map takes to compute one (a queue of k frames
+    // would make it wait k of them). Both are measured in the same run,
+    // so the check holds however loaded the machine is.
+    let l = &r["latency_us"];
+    let (wait, work) = (
+        l["source_to_distmap"]["p99"].as_f64().unwrap(),
+        l["distmap"]["p50"].as_f64().unwrap(),
+    );
+    assert!(
+        wait < work,
+        "waits p99 {wait} µs, computes p50 {work} µs: {l}"
+    );
+}
+
+/// `skelstream record` on a running pipeline: 30 poses as JSON Lines with
+/// their latency and ground truth, a 30-frame GIF, 30 PNG frames on which
+/// the fitted effector's marker sits where the ground truth says the hand
+/// is.
+#[test]
+fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
+    let dir = scratch_dir("pipeline-record");
+    let (name, prefix) = names("record");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
+    args.push(format!("127.0.0.1:{port}"));
+    let child = spawn(&args);
+    wait_for_poses(port, 5);
+    let (jsonl, gif, pngs) = (
+        dir.join("poses.jsonl"),
+        dir.join("run.gif"),
+        dir.join("frames"),
+    );
+    let rec = Command::new(bin("skelstream"))
+        .args([
+            "record",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--frames",
+            "30",
+            "-o",
+        ])
+        .arg(&jsonl)
+        .arg("--video")
+        .arg(&gif)
+        .arg("--frames-dir")
+        .arg(&pngs)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rec = wait_with_timeout(rec, TIMEOUT);
+    assert!(rec.status.success(), "{}", stderr(&rec));
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    let lines: Vec<Value> = std::fs::read_to_string(&jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 30);
+    assert!(
+        lines
+            .windows(2)
+            .all(|w| w[0]["seq"].as_u64() < w[1]["seq"].as_u64())
+    );
+    for l in &lines {
+        assert_eq!(l["model"], "arm2");
+        assert!(l["latency_us"]["end_to_end"].as_f64().unwrap() > 0.0, "{l}");
+        assert_eq!(l["params"].as_array().unwrap().len(), 2);
+    }
+    let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(&gif).unwrap(),
+    ))
+    .unwrap();
+    use image::AnimationDecoder;
+    assert_eq!(decoder.into_frames().count(), 30, "GIF frames");
+    let with_truth = lines.iter().filter(|l| l["truth"].is_object()).count();
+    assert_eq!(
+        with_truth, 30,
+        "every synthetic pose is paired with its truth"
+    );
+    let mut on_truth = 0;
+    for (k, l) in lines.iter().enumerate() {
+        let img = image::open(pngs.join(format!("frame-{k:06}.png")))
+            .unwrap()
+            .into_rgb8();
+        assert_eq!(img.dimensions(), (640, 480));
+        let Some(t) = l["truth"]["effectors"][0].as_array() else {
+            continue;
+        };
+        let (x, y) = (
+            t[0].as_f64().unwrap().round() as u32,
+            t[1].as_f64().unwrap().round() as u32,
+        );
+        if img.get_pixel(x, y).0 == [255, 0, 0] {
+            on_truth += 1;
+        }
+    }
+    assert!(
+        on_truth >= 27,
+        "the hand marker is on the true hand in {on_truth} of 30 frames"
+    );
+}
+
+/// A pipeline whose own source waits on stdin: it only sees what is fed to
+/// it. Returns the launcher and the stdin that keeps it waiting.
+fn idle_pipeline(
+    name: &str,
+    prefix: &str,
+    report: &Path,
+) -> (std::process::Child, std::process::ChildStdin) {
+    let mut args = run_args(name, prefix, report);
+    args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    let mut child = Command::new(bin("skelstream"))
+        .args(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take().unwrap();
+    (child, stdin)
+}
+
+fn replay_into(dir: &Path, tag: &str, input: &[&str]) -> Vec<Value> {
+    let (name, prefix) = names(&format!("rep{tag}"));
+    let report = dir.join(format!("{tag}-report.json"));
+    let (child, stdin) = idle_pipeline(&name, &prefix, &report);
+    let out = dir.join(format!("{tag}.jsonl"));
+    let mut cmd = Command::new(bin("skelstream"));
+    cmd.arg("replay")
+        .args(input)
+        .args(["--pipeline", &name, "--ipc-prefix", &prefix, "-o"])
+        .arg(&out);
+    let r = run_with_timeout(&mut cmd, TIMEOUT);
+    assert!(r.status.success(), "{}", stderr(&r));
+    drop(stdin);
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let o = wait_with_timeout(child, TIMEOUT);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// Record a synthetic run's silhouettes and poses, replay them into fresh
+/// pipelines: two replays of the silhouettes give the same poses, bit for
+/// bit, and replaying the poses (drawn again) tracks the recorded motion.
+#[test]
+fn replays_are_deterministic_and_follow_the_recording() {
+    let dir = scratch_dir("pipeline-replay");
+    let (name, prefix) = names("replaysrc");
+    let report = dir.join("report.json");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
+    args.push(format!("127.0.0.1:{port}"));
+    let child = spawn(&args);
+    wait_for_poses(port, 5);
+    let (sil, recorded) = (dir.join("silhouettes"), dir.join("recorded.jsonl"));
+    let mut rec = Command::new(bin("skelstream"));
+    rec.args([
+        "record",
+        "--pipeline",
+        &name,
+        "--ipc-prefix",
+        &prefix,
+        "--frames",
+        "25",
+        "-o",
+    ])
+    .arg(&recorded)
+    .arg("--silhouettes")
+    .arg(&sil);
+    let r = run_with_timeout(&mut rec, TIMEOUT);
+    assert!(r.status.success(), "{}", stderr(&r));
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(wait_with_timeout(child, TIMEOUT).status.success());
+
+    let sil_arg = ["--frames", sil.to_str().unwrap()];
+    let a = replay_into(&dir, "a", &sil_arg);
+    let b = replay_into(&dir, "b", &sil_arg);
+    assert_eq!(a.len(), 25, "one pose per silhouette");
+    let params = |v: &[Value]| v.iter().map(|l| l["params"].clone()).collect::<Vec<_>>();
+    assert_eq!(params(&a), params(&b), "two replays, the same poses");
+
+    let c = replay_into(&dir, "c", &[recorded.to_str().unwrap()]);
+    assert_eq!(c.len(), 25);
+    let rec: Vec<Value> = std::fs::read_to_string(&recorded)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // After the first frames (the fresh tracker starts from the initial
+    // pose), the replayed poses follow the recorded ones.
+    for (r, c) in rec.iter().zip(&c).skip(5) {
+        for (x, y) in r["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(c["params"].as_array().unwrap())
+        {
+            let d = (x.as_f64().unwrap() - y.as_f64().unwrap()).abs();
+            assert!(d < 2.0, "recorded {x}, replayed {y}");
+        }
+    }
+}
