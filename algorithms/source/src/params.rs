@@ -47,6 +47,10 @@ pub struct Params {
     pub invert: bool,
     /// y4m: hold the input to `pipeline.fps` instead of its own rate.
     pub pace: bool,
+    /// y4m: the stream's header line, when the launcher has read it from
+    /// stdin to size the pipeline (the source then reads the frames that
+    /// follow); empty: the source reads the header itself.
+    pub stream_header: String,
 }
 
 impl Default for Params {
@@ -64,6 +68,7 @@ impl Default for Params {
             threshold: Threshold::Named("otsu".into()),
             invert: false,
             pace: false,
+            stream_header: String::new(),
         }
     }
 }
@@ -114,6 +119,11 @@ impl Params {
                 "threshold",
                 format!("{n:?}: expected a level 0-255 or \"otsu\""),
             );
+        }
+        if !self.stream_header.is_empty()
+            && let Err(e) = crate::y4m::parse_header(self.stream_header.as_bytes())
+        {
+            return bad("stream_header", e.to_string());
         }
         if self.kind == SourceKind::Images {
             if self.path.is_empty() {

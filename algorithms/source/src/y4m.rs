@@ -150,21 +150,35 @@ pub struct Reader<R> {
     frame: u64,
 }
 
+/// Reads the header line of a stream and parses it, reading byte by byte:
+/// nothing after the line is consumed, so another reader of the same file
+/// (the source process, after the launcher sized the pipeline from it)
+/// goes on with the frames. Returns the header and its line.
+pub fn read_header(input: &mut impl Read) -> Result<(Header, String), Y4mError> {
+    let mut line = Vec::with_capacity(1024);
+    if !read_line(input, &mut line, 1024)? {
+        return Err(Y4mError::Magic(String::new()));
+    }
+    let header = parse_header(&line)?;
+    Ok((header, String::from_utf8_lossy(&line).into_owned()))
+}
+
 impl<R: Read> Reader<R> {
     pub fn new(mut input: R) -> Result<Self, Y4mError> {
-        let mut line = Vec::with_capacity(1024);
-        if !read_line(&mut input, &mut line, 1024)? {
-            return Err(Y4mError::Magic(String::new()));
-        }
-        let header = parse_header(&line)?;
+        let (header, _) = read_header(&mut input)?;
+        Ok(Self::after_header(input, header))
+    }
+
+    /// A reader of a stream whose header was already read (`read_header`).
+    pub fn after_header(input: R, header: Header) -> Self {
         let discard = vec![0; header.chroma_bytes.min(1 << 20)];
-        Ok(Reader {
+        Reader {
             input,
             header,
-            line,
+            line: Vec::with_capacity(1024),
             discard,
             frame: 0,
-        })
+        }
     }
 
     /// Reads the next frame's luma plane into `luma` (`width × height`

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use skelstream_launcher::input::Sized;
 use skelstream_runtime::config::PipelineConfig;
 use skelstream_source::SourceKind;
 
@@ -25,10 +26,15 @@ pub struct Args {
     /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
     #[arg(long)]
     model: Option<String>,
+    /// Frame width in pixels. y4m and images sources take it from their
+    /// input (the stream's header, the first image) unless this is given.
     #[arg(long)]
     width: Option<u32>,
+    /// Frame height in pixels (as --width).
     #[arg(long)]
     height: Option<u32>,
+    /// Frames per second of the synthetic and images sources (and of a
+    /// y4m source with `source.pace`).
     #[arg(long)]
     fps: Option<f64>,
     /// Stop after N frames (default: run until Ctrl-C).
@@ -51,8 +57,7 @@ pub struct Args {
     quiet: bool,
 }
 
-/// The config from the file and the flags, validated (including the model
-/// and the method names the stages will parse).
+/// The config from the file and the flags (validated once sized).
 pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     let mut c = match &args.config {
         Some(p) => PipelineConfig::read(&p.to_string_lossy())?,
@@ -94,8 +99,18 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     if let Some(v) = &args.metrics_addr {
         c.metrics.addr = v.clone();
     }
-    c.validate()?;
     Ok(c)
+}
+
+/// The frame size of a y4m or images input, from the input itself unless
+/// `--width`/`--height` say it; then the config is validated.
+fn size_and_validate(args: &Args, c: &mut PipelineConfig) -> Result<Sized> {
+    let sized = match (args.width, args.height) {
+        (None, None) => skelstream_launcher::input::size_from_input(c)?,
+        _ => Sized::Configured,
+    };
+    c.validate()?;
+    Ok(sized)
 }
 
 /// A run that started and then failed (exit code 1, where a refusal
@@ -105,7 +120,10 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
 pub struct Failed(pub anyhow::Error);
 
 pub fn run(args: Args) -> Result<()> {
-    let config = resolve(&args)?;
+    let mut config = resolve(&args)?;
+    if size_and_validate(&args, &mut config)? == Sized::Stopped {
+        return Ok(());
+    }
     let options = skelstream_launcher::Options { quiet: args.quiet };
     let outcome = skelstream_launcher::launch(&config, &options)?;
     let report = &outcome.report;
@@ -118,8 +136,11 @@ pub fn run(args: Args) -> Result<()> {
     if !args.quiet {
         print!("{}", report.summary());
     }
-    match outcome.failure {
-        Some(e) => Err(Failed(e).into()),
+    if let Some(e) = outcome.failure {
+        return Err(Failed(e).into());
+    }
+    match outcome.nothing_processed() {
+        Some(why) => Err(Failed(anyhow::anyhow!(why)).into()),
         None => Ok(()),
     }
 }

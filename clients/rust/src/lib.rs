@@ -406,7 +406,9 @@ impl PipelineBuilder {
         self
     }
     /// Give the pipeline a stdin pipe that stays open (a y4m source that
-    /// waits: the pipeline then only sees injected frames).
+    /// waits: the pipeline then only sees injected frames). Its frames are
+    /// 640×480 unless `--width`/`--height` are among the `args` (the
+    /// stream never says its size).
     pub fn idle_source(mut self) -> Self {
         self.args
             .extend(["--source".to_string(), "y4m".to_string()]);
@@ -422,6 +424,11 @@ impl PipelineBuilder {
         let dir = std::env::temp_dir().join(format!("skelstream-client-{id}"));
         std::fs::create_dir_all(&dir).map_err(|e| ClientError::Pipeline(e.to_string()))?;
         let report = dir.join("report.json");
+        let sized = self.args.iter().any(|a| a == "--width" || a == "--height");
+        let size: &[&str] = match self.stdin && !sized {
+            true => &["--width", "640", "--height", "480"],
+            false => &[],
+        };
         let child = Command::new(&self.binary)
             .args([
                 "run",
@@ -434,6 +441,7 @@ impl PipelineBuilder {
             ])
             .arg(&report)
             .args(&self.args)
+            .args(size)
             .stdin(if self.stdin {
                 Stdio::piped()
             } else {

@@ -37,6 +37,36 @@ pub struct Options {
 pub struct Outcome {
     pub report: Report,
     pub failure: Option<anyhow::Error>,
+    /// Whether a stop signal (Ctrl-C, SIGTERM) ended the run.
+    pub stopped: bool,
+}
+
+impl Outcome {
+    /// Why a run that ended by itself made no pose, if it made none: the
+    /// stages that refused their inputs, and what to look at.
+    pub fn nothing_processed(&self) -> Option<String> {
+        let r = &self.report;
+        if self.stopped || r.frames.processed > 0 {
+            return None;
+        }
+        let refused: Vec<String> = StageId::STAGES
+            .iter()
+            .map(|&s| (s, r.stage(s).errors))
+            .filter(|&(_, n)| n > 0)
+            .map(|(s, n)| format!("{s} refused {n}"))
+            .collect();
+        let what = match r.frames.published {
+            0 => "the source published no frame".to_string(),
+            n => format!("{n} frames published, none reached the tracker"),
+        };
+        Some(match refused.is_empty() {
+            true => format!("no pose: {what} (is the input empty?)"),
+            false => format!(
+                "no pose: {what}; {} (their errors are above)",
+                refused.join(", ")
+            ),
+        })
+    }
 }
 
 /// The binary that runs `stage`: the configured one, or
@@ -347,6 +377,7 @@ fn run(
     Ok(Outcome {
         report,
         failure: result.err(),
+        stopped: stop_requested(),
     })
 }
 

@@ -128,7 +128,9 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
         &name,
         &prefix,
         zport,
-        &["--source", "y4m", "--model", "arm2"],
+        &[
+            "--source", "y4m", "--model", "arm2", "--width", "640", "--height", "480",
+        ],
     );
     let mut child = Command::new(bin("skelstream"))
         .args(&args)

@@ -45,7 +45,10 @@ fn run_with_fixture(test: &str, fixture: &str) -> (Value, String) {
         .spawn()
         .unwrap();
     let out = wait_with_timeout(child, TIMEOUT);
-    assert!(out.status.success(), "{}", stderr(&out));
+    // The fixture publishes no distance map, so the run makes no pose: it
+    // ends by itself and exits 1, saying so.
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains("no pose"), "{}", stderr(&out));
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
     (read_report(&report), stderr(&out))
 }
@@ -190,6 +193,11 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
         "y4m".into(),
         "--model".into(),
         "arm2".into(),
+        // Sized here: the stream never says its size.
+        "--width".into(),
+        "640".into(),
+        "--height".into(),
+        "480".into(),
     ]);
     let mut child = std::process::Command::new(bin("skelstream"))
         .args(&args)

@@ -192,6 +192,14 @@ fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
 }
 
 fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
+    let (out, report) = y4m_run(test, stream);
+    assert!(out.status.success(), "{}", stderr(&out));
+    (read_report(&report), stderr(&out))
+}
+
+/// `skelstream run --source y4m` fed `stream` on stdin, to its end: its
+/// output and where its report is.
+fn y4m_run(test: &str, stream: Vec<u8>) -> (std::process::Output, std::path::PathBuf) {
     let dir = scratch_dir(test);
     let (name, prefix) = names(test);
     let report = dir.join("report.json");
@@ -210,8 +218,46 @@ fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
     });
     let out = wait_with_timeout(child, TIMEOUT);
     writer.join().unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    (read_report(&report), stderr(&out))
+    (out, report)
+}
+
+/// `ffmpeg … | skelstream run --source y4m` at any size with no size
+/// flag: the frame size, and the shared memory, come from the stream's
+/// header. Seen failing with the header's size ignored (every frame
+/// refused as larger than 640x480, and the run exiting 1).
+#[test]
+fn a_y4m_stream_of_any_size_is_sized_from_its_header() {
+    let (w, h) = (1280, 720);
+    let frames = gray_frames(12, w, h);
+    let (r, err) = run_y4m("y4m720", y4m(&frames, w, h));
+    assert_eq!(r["frames"]["published"], 12, "{r}");
+    assert_eq!(r["frames"]["errors"], 0, "{r}\n{err}");
+    assert!(r["frames"]["processed"].as_u64().unwrap() > 0, "{r}");
+}
+
+/// Exit codes: 2 for an input refused before any process starts, 1 for a
+/// run that made no pose, each with one line saying why. Seen failing
+/// with `Outcome::nothing_processed` always None (exit 0 after 0 poses).
+#[test]
+fn a_run_that_processes_nothing_exits_non_zero_saying_why() {
+    let (out, _) = y4m_run("y4mnot", b"hello, not a video\n".to_vec());
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a YUV4MPEG2 stream"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+
+    let mut stream = b"YUV4MPEG2 W64 H48 F30:1 C420jpeg\nGARBAGE\n".to_vec();
+    stream.extend([7u8; 64 * 48 * 3 / 2]);
+    let (out, report) = y4m_run("y4mbad", stream);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let last = err.trim().lines().last().unwrap_or("");
+    assert!(
+        last.contains("no pose") && last.contains("source refused 1"),
+        "{err}"
+    );
+    let r = read_report(&report);
+    assert_eq!(r["frames"]["published"], 0, "{r}");
 }
 
 #[test]
@@ -361,6 +407,10 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
             "--quiet",
             "--source",
             "y4m",
+            "--width",
+            "640",
+            "--height",
+            "480",
             "--pipeline",
             &name,
             "--ipc-prefix",
@@ -665,7 +715,13 @@ fn idle_pipeline(
     report: &Path,
 ) -> (std::process::Child, std::process::ChildStdin) {
     let mut args = run_args(name, prefix, report);
-    args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    // Sized by the flags: the stream never says its size.
+    args.extend(
+        [
+            "--source", "y4m", "--model", "arm2", "--width", "640", "--height", "480",
+        ]
+        .map(String::from),
+    );
     let mut child = Command::new(bin("skelstream"))
         .args(&args)
         .stdin(Stdio::piped())

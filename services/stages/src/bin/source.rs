@@ -280,10 +280,18 @@ enum Y4mEvent {
 /// silent. Frame buffers go round between the two threads: none is
 /// allocated per frame.
 fn y4m_reader(
+    header: String,
     events: std::sync::mpsc::SyncSender<Y4mEvent>,
     buffers: std::sync::mpsc::Receiver<Vec<u8>>,
 ) {
-    let mut reader = match skelstream_source::y4m::Reader::new(std::io::stdin().lock()) {
+    use skelstream_source::y4m::{Reader, parse_header};
+    let stdin = std::io::stdin().lock();
+    // The launcher may have read the header already (to size the pipeline).
+    let reader = match header.as_str() {
+        "" => Reader::new(stdin),
+        line => parse_header(line.as_bytes()).map(|h| Reader::after_header(stdin, h)),
+    };
+    let mut reader = match reader {
         Ok(r) => r,
         Err(e) => return drop(events.send(Y4mEvent::Failed(e))),
     };
@@ -312,7 +320,8 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     for _ in 0..3 {
         buffers.send(Vec::with_capacity(out.max_pixels))?;
     }
-    std::thread::spawn(move || y4m_reader(events_tx, buffers_rx));
+    let header = stage.config.source.stream_header.clone();
+    std::thread::spawn(move || y4m_reader(header, events_tx, buffers_rx));
     let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
     let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
     let (mut size, mut t) = (None, 0u64);
