@@ -193,8 +193,12 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
             }
         }
     }
-    walk(Path::new("/dev/shm"), prefix, &mut found);
-    walk(Path::new("/tmp/iceoryx2"), prefix, &mut found);
+    // Both roots must be there (iceoryx2 made them when the pipeline ran):
+    // a scan of a folder that does not exist would find nothing and pass.
+    for root in ["/dev/shm", "/tmp/iceoryx2"] {
+        assert!(Path::new(root).is_dir(), "{root} does not exist");
+        walk(Path::new(root), prefix, &mut found);
+    }
     found
 }
 

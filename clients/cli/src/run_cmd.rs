@@ -121,11 +121,15 @@ pub struct Failed(pub anyhow::Error);
 
 pub fn run(args: Args) -> Result<()> {
     let mut config = resolve(&args)?;
+    // First of all: one live pipeline per name and prefix.
+    config.check_names()?;
+    let p = &config.pipeline;
+    let lock = skelstream_launcher::exclusive::lock(&p.name, &p.ipc_prefix)?;
     if size_and_validate(&args, &mut config)? == Sized::Stopped {
         return Ok(());
     }
     let options = skelstream_launcher::Options { quiet: args.quiet };
-    let outcome = skelstream_launcher::launch(&config, &options)?;
+    let outcome = skelstream_launcher::launch(&config, &options, &lock)?;
     let report = &outcome.report;
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(report)? + "\n";

@@ -295,7 +295,19 @@ impl Watch {
 /// end of a finite run. An error: refused before any process started (a
 /// missing binary, a metrics address taken, shared memory that cannot be
 /// opened); a failure once processes ran is in the [`Outcome`].
-pub fn launch(config: &PipelineConfig, options: &Options) -> Result<Outcome> {
+///
+/// `lock` is the pipeline's lock ([`crate::exclusive::lock`]), taken by the
+/// caller before anything else (before waiting on a y4m header, say).
+pub fn launch(
+    config: &PipelineConfig,
+    options: &Options,
+    lock: &crate::exclusive::PipelineLock,
+) -> Result<Outcome> {
+    anyhow::ensure!(
+        lock.is_of(&config.pipeline.name, &config.pipeline.ipc_prefix),
+        "the lock held is not the lock of pipeline `{}`",
+        config.pipeline.name
+    );
     let name = config.pipeline.name.clone();
     let model = Model::load(&config.pipeline.model)?;
     let revolute = model

@@ -6,9 +6,11 @@
 //! | [`supervisor`] | restart, backoff, hang and give-up decisions: a pure state machine |
 //! | [`monitor`] | the processes' metrics, poses against the ground truth, the Prometheus text |
 //! | [`report`] | the typed run report (`--report FILE`), its summary |
+//! | [`exclusive`] | one live pipeline per name and resource prefix (a kernel lock) |
 //! | [`input`] | the frame size from the input (a y4m header, the first image) |
 //! | [`launch`] | the child processes and the loop that runs them |
 
+pub mod exclusive;
 pub mod input;
 pub mod launch;
 pub mod monitor;

@@ -197,9 +197,31 @@ impl PipelineConfig {
 
     /// Fills the defaults that depend on other fields and checks every
     /// value; the error names the field.
-    pub fn validate(&mut self) -> Result<(), ConfigError> {
-        let p = &mut self.pipeline;
+    /// Checks the pipeline's name and resource prefix alone (they name
+    /// files: the launcher checks them before it takes its lock).
+    pub fn check_names(&self) -> Result<(), ConfigError> {
+        let p = &self.pipeline;
         check_pipeline_name(&p.name).map_err(|e| bad("pipeline.name", e.to_string()))?;
+        let prefix_ok = !p.ipc_prefix.is_empty()
+            && p.ipc_prefix.len() <= 32
+            && p.ipc_prefix
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if !prefix_ok {
+            return Err(bad(
+                "pipeline.ipc_prefix",
+                format!(
+                    "{:?} must be 1 to 32 characters of A-Z a-z 0-9 _ -",
+                    p.ipc_prefix
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn validate(&mut self) -> Result<(), ConfigError> {
+        self.check_names()?;
+        let p = &mut self.pipeline;
         if p.model.is_empty() {
             return Err(bad("pipeline.model", "must name a preset or a file"));
         }
@@ -235,20 +257,6 @@ impl PipelineConfig {
             return Err(bad(
                 "pipeline.consumers",
                 format!("{} is more than 16", p.consumers),
-            ));
-        }
-        let prefix_ok = !p.ipc_prefix.is_empty()
-            && p.ipc_prefix.len() <= 32
-            && p.ipc_prefix
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-        if !prefix_ok {
-            return Err(bad(
-                "pipeline.ipc_prefix",
-                format!(
-                    "{:?} must be 1 to 32 characters of A-Z a-z 0-9 _ -",
-                    p.ipc_prefix
-                ),
             ));
         }
         Model::load(&p.model).map_err(|e| bad("pipeline.model", e.to_string()))?;

@@ -259,6 +259,20 @@ impl Stage {
         self.last_metrics_ns = now_ns();
     }
 
+    /// How long until `tick` has something to publish: the rest of the
+    /// interval when the metrics changed, else the rest of the heartbeat
+    /// period. An idle stage so wakes once per heartbeat, not per interval.
+    pub fn until_metrics_due(&self) -> Duration {
+        let period = if self.stats.dirty {
+            self.interval_ns
+        } else {
+            self.config.heartbeat_ns()
+        };
+        let due = self.last_metrics_ns + period;
+        // At least 1 ms: a timeout of 0 would spin until `tick` publishes.
+        Duration::from_nanos(due.saturating_sub(now_ns()).max(1_000_000))
+    }
+
     /// Publishes the metrics if they changed and the interval has passed,
     /// or as a heartbeat (`PipelineConfig::heartbeat_ns`) when idle.
     pub fn tick(&mut self) {
@@ -288,12 +302,11 @@ impl Stage {
     /// wake-up (after draining the listener) until a stop signal; metrics
     /// go out while it runs and once more at the end.
     pub fn serve(&mut self, listener: &Listener<Sv>, mut on_input: impl FnMut(&mut Stage)) {
-        let timeout = Duration::from_nanos(self.interval_ns);
         // The first snapshot says the ports are up: the launcher starts the
         // source only when every worker has said so.
         self.publish_metrics();
         while !stop_requested() {
-            if wait(&[listener], timeout) != 0 {
+            if wait(&[listener], self.until_metrics_due()) != 0 {
                 drain(listener);
                 on_input(self);
             }

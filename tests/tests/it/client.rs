@@ -27,12 +27,18 @@ fn poses_and_skeletons_of_a_spawned_pipeline() {
         .filter(|p| p.status != pose_status::LOST)
         .count();
     assert!(tracked >= 45, "{tracked} of 50 tracked");
-    // The latency trace is complete: every stage stamped it, in order.
+    // The latency trace is complete: every stage stamped it, in order
+    // (each received after the one before published). Seen failing with
+    // the distance-map stage's received stamp left at 0.
     for p in &poses {
         let t = &p.head.trace;
         let mut last = t.capture_ns;
-        for s in &t.stages {
-            assert!(s.received_ns >= last.min(s.received_ns) && s.published_ns >= s.received_ns);
+        for (i, s) in t.stages.iter().enumerate() {
+            assert!(
+                s.received_ns >= last && s.published_ns >= s.received_ns,
+                "stage {i} of frame {}: {t:?}",
+                p.head.seq
+            );
             last = s.published_ns;
         }
     }

@@ -84,6 +84,49 @@ fn two_pipelines_run_side_by_side_without_interfering() {
     }
 }
 
+/// Two launchers of the same name and resource prefix, started at the
+/// same moment: one runs, the other is refused before it starts anything
+/// (exit 2, one line naming the pipeline, the holder's pid and the way
+/// out). A dead launcher's lock does not block: see
+/// `a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up`.
+/// Seen failing with the lock not taken (both ran, crossing each other).
+#[test]
+fn a_second_launcher_of_the_same_pipeline_is_refused() {
+    let dir = scratch_dir("pipeline-same");
+    let (name, prefix) = names("samename");
+    let start = |which: &str| {
+        let mut args = run_args(&name, &prefix, &dir.join(format!("{which}.json")));
+        args.extend(["--frames", "120", "--fps", "60"].map(String::from));
+        spawn(&args)
+    };
+    let (a, b) = (start("a"), start("b"));
+    let (pa, pb) = (a.id(), b.id());
+    let outs = [wait_with_timeout(a, TIMEOUT), wait_with_timeout(b, TIMEOUT)];
+    let codes: Vec<_> = outs.iter().map(|o| o.status.code()).collect();
+    let refused: Vec<_> = outs.iter().filter(|o| o.status.code() == Some(2)).collect();
+    assert_eq!(
+        refused.len(),
+        1,
+        "{codes:?}: {}",
+        stderr(&outs[0]) + &stderr(&outs[1])
+    );
+    assert!(
+        outs.iter().any(|o| o.status.success()),
+        "{codes:?}: {}",
+        stderr(&outs[0]) + &stderr(&outs[1])
+    );
+    let err = stderr(refused[0]);
+    let holder = if outs[0].status.success() { pa } else { pb };
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains(&format!("`{name}`"))
+            && err.contains("already running")
+            && err.contains(&format!("pid {holder}"))
+            && err.contains("--pipeline NAME"),
+        "{err}"
+    );
+}
+
 #[test]
 fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let dir = scratch_dir("pipeline-sigterm");
@@ -101,6 +144,10 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     // Shared memory and sockets are the user's alone (iceoryx2's node
     // counter excepted, by its design).
     assert_eq!(world_writable(&prefix), Vec::<String>::new());
+    // The scan below sees the pipeline's files while it runs, so that an
+    // empty scan after the stop means they are gone. Seen failing with
+    // `leftovers` scanning a misspelled folder.
+    assert!(!leftovers(&prefix).is_empty(), "no file of {prefix} found");
     let mut stages = Vec::new();
     stages.extend(children(pid));
     assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
@@ -377,27 +424,26 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
 }
 
 /// CPU time (user + system) of a process so far, in clock ticks.
-fn cpu_ticks(pid: u32) -> u64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    // After the command: state is field 3, utime 14 and stime 15 (1-based).
-    let get = |i: usize| {
-        fields
-            .get(i - 3)
-            .and_then(|v| v.parse::<u64>().ok())
-            .unwrap_or(0)
-    };
-    get(14) + get(15)
+/// Context switches of every thread of `pid` so far: each wake-up from a
+/// wait is one (voluntary), and so is each preemption (involuntary).
+fn wakeups(pid: u32) -> u64 {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("the stage is alive");
+    tasks
+        .flatten()
+        .map(|t| {
+            let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
+            status
+                .lines()
+                .filter(|l| l.contains("ctxt_switches:"))
+                .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+                .sum::<u64>()
+        })
+        .sum()
 }
 
 /// An idle pipeline (a y4m source waiting for its first byte) sleeps: the
-/// workers block on their listeners and wake only for the metrics timer.
-/// A busy-polling stage would use a whole core; the bound is a tenth.
+/// workers block on their listeners and wake only for their heartbeat.
+/// Counted in wake-ups (context switches), not CPU time.
 #[test]
 fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
     let (name, prefix) = names("idle");
@@ -484,16 +530,21 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
         .count();
     assert_eq!(alive, 5, "four stages and the launcher: {p}");
     assert_eq!(p["stages"].as_array().unwrap().len(), 4, "{p}");
+    // Idle, a worker wakes once per heartbeat (a quarter of the hang
+    // timeout: 1.25 s), the source's main thread once per metrics interval
+    // (250 ms) while it waits on stdin: over 3 s about 3 and 12 wake-ups.
+    // A stage that polls wakes thousands of times.
     let stages = children(child.id());
-    let before: Vec<u64> = stages.iter().map(|&p| cpu_ticks(p)).collect();
+    let before: Vec<u64> = stages.iter().map(|&p| wakeups(p)).collect();
     let t0 = Instant::now();
-    std::thread::sleep(Duration::from_secs(2));
-    let window_ticks = t0.elapsed().as_secs_f64() * 100.0; // USER_HZ = 100
+    std::thread::sleep(Duration::from_secs(3));
+    let window = t0.elapsed().as_secs_f64();
+    let bound = (window / 0.25).ceil() as u64 + 4;
     for (p, b) in stages.iter().zip(before) {
-        let used = cpu_ticks(*p) - b;
+        let woke = wakeups(*p) - b;
         assert!(
-            (used as f64) < window_ticks / 10.0,
-            "stage {p} used {used} ticks of {window_ticks:.0} while idle"
+            woke <= bound,
+            "stage {p} woke {woke} times in {window:.1} s while idle (at most {bound})"
         );
     }
     drop(stdin);
