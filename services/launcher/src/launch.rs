@@ -362,21 +362,26 @@ fn run(
     if !config.metrics.addr.is_empty() {
         serve_metrics(&config.metrics.addr, prometheus.clone())?;
     }
-    let mut monitor = Monitor::new(revolute);
-    let mut sup = Supervisor::new(Policy::from_config(&config.launcher), &processes);
-    let mut children = Children {
-        binaries,
-        running: Default::default(),
-    };
-    let result = start_and_supervise(
+    let mut r = Running {
         config,
         options,
-        &watch,
-        &mut monitor,
-        &mut sup,
-        &mut children,
-        &prometheus,
-    );
+        watch,
+        monitor: Monitor::new(revolute),
+        sup: Supervisor::new(Policy::from_config(&config.launcher), &processes),
+        children: Children {
+            binaries,
+            running: Default::default(),
+        },
+        prometheus,
+    };
+    let result = r.start_and_supervise();
+    let Running {
+        watch,
+        mut monitor,
+        mut sup,
+        mut children,
+        ..
+    } = r;
     children.stop(Duration::from_millis(config.launcher.stop_timeout_ms));
     // The processes' last snapshots.
     watch.poll(&mut monitor, &mut sup, Duration::ZERO);
@@ -393,118 +398,136 @@ fn run(
     })
 }
 
-/// Starts the processes in order (the bridge, then the workers, then the
-/// source once every worker is up), then supervises until the end.
-fn start_and_supervise(
-    config: &PipelineConfig,
-    options: &Options,
-    watch: &Watch,
-    monitor: &mut Monitor,
-    sup: &mut Supervisor,
-    children: &mut Children,
-    prometheus: &Mutex<String>,
-) -> Result<()> {
-    // The bridge first, when there is one: what the pipeline sends first
-    // must find it (and its peers) there.
-    let mut waves: Vec<(Vec<StageId>, Duration)> = Vec::new();
-    if config.bridge.enabled {
-        waves.push((vec![StageId::Bridge], Duration::from_secs(30)));
-    }
-    waves.push((
-        StageId::WORKERS.iter().rev().copied().collect(),
-        Duration::from_secs(20),
-    ));
-    for (wave, within) in waves {
-        for &s in &wave {
-            children.spawn(s, 0, sup)?;
-        }
-        let deadline = Instant::now() + within;
-        while !wave.iter().all(|&s| monitor.latest(s).is_some()) {
-            if stop_requested() {
-                return Ok(());
-            }
-            if let Some((s, status)) = children.exited().first() {
-                bail!("stage {s} exited at start ({status}); its error is above");
-            }
-            if Instant::now() > deadline {
-                let names: Vec<_> = wave.iter().map(|s| s.name()).collect();
-                bail!(
-                    "{} did not come up within {} s",
-                    names.join(", "),
-                    within.as_secs()
-                );
-            }
-            watch.poll(monitor, sup, Duration::from_millis(50));
-        }
-    }
-    children.spawn(StageId::Source, 0, sup)?;
-    supervise(config, options, watch, monitor, sup, children, prometheus)
+/// A running pipeline: what the launcher watches and what it supervises.
+struct Running<'a> {
+    config: &'a PipelineConfig,
+    options: &'a Options,
+    watch: Watch,
+    monitor: Monitor,
+    sup: Supervisor,
+    children: Children,
+    prometheus: Arc<Mutex<String>>,
 }
 
-fn supervise(
-    config: &PipelineConfig,
-    options: &Options,
-    watch: &Watch,
-    monitor: &mut Monitor,
-    sup: &mut Supervisor,
-    children: &mut Children,
-    prometheus: &Mutex<String>,
-) -> Result<()> {
-    let tty = std::io::stderr().is_terminal();
-    let (mut last_status, mut last_poses) = (Instant::now(), 0u64);
-    let mut last_progress = (Instant::now(), 0u64);
-    while !stop_requested() {
-        watch.poll(monitor, sup, Duration::from_millis(100));
-        let now = Instant::now();
-        for (s, status) in children.exited() {
-            match sup.exited(s, now) {
-                Exit::RestartIn(d) => eprintln!(
-                    "skelstream: stage {s} exited ({status}); restarting in {} ms",
-                    d.as_millis()
-                ),
-                Exit::GiveUp { streak } => {
-                    bail!("stage {s} crashed {streak} times in a row ({status}); giving up")
-                }
-            }
+impl Running<'_> {
+    /// Starts the processes in order (the bridge, then the workers, then the
+    /// source once every worker is up), then supervises until the end.
+    fn start_and_supervise(&mut self) -> Result<()> {
+        let Running {
+            config,
+            watch,
+            monitor,
+            sup,
+            children,
+            ..
+        } = &mut *self;
+        // The bridge first, when there is one: what the pipeline sends first
+        // must find it (and its peers) there.
+        let mut waves: Vec<(Vec<StageId>, Duration)> = Vec::new();
+        if config.bridge.enabled {
+            waves.push((vec![StageId::Bridge], Duration::from_secs(30)));
         }
-        for action in sup.tick(now) {
-            match action {
-                Action::KillHung { stage, pid, silent } => {
-                    eprintln!(
-                        "skelstream: stage {stage} (pid {pid}) hung: no sign of life for {} ms; killing it",
-                        silent.as_millis()
+        waves.push((
+            StageId::WORKERS.iter().rev().copied().collect(),
+            Duration::from_secs(20),
+        ));
+        for (wave, within) in waves {
+            for &s in &wave {
+                children.spawn(s, 0, sup)?;
+            }
+            let deadline = Instant::now() + within;
+            while !wave.iter().all(|&s| monitor.latest(s).is_some()) {
+                if stop_requested() {
+                    return Ok(());
+                }
+                if let Some((s, status)) = children.exited().first() {
+                    bail!("stage {s} exited at start ({status}); its error is above");
+                }
+                if Instant::now() > deadline {
+                    let names: Vec<_> = wave.iter().map(|s| s.name()).collect();
+                    bail!(
+                        "{} did not come up within {} s",
+                        names.join(", "),
+                        within.as_secs()
                     );
-                    signal(pid, libc::SIGKILL);
                 }
-                Action::Restart { stage, restarts } => children.spawn(stage, restarts, sup)?,
+                watch.poll(monitor, sup, Duration::from_millis(50));
             }
         }
-        if let Ok(mut t) = prometheus.lock() {
-            *t = monitor.prometheus(&config.pipeline.name, |s| sup.restarts(s));
-        }
-        // A finite run ends when every frame is accounted for, or when
-        // nothing moved for 3 s after the source finished (the frames
-        // still missing were lost in flight).
-        let seen = monitor.progress();
-        if seen != last_progress.1 {
-            last_progress = (Instant::now(), seen);
-        }
-        let source_done = monitor.latest(StageId::Source).is_some_and(|m| m.done == 1);
-        if monitor.drained() || (source_done && last_progress.0.elapsed() > Duration::from_secs(3))
-        {
-            break;
-        }
-        if !options.quiet && last_status.elapsed() >= Duration::from_secs(1) {
-            let poses = monitor.total(StageId::Tracker).processed;
-            let fps = (poses - last_poses.min(poses)) as f64 / last_status.elapsed().as_secs_f64();
-            let line = status_line(monitor, sup, fps);
-            if tty {
-                eprint!("\r{line}\x1b[K");
-            } else {
-                eprintln!("{line}");
-            }
-            (last_status, last_poses) = (Instant::now(), poses);
-        }
+        children.spawn(StageId::Source, 0, sup)?;
+        self.supervise()
     }
-    Ok(())
+
+    /// Until a stop signal or the end of a finite run: exits and restarts,
+    /// hangs, the Prometheus text, the end of the run, the status line.
+    fn supervise(&mut self) -> Result<()> {
+        let Running {
+            config,
+            options,
+            watch,
+            monitor,
+            sup,
+            children,
+            prometheus,
+        } = &mut *self;
+        let tty = std::io::stderr().is_terminal();
+        let (mut last_status, mut last_poses) = (Instant::now(), 0u64);
+        let mut last_progress = (Instant::now(), 0u64);
+        while !stop_requested() {
+            watch.poll(monitor, sup, Duration::from_millis(100));
+            let now = Instant::now();
+            for (s, status) in children.exited() {
+                match sup.exited(s, now) {
+                    Exit::RestartIn(d) => eprintln!(
+                        "skelstream: stage {s} exited ({status}); restarting in {} ms",
+                        d.as_millis()
+                    ),
+                    Exit::GiveUp { streak } => {
+                        bail!("stage {s} crashed {streak} times in a row ({status}); giving up")
+                    }
+                }
+            }
+            for action in sup.tick(now) {
+                match action {
+                    Action::KillHung { stage, pid, silent } => {
+                        eprintln!(
+                            "skelstream: stage {stage} (pid {pid}) hung: no sign of life for {} ms; killing it",
+                            silent.as_millis()
+                        );
+                        signal(pid, libc::SIGKILL);
+                    }
+                    Action::Restart { stage, restarts } => children.spawn(stage, restarts, sup)?,
+                }
+            }
+            if let Ok(mut t) = prometheus.lock() {
+                *t = monitor.prometheus(&config.pipeline.name, |s| sup.restarts(s));
+            }
+            // A finite run ends when every frame is accounted for, or when
+            // nothing moved for 3 s after the source finished (the frames
+            // still missing were lost in flight).
+            let seen = monitor.progress();
+            if seen != last_progress.1 {
+                last_progress = (Instant::now(), seen);
+            }
+            let source_done = monitor.latest(StageId::Source).is_some_and(|m| m.done == 1);
+            if monitor.drained()
+                || (source_done && last_progress.0.elapsed() > Duration::from_secs(3))
+            {
+                break;
+            }
+            if !options.quiet && last_status.elapsed() >= Duration::from_secs(1) {
+                let poses = monitor.total(StageId::Tracker).processed;
+                let fps =
+                    (poses - last_poses.min(poses)) as f64 / last_status.elapsed().as_secs_f64();
+                let line = status_line(monitor, sup, fps);
+                if tty {
+                    eprint!("\r{line}\x1b[K");
+                } else {
+                    eprintln!("{line}");
+                }
+                (last_status, last_poses) = (Instant::now(), poses);
+            }
+        }
+        Ok(())
+    }
 }
