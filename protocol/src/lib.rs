@@ -649,7 +649,7 @@ mod tests {
 
     /// The data flow is one chain: each process waits on what the one
     /// before it publishes, indices are positions, names round-trip.
-    /// Seen failing with the skeleton's input set to `Topic::Frames`.
+    /// Seen failing with the bridge's input set to the skeleton topic.
     #[test]
     fn stages_form_one_chain() {
         for (i, s) in StageId::ALL.into_iter().enumerate() {

@@ -104,8 +104,7 @@ mod tests {
     /// holder's pid; another prefix or name is free; dropping releases.
     /// (flock locks belong to the open file, so a second open in the same
     /// process conflicts as another process's would.) Seen failing with
-    /// LOCK_NB dropped (the second lock waited forever) and with the pid
-    /// not written.
+    /// the flock skipped and with the pid not written.
     #[test]
     fn one_holder_per_name_and_prefix() {
         let name = format!("locktest{}", std::process::id());

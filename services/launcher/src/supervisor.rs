@@ -239,7 +239,7 @@ mod tests {
     /// A crash loop backs off 100, 200, 400, 800, then 1000 ms (the cap),
     /// restarts only once the delay has passed, and gives up after the 8th
     /// crash in a row. Seen failing with the shift off by one (200 ms
-    /// first) and with the restart due one tick early.
+    /// first).
     #[test]
     fn crash_loops_back_off_then_give_up() {
         let t0 = Instant::now();
