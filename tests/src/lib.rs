@@ -81,7 +81,54 @@ pub fn run_with_timeout(cmd: &mut Command, timeout: std::time::Duration) -> Outp
 /// Collects a child's output, killing it if it outlives `timeout`. The
 /// pipes are drained by threads, so a chatty child cannot block on a full
 /// pipe while we wait.
-pub fn wait_with_timeout(mut child: std::process::Child, timeout: std::time::Duration) -> Output {
+/// A spawned child that is killed (SIGKILL, then reaped) when dropped
+/// before it was waited for: a test that fails half-way leaves no launcher
+/// behind, and the kernel then sends its stages SIGTERM.
+pub struct Spawned(Option<std::process::Child>);
+
+impl Spawned {
+    pub fn new(child: std::process::Child) -> Self {
+        Spawned(Some(child))
+    }
+}
+
+impl std::ops::Deref for Spawned {
+    type Target = std::process::Child;
+    fn deref(&self) -> &std::process::Child {
+        self.0
+            .as_ref()
+            .expect("a Spawned holds its child until dropped")
+    }
+}
+
+impl std::ops::DerefMut for Spawned {
+    fn deref_mut(&mut self) -> &mut std::process::Child {
+        self.0
+            .as_mut()
+            .expect("a Spawned holds its child until dropped")
+    }
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl From<Spawned> for std::process::Child {
+    fn from(mut s: Spawned) -> Self {
+        s.0.take().expect("a Spawned holds its child until dropped")
+    }
+}
+
+pub fn wait_with_timeout(
+    child: impl Into<std::process::Child>,
+    timeout: std::time::Duration,
+) -> Output {
+    let mut child = child.into();
     use std::io::Read;
     let drain = |pipe: Option<Box<dyn Read + Send>>| {
         std::thread::spawn(move || {
@@ -152,13 +199,15 @@ pub fn run_args<'a>(name: &'a str, prefix: &'a str, report: &'a Path) -> Vec<Str
 }
 
 /// Starts `skelstream` with `args`, its output piped.
-pub fn spawn(args: &[String]) -> std::process::Child {
-    Command::new(bin("skelstream"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawning skelstream")
+pub fn spawn(args: &[String]) -> Spawned {
+    Spawned::new(
+        Command::new(bin("skelstream"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawning skelstream"),
+    )
 }
 
 /// Runs `skelstream` with `args` to its end (bounded), which must succeed.
@@ -300,5 +349,27 @@ pub fn wait_for_poses(port: u16, n: u64) {
             "no {n} poses within 60 s"
         );
         std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A child dropped unwaited is killed and reaped; one waited for is
+    /// not touched. Seen failing with `Drop` doing nothing (the child slept
+    /// on).
+    #[test]
+    fn a_spawned_child_is_killed_when_dropped() {
+        let child = Command::new("sleep").arg("30").spawn().unwrap();
+        let pid = child.id();
+        drop(Spawned::new(child));
+        assert!(
+            !Path::new(&format!("/proc/{pid}")).exists(),
+            "pid {pid} outlived its guard"
+        );
+        let done = Command::new("true").spawn().unwrap();
+        let out = wait_with_timeout(Spawned::new(done), Duration::from_secs(10));
+        assert!(out.status.success());
     }
 }
