@@ -59,12 +59,13 @@ impl Outcome {
             0 => "the source published no frame".to_string(),
             n => format!("{n} frames published, none reached the tracker"),
         };
-        Some(match refused.is_empty() {
-            true => format!("no pose: {what} (is the input empty?)"),
-            false => format!(
+        Some(if refused.is_empty() {
+            format!("no pose: {what} (is the input empty?)")
+        } else {
+            format!(
                 "no pose: {what}; {} (their errors are above)",
                 refused.join(", ")
-            ),
+            )
         })
     }
 }
@@ -124,18 +125,17 @@ fn arguments(stage: StageId, config: &PipelineConfig, config_path: &Path) -> Vec
     args
 }
 
-/// The child processes, by `StageId::index`.
+/// The child processes, by `StageId::index`: each supervised one's binary
+/// and arguments, and its process while it runs.
 struct Children {
-    binaries: Vec<(StageId, PathBuf, Vec<String>)>,
+    commands: [Option<(PathBuf, Vec<String>)>; StageId::ALL.len()],
     running: [Option<Child>; StageId::ALL.len()],
 }
 
 impl Children {
     fn spawn(&mut self, s: StageId, restarts: u32, sup: &mut Supervisor) -> Result<()> {
-        let (_, binary, args) = self
-            .binaries
-            .iter()
-            .find(|(id, ..)| *id == s)
+        let (binary, args) = self.commands[s.index()]
+            .as_ref()
             .expect("a supervised process has a binary");
         let mut cmd = Command::new(binary);
         cmd.args(args)
@@ -333,10 +333,10 @@ fn run(
 ) -> Result<Outcome> {
     let name = &config.pipeline.name;
     let processes = processes(config);
-    let binaries = processes
-        .iter()
-        .map(|&s| Ok((s, binary_of(s, config)?, arguments(s, config, config_path))))
-        .collect::<Result<Vec<_>>>()?;
+    let mut commands: [Option<(PathBuf, Vec<String>)>; StageId::ALL.len()] = Default::default();
+    for &s in &processes {
+        commands[s.index()] = Some((binary_of(s, config)?, arguments(s, config, config_path)));
+    }
     install_stop_handlers();
     let ipc = Ipc::new(name, "launcher", &config.pipeline.ipc_prefix)?;
     let cleaned = ipc.node.try_cleanup_dead_nodes();
@@ -369,7 +369,7 @@ fn run(
         monitor: Monitor::new(revolute),
         sup: Supervisor::new(Policy::from_config(&config.launcher), &processes),
         children: Children {
-            binaries,
+            commands,
             running: Default::default(),
         },
         prometheus,

@@ -3,7 +3,6 @@
 //! them into the status line, the [`Report`] and the Prometheus text.
 
 use std::collections::VecDeque;
-use std::time::Instant;
 
 use hdrhistogram::Histogram;
 use skelstream_protocol::{GroundTruth, Pose, Quantiles, StageId, StageMetrics, pose_status};
@@ -66,8 +65,6 @@ impl Counts {
 pub struct Monitor {
     /// Each process's newest snapshot (by `StageId::index`).
     latest: [Option<StageMetrics>; PROCESSES],
-    /// When each process's newest snapshot arrived, and from which pid.
-    seen_at: [Option<(Instant, u32)>; PROCESSES],
     /// What the incarnations before the current one counted.
     carried: [Counts; PROCESSES],
     /// Which parameters are angles (the others are lengths).
@@ -84,7 +81,6 @@ impl Monitor {
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; PROCESSES],
-            seen_at: [None; PROCESSES],
             carried: [Counts::default(); PROCESSES],
             revolute,
             truths: VecDeque::with_capacity(TRUTHS),
@@ -94,11 +90,6 @@ impl Monitor {
 
     pub fn latest(&self, s: StageId) -> Option<StageMetrics> {
         self.latest[s.index()]
-    }
-
-    /// When `s` last showed a sign of life, and from which pid.
-    pub fn seen_at(&self, s: StageId) -> Option<(Instant, u32)> {
-        self.seen_at[s.index()]
     }
 
     pub fn on_metrics(&mut self, m: &StageMetrics) {
@@ -121,7 +112,6 @@ impl Monitor {
             }
         }
         self.latest[s] = Some(*m);
-        self.seen_at[s] = Some((Instant::now(), m.pid));
     }
 
     pub fn on_truth(&mut self, t: &GroundTruth) {
@@ -430,7 +420,7 @@ mod tests {
         m.on_metrics(&snapshot(StageId::Distmap, 10, 2, 9, 9));
         assert_eq!(m.total(StageId::Distmap).published, 12);
         assert_eq!(m.total(StageId::Distmap).processed, 12);
-        assert_eq!(m.seen_at(StageId::Distmap).unwrap().1, 11);
+        assert_eq!(m.latest(StageId::Distmap).unwrap().pid, 11);
     }
 
     /// Inputs a stage never accounted for are dropped in the final report,

@@ -195,8 +195,6 @@ impl PipelineConfig {
         toml::to_string(self).expect("a config always serialises")
     }
 
-    /// Fills the defaults that depend on other fields and checks every
-    /// value; the error names the field.
     /// Checks the pipeline's name and resource prefix alone (they name
     /// files: the launcher checks them before it takes its lock).
     pub fn check_names(&self) -> Result<(), ConfigError> {
@@ -219,6 +217,8 @@ impl PipelineConfig {
         Ok(())
     }
 
+    /// Fills the defaults that depend on other fields and checks every
+    /// value; the error names the field.
     pub fn validate(&mut self) -> Result<(), ConfigError> {
         self.check_names()?;
         let p = &mut self.pipeline;
