@@ -174,6 +174,36 @@ pub fn skeletonize(
     Ok(spurs)
 }
 
+/// The skeleton stage's step: the silhouette recovered from its `w × h`
+/// distance map (foreground where the distance is positive) into `mask`,
+/// then [`skeletonize`]. What `skelstream-skeleton` does with each
+/// distance map it takes, and what `skelstream demo` and the benches call.
+#[allow(clippy::too_many_arguments)]
+pub fn skeletonize_distmap(
+    dist: &[f32],
+    (w, h): (usize, usize),
+    params: &Params,
+    mask: &mut [u8],
+    out: &mut [u8],
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> Result<usize, SkeletonError> {
+    check_len("distance map", w, h, dist.len())?;
+    check_len("mask", w, h, mask.len())?;
+    for (o, &v) in mask.iter_mut().zip(dist) {
+        *o = (v > 0.0) as u8;
+    }
+    let got = mask.len();
+    let m = Mask::packed(mask, w, h).map_err(|_| SkeletonError::Size {
+        what: "mask",
+        width: w,
+        height: h,
+        needed: w * h,
+        got,
+    })?;
+    skeletonize(&m, dist, params, out, graph, scratch)
+}
+
 /// The graph of a skeleton image (nonzero = skeleton), with radii from `dist`.
 pub fn graph_of(
     skeleton: &Mask,

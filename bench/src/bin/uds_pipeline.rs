@@ -19,7 +19,7 @@ use skelstream_model::kinematics::Frame;
 use skelstream_protocol::{Head, Skeleton, StageId, Trace};
 use skelstream_runtime::process::{now_ns, pin_to_cpu};
 use skelstream_runtime::skeleton_message::{read_skeleton, write_skeleton};
-use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
@@ -162,14 +162,11 @@ fn stage_main(a: &Args) -> Result<()> {
                 for (d, c) in dist.iter_mut().zip(buf.chunks_exact(4)) {
                     *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
                 }
-                for (o, &v) in mask.iter_mut().zip(&dist) {
-                    *o = (v > 0.0) as u8;
-                }
-                let m = Mask::packed(&mask, w, h)?;
-                skeletonize(
-                    &m,
+                skeletonize_distmap(
                     &dist,
+                    (w, h),
                     &Params::default(),
+                    &mut mask,
                     &mut pixels,
                     &mut graph,
                     &mut scratch,

@@ -16,6 +16,7 @@ use skelstream_protocol::{FrameHeader, Pose, StageId, StageMetrics, Topic};
 use skelstream_runtime::Ipc;
 use skelstream_runtime::ipc::{drain, notify};
 use skelstream_runtime::metrics::StageStats;
+use skelstream_runtime::port::{Frames, Input, Output, Poses};
 use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::{install_stop_handlers, stop_requested, wait};
 use zenoh::Wait;
@@ -105,17 +106,19 @@ fn node(a: &Args, role: &str) -> Result<Ipc> {
 /// iceoryx2 ports are not shared between threads).
 fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
     let ipc = node(a, "bridge-frames")?;
-    let publisher = ipc.frames_publisher(a.max_pixels)?;
-    let notifier = ipc.notifier(Topic::Frames)?;
+    // The remote frames keep their seq and trace; their index is this
+    // publisher's own.
+    let mut output = Output::<Frames>::open_slice(&ipc, StageId::Source, a.max_pixels)?;
     let sub = session
         .declare_subscriber(key(&a.pipeline, "frames"))
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribe to remote frames: {e}"))?;
-    let (mut index, mut refused) = (0u64, 0u64);
+    let mut refused = 0u64;
     while !stop_requested() {
         let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(200)) else {
             continue;
         };
+        let received_ns = now_ns();
         let bytes = sample.payload().to_bytes();
         let parsed = decode(&bytes)
             .map_err(|e| e.to_string())
@@ -138,17 +141,15 @@ fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
                 continue;
             }
         };
-        let Ok(s) = publisher.loan_slice_uninit(pixels.len()) else {
+        let Ok(mut s) = output.loan_slice(pixels.len()) else {
             continue;
         };
-        let mut s = s.write_from_slice(pixels);
-        let mut header = h;
-        header.head.index = index;
-        *s.user_header_mut() = header;
-        if s.send().is_ok() {
-            notify(&notifier);
-            index += 1;
-        }
+        s.payload_mut().copy_from_slice(pixels);
+        *s.user_header_mut() = h;
+        // The bridge is these frames' local source: its stamp (from the
+        // frame's arrival to its publication) replaces the remote one,
+        // whose clock is another host's.
+        let _ = output.send(s, h.head, received_ns);
     }
     Ok(())
 }
@@ -178,17 +179,17 @@ fn run(a: Args) -> Result<()> {
 
 fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
     let ipc = node(a, "bridge")?;
-    let pose_in = ipc.subscriber(&ipc.pose()?)?;
+    let pose_in = Input::<Poses>::open(&ipc)?;
     let skel_in = ipc.subscriber(&ipc.skeleton()?)?;
     let metrics_svc = ipc.metrics()?;
     let metrics_in = ipc.subscriber(&metrics_svc)?;
     let metrics_out = ipc.publisher(&metrics_svc)?;
     let metrics_note = ipc.notifier(Topic::Metrics)?;
-    let listeners = [
-        ipc.listener(Topic::Pose)?,
+    let (skel_listener, metrics_listener) = (
         ipc.listener(Topic::Skeleton)?,
         ipc.listener(Topic::Metrics)?,
-    ];
+    );
+    let listeners = [&pose_in.listener, &skel_listener, &metrics_listener];
     let put = |topic: &str| {
         session
             .declare_publisher(key(&a.pipeline, topic))
@@ -206,18 +207,16 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
     };
     publish_own(&mut stats);
     let mut last = now_ns();
-    let refs: Vec<&_> = listeners.iter().collect();
     while !stop_requested() {
-        if wait(&refs, Duration::from_millis(250)) != 0 {
-            for l in &listeners {
+        if wait(&listeners, Duration::from_millis(250)) != 0 {
+            for l in listeners {
                 drain(l);
             }
         }
-        while let Ok(Some(p)) = pose_in.receive() {
-            let received = now_ns();
-            let pose: Pose = *p;
+        while let Ok(Some(p)) = pose_in.next(&mut stats) {
+            let received = p.received_ns;
+            let pose: Pose = *p.sample;
             drop(p);
-            stats.input(pose.head.index);
             // Zenoh owns what it sends: the message is written once, into
             // its own buffer.
             match pose_out.put(message(Kind::Pose, &pose, &[])).wait() {

@@ -10,7 +10,7 @@ use skelstream_distmap::{
     Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
 };
 use skelstream_model::kinematics::{Frame, Point, forward, point};
-use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
@@ -60,6 +60,7 @@ pub fn run(args: Args) -> Result<()> {
         TrackConfig::default(),
     );
     let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
+    let mut recovered = vec![0u8; w * h];
     let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
     let (mut truth, mut r, mut fr, mut fr2) = (
         vec![0.0; n],
@@ -78,10 +79,13 @@ pub fn run(args: Args) -> Result<()> {
         let m = Mask::packed(&mask, w, h)?;
         distance_map(DistMethod::Edt, &m, Spacing::UNIT, &mut dist, &mut ds)?;
         let t2 = Instant::now();
-        skeletonize(
-            &m,
+        // The skeleton stage's step, as the pipeline runs it: from the
+        // distance map alone.
+        skeletonize_distmap(
             &dist,
+            (w, h),
             &Params::default(),
+            &mut recovered,
             &mut skel,
             &mut graph,
             &mut sk,

@@ -29,15 +29,15 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use skelstream_protocol::{
-    DistHeader, FrameHeader, GroundTruth, Head, Pose, Skeleton, StageMetrics, Topic, Trace, pixel,
+    DistHeader, FrameHeader, GroundTruth, Head, Pose, Skeleton, StageId, StageMetrics, Topic,
+    Trace, pixel,
 };
 use skelstream_runtime::Ipc;
 use skelstream_runtime::iceoryx2::port::listener::Listener;
-use skelstream_runtime::iceoryx2::port::notifier::Notifier;
-use skelstream_runtime::iceoryx2::port::publisher::Publisher;
 use skelstream_runtime::iceoryx2::port::subscriber::Subscriber;
 use skelstream_runtime::iceoryx2::sample::Sample;
-use skelstream_runtime::ipc::{Sv, drain, notify};
+use skelstream_runtime::ipc::{Sv, drain};
+use skelstream_runtime::port::{Frames, Output};
 use skelstream_runtime::process::now_ns;
 
 pub use skelstream_protocol;
@@ -179,10 +179,8 @@ impl Client {
     /// second source beside its own: the pipeline's QoS allows two).
     pub fn injector(&self, max_pixels: usize) -> Result<Injector> {
         Ok(Injector {
-            publisher: self.ipc.frames_publisher(max_pixels)?,
-            notifier: self.ipc.notifier(Topic::Frames)?,
+            output: Output::open_slice(&self.ipc, StageId::Source, max_pixels)?,
             max_pixels,
-            index: 0,
         })
     }
 }
@@ -301,10 +299,8 @@ impl<
 
 /// Publishes silhouettes into a pipeline.
 pub struct Injector {
-    publisher: Publisher<Sv, [u8], FrameHeader>,
-    notifier: Notifier<Sv>,
+    output: Output<Frames>,
     max_pixels: usize,
-    index: u64,
 }
 
 impl Injector {
@@ -326,37 +322,30 @@ impl Injector {
         if width == 0 || height == 0 || width * height > self.max_pixels {
             return Err(err("empty or beyond the injector's maximum"));
         }
-        let sample = self
-            .publisher
-            .loan_slice_uninit(width * height)
-            .map_err(|e| err(&format!("loan: {e:?}")))?;
-        // SAFETY: shared memory is always initialised and u8 has no invalid
-        // values (see skelstream_runtime::ipc).
-        let mut sample = unsafe { sample.assume_init() };
+        let received_ns = now_ns();
+        let mut sample = self
+            .output
+            .loan_slice(width * height)
+            .map_err(|e| err(&e.to_string()))?;
         fill(sample.payload_mut());
-        let now = now_ns();
-        let mut trace = Trace {
-            capture_ns: now,
-            ..Trace::default()
-        };
-        trace.stages[skelstream_protocol::StageId::Source.index()] = skelstream_protocol::Stamp {
-            received_ns: now,
-            published_ns: now,
+        let head = Head {
+            seq,
+            index: 0,
+            trace: Trace {
+                capture_ns: received_ns,
+                ..Trace::default()
+            },
         };
         *sample.user_header_mut() = FrameHeader {
-            head: Head {
-                seq,
-                index: self.index,
-                trace,
-            },
+            head,
             width: width as u32,
             height: height as u32,
             stride: width as u32,
             format: pixel::MASK8,
         };
-        sample.send().map_err(|e| err(&format!("send: {e:?}")))?;
-        notify(&self.notifier);
-        self.index += 1;
+        self.output
+            .send(sample, head, received_ns)
+            .map_err(|e| err(&e.to_string()))?;
         Ok(())
     }
 

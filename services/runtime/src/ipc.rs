@@ -288,21 +288,6 @@ impl Ipc {
         )
     }
 
-    pub fn distmap_publisher(
-        &self,
-        max_len: usize,
-    ) -> Result<Publisher<Sv, [f32], DistHeader>, IpcError> {
-        ctx!(
-            self.distmap()?
-                .publisher_builder()
-                .initial_max_slice_len(max_len)
-                .allocation_strategy(AllocationStrategy::Static)
-                .max_loaned_samples(1)
-                .create(),
-            "distmap publisher"
-        )
-    }
-
     pub fn publisher<T: Debug + ZeroCopySend>(
         &self,
         service: &FixedService<T>,

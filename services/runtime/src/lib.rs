@@ -5,12 +5,16 @@
 //! histograms, skeleton graphs to and from their message, CPU pinning and
 //! a counting allocator.
 //!
-//! A stage's `main.rs` is `Stage::start`, its ports, and `Stage::serve`
-//! with a closure that turns one input sample into one output sample.
+//! A stage's `main.rs` is `Stage::start`, its typed ports
+//! ([`port::Input`], [`port::Output`]: publishing and taking a message are
+//! written once, there), and `Stage::serve` with a closure that turns one
+//! input sample into one output sample by the algorithm crate's step.
 
 pub mod config;
 pub mod ipc;
 pub mod metrics;
+pub mod port;
+pub mod pose_message;
 pub mod process;
 pub mod skeleton_message;
 pub mod stage;

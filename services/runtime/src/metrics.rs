@@ -29,6 +29,19 @@ pub fn quantiles(h: &Histogram<u64>) -> Quantiles {
     }
 }
 
+/// How many publishers of its input a stage tells apart: two per topic,
+/// and the dead ports of restarted ones until iceoryx2 cleans them up.
+const PUBLISHERS: usize = 4;
+
+/// The newest input of one publisher.
+#[derive(Clone, Copy, Debug)]
+struct Seen {
+    publisher: u128,
+    index: u64,
+    /// When it was last seen, in inputs taken (to forget the oldest).
+    at: u64,
+}
+
 pub struct StageStats {
     pub stage: StageId,
     pub restarts: u32,
@@ -39,8 +52,11 @@ pub struct StageStats {
     pub errors: u64,
     pub overflows: u64,
     pub late: u64,
-    /// The publisher index of the newest input, if any.
-    last_index: Option<u64>,
+    /// The newest input's index of each recent publisher (a topic may
+    /// have a second publisher: an injector, a replay, the bridge).
+    publishers: [Option<Seen>; PUBLISHERS],
+    /// Inputs taken, and inputs skipped (gaps of a publisher's index).
+    taken: u64,
     compute: Histogram<u64>,
     hop: Histogram<u64>,
     end_to_end: Histogram<u64>,
@@ -64,7 +80,8 @@ impl StageStats {
             errors: 0,
             overflows: 0,
             late: 0,
-            last_index: None,
+            publishers: [None; PUBLISHERS],
+            taken: 0,
             compute: histogram(),
             hop: histogram(),
             end_to_end: histogram(),
@@ -76,27 +93,49 @@ impl StageStats {
         }
     }
 
-    /// Accounts for an input with publisher index `index`: a jump counts
-    /// the skipped inputs as dropped. A smaller index means the upstream
-    /// publisher restarted: its count starts again.
-    pub fn input(&mut self, index: u64) {
-        match self.last_index {
-            Some(last) if index > last => self.dropped += index - last - 1,
-            // The first incarnation of a stage starts with its upstream:
-            // the inputs before its first one were overwritten before it
-            // woke up. Before the first input of a restarted stage, they
-            // were seen by an earlier incarnation or lost in between: the
-            // launcher, which sees every incarnation, settles those.
-            None if self.restarts == 0 => self.dropped += index,
-            _ => {}
-        }
-        self.last_index = Some(index);
+    /// Accounts for an input with index `index` from the publisher
+    /// `publisher` (iceoryx2's unique id of the port): a jump of its index
+    /// counts the skipped inputs as dropped. A new publisher (an upstream
+    /// restarted, an injector) starts its own count: the inputs it sent
+    /// before this one were overwritten before this stage woke up, except
+    /// for the first publisher a restarted stage meets, which the earlier
+    /// incarnation may have seen (the launcher, which sees every
+    /// incarnation, settles those).
+    pub fn input(&mut self, publisher: u128, index: u64) {
+        self.taken += 1;
         self.dirty = true;
+        let known = self
+            .publishers
+            .iter_mut()
+            .flatten()
+            .find(|s| s.publisher == publisher);
+        if let Some(s) = known {
+            self.dropped += index.saturating_sub(s.index + 1);
+            s.index = s.index.max(index);
+            s.at = self.taken;
+            return;
+        }
+        let first = self.publishers.iter().all(Option::is_none);
+        if !first || self.restarts == 0 {
+            self.dropped += index;
+        }
+        let seen = Seen {
+            publisher,
+            index,
+            at: self.taken,
+        };
+        // A free slot, else the one seen longest ago (a dead port).
+        let slot = self
+            .publishers
+            .iter_mut()
+            .min_by_key(|s| s.map_or(0, |s| s.at))
+            .expect("PUBLISHERS > 0");
+        *slot = Some(seen);
     }
 
-    /// Inputs accounted for: the newest input's index + 1.
+    /// Inputs accounted for: taken, or skipped in a publisher's index.
     pub fn inputs_seen(&self) -> u64 {
-        self.last_index.map_or(0, |i| i + 1)
+        self.taken + self.dropped
     }
 
     pub fn error(&mut self) {
@@ -165,27 +204,52 @@ impl StageStats {
 mod tests {
     use super::*;
 
+    /// Seen failing with the gap computed as `index - last` (one too
+    /// many per jump) and with every publisher sharing one index.
     #[test]
     fn gaps_in_the_input_count_as_drops() {
         let mut s = StageStats::new(StageId::Distmap, 0);
         for i in [1, 2, 5, 6, 10] {
-            s.input(i);
+            s.input(7, i);
         }
         assert_eq!(
             s.dropped, 6,
             "input 0, missed before the first wake-up, and the gaps"
         );
         assert_eq!(s.inputs_seen(), 11);
-        // An upstream restart starts its index again: no negative gap.
-        s.input(0);
-        assert_eq!(s.dropped, 6);
+        // A restarted upstream is a new publisher, counting from 0.
+        s.input(8, 0);
+        s.input(8, 2);
+        assert_eq!(s.dropped, 7);
+        // A second publisher beside the first (an injector): each has
+        // its own gaps, their interleaving is none.
+        for (p, i) in [(9, 0), (8, 3), (9, 1), (8, 4), (9, 3)] {
+            s.input(p, i);
+        }
+        assert_eq!(s.dropped, 8, "only injector frame 2 was skipped");
         // A restarted stage leaves what came before its first input to
         // the launcher.
         let mut s = StageStats::new(StageId::Distmap, 1);
         for i in [7, 8, 10] {
-            s.input(i);
+            s.input(7, i);
         }
         assert_eq!(s.dropped, 1, "only the gap after the first input");
+    }
+
+    /// More publishers than slots: the one seen longest ago is forgotten,
+    /// the live ones keep their counts. Seen failing with the newest
+    /// slot replaced instead.
+    #[test]
+    fn dead_publishers_are_forgotten_first() {
+        let mut s = StageStats::new(StageId::Distmap, 0);
+        s.input(1, 0);
+        for p in 2..=(PUBLISHERS as u128 + 1) {
+            s.input(p, 0);
+            s.input(1, p as u64 - 1);
+        }
+        assert_eq!(s.dropped, 0);
+        s.input(1, PUBLISHERS as u64 + 1);
+        assert_eq!(s.dropped, 0, "publisher 1 is still known");
     }
 
     #[test]

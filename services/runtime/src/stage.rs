@@ -19,6 +19,7 @@ use skelstream_protocol::{StageId, StageMetrics, Topic};
 use crate::config::{ConfigError, PipelineConfig};
 use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
 use crate::metrics::StageStats;
+use crate::port::{Channel, Input, Taken};
 use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -163,26 +164,6 @@ pub fn main<E: std::fmt::Display>(
     }
 }
 
-/// The newest sample a subscriber holds (older ones are released: latest
-/// frame wins), or None; a receive error is counted as a refused input.
-#[macro_export]
-macro_rules! latest {
-    ($subscriber:expr, $stage:expr) => {{
-        let mut latest = None;
-        loop {
-            match $subscriber.receive() {
-                Ok(Some(s)) => latest = Some(s),
-                Ok(None) => break,
-                Err(e) => {
-                    $stage.refuse(format_args!("receive: {e:?}"));
-                    break;
-                }
-            }
-        }
-        latest
-    }};
-}
-
 /// A running stage: its config, node, counters and metrics port.
 pub struct Stage {
     pub config: PipelineConfig,
@@ -295,6 +276,18 @@ impl Stage {
                 self.name(),
                 self.stats.errors
             );
+        }
+    }
+
+    /// The newest sample of `input` (see [`Input::newest`]); a receive
+    /// error is counted and logged as a refused input.
+    pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
+        match input.newest(&mut self.stats) {
+            Ok(t) => t,
+            Err(e) => {
+                self.refuse(format_args!("{e}"));
+                None
+            }
         }
     }
 

@@ -6,8 +6,9 @@
 
 use std::process::ExitCode;
 
-use skelstream_protocol::{StageId, Topic};
+use skelstream_protocol::StageId;
 use skelstream_runtime::Stage;
+use skelstream_runtime::port::{Frames, Input};
 
 fn run(stage: &mut Stage) -> Result<(), String> {
     let spec = std::env::var("SKELSTREAM_FIXTURE").unwrap_or_default();
@@ -17,18 +18,9 @@ fn run(stage: &mut Stage) -> Result<(), String> {
         .ok_or_else(|| {
             format!("SKELSTREAM_FIXTURE={spec:?}: expected hang-after=N or crash-after=N")
         })?;
-    let frames = stage.ipc.frames().map_err(|e| e.to_string())?;
-    let input = stage
-        .ipc
-        .slice_subscriber(&frames)
-        .map_err(|e| e.to_string())?;
-    let listener = stage
-        .ipc
-        .listener(Topic::Frames)
-        .map_err(|e| e.to_string())?;
-    stage.serve(&listener, |stage| {
-        if let Some(f) = skelstream_runtime::latest!(input, stage) {
-            stage.stats.input(f.user_header().head.index);
+    let input = Input::<Frames>::open(&stage.ipc).map_err(|e| e.to_string())?;
+    stage.serve(&input.listener, |stage| {
+        if stage.newest(&input).is_some() {
             stage.stats.processed += 1;
             stage.stats.dirty = true;
         }

@@ -13,9 +13,8 @@ use skelstream_protocol::{
     FrameHeader, GroundTruth, Head, MAX_DOF, MAX_EFFECTORS, StageId, Topic, Trace, pixel,
 };
 use skelstream_runtime::Stage;
-use skelstream_runtime::iceoryx2::port::notifier::Notifier;
-use skelstream_runtime::iceoryx2::port::publisher::Publisher;
-use skelstream_runtime::ipc::{Sv, notify};
+use skelstream_runtime::ipc::notify;
+use skelstream_runtime::port::{Frames, Output};
 use skelstream_runtime::process::{CountingAlloc, now_ns};
 use skelstream_runtime::stage::stop_requested;
 use skelstream_source::SourceKind;
@@ -29,15 +28,18 @@ fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Source, run)
 }
 
-/// The frame publisher and the frame counter.
+/// The frame output and its limit.
 struct Out {
-    frames: Publisher<Sv, [u8], FrameHeader>,
-    notifier: Notifier<Sv>,
+    frames: Output<Frames>,
     max_pixels: usize,
-    seq: u64,
 }
 
 impl Out {
+    /// The next frame's `seq`: frames published so far.
+    fn seq(&self) -> u64 {
+        self.frames.sent()
+    }
+
     /// Loans a `w × h` mask sample, lets `fill` write it (returning false
     /// to refuse the frame) and publishes it with its trace.
     fn publish(
@@ -55,41 +57,27 @@ impl Out {
             return Ok(());
         }
         let received_ns = now_ns();
-        let sample = self
-            .frames
-            .loan_slice_uninit(w * h)
-            .map_err(|e| anyhow::anyhow!("loan a frame: {e:?}"))?;
-        // SAFETY: shared memory is always initialised and u8 has no invalid
-        // values (see skelstream_runtime::ipc); `fill` writes every byte.
-        let mut sample = unsafe { sample.assume_init() };
+        let mut sample = self.frames.loan_slice(w * h)?;
         if !fill(sample.payload_mut()) {
             return Ok(());
         }
-        let mut trace = Trace {
-            capture_ns,
-            ..Trace::default()
-        };
-        trace.stages[StageId::Source.index()].received_ns = received_ns;
-        *sample.user_header_mut() = FrameHeader {
-            head: Head {
-                seq: self.seq,
-                index: self.seq,
-                trace,
+        let head = Head {
+            seq: self.seq(),
+            index: 0,
+            trace: Trace {
+                capture_ns,
+                ..Trace::default()
             },
+        };
+        *sample.user_header_mut() = FrameHeader {
+            head,
             width: w as u32,
             height: h as u32,
             stride: w as u32,
             format: pixel::MASK8,
         };
-        let published_ns = now_ns();
-        sample.user_header_mut().head.trace.stages[StageId::Source.index()].published_ns =
-            published_ns;
-        sample
-            .send()
-            .map_err(|e| anyhow::anyhow!("send a frame: {e:?}"))?;
-        notify(&self.notifier);
-        stage.stats.published(&trace, received_ns, published_ns);
-        self.seq += 1;
+        let sent = self.frames.send(sample, head, received_ns)?;
+        stage.stats.sent(&sent);
         Ok(())
     }
 }
@@ -133,10 +121,8 @@ impl Pacer {
 fn run(stage: &mut Stage) -> Result<()> {
     let cfg = stage.config.clone();
     let mut out = Out {
-        frames: stage.ipc.frames_publisher(cfg.max_frame_pixels())?,
-        notifier: stage.ipc.notifier(Topic::Frames)?,
+        frames: Output::open_slice(&stage.ipc, StageId::Source, cfg.max_frame_pixels())?,
         max_pixels: cfg.max_frame_pixels(),
-        seq: 0,
     };
     let limit = if cfg.pipeline.frames == 0 {
         u64::MAX
@@ -186,7 +172,7 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
         trajectory.params(t as usize, &mut q);
         radii(&model, &style, seed, t as usize, &mut r);
         let mut gt = GroundTruth {
-            seq: out.seq,
+            seq: out.seq(),
             capture_ns,
             dof: dof as u32,
             effector_count: ne as u32,

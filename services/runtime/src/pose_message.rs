@@ -1,0 +1,76 @@
+//! A tracking result to its `pose` message: status, residual, parameters
+//! and the effectors' positions by forward kinematics. What the tracker
+//! stage writes into each loaned pose sample; allocates nothing per pose.
+
+use skelstream_model::Model;
+use skelstream_model::kinematics::{Frame, Point, forward, point};
+use skelstream_protocol::{Head, MAX_DOF, MAX_EFFECTORS, MODEL_NAME_LEN, Pose, pose_status};
+use skelstream_tracker::track::TrackResult;
+
+/// Writes poses of one model.
+pub struct PoseWriter {
+    model: Model,
+    name: [u8; MODEL_NAME_LEN],
+    frames: Vec<Frame>,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "model {model}: {dof} parameters and {effectors} effectors exceed the pose message's {MAX_DOF} and {MAX_EFFECTORS}"
+)]
+pub struct TooLarge {
+    pub model: String,
+    pub dof: usize,
+    pub effectors: usize,
+}
+
+impl PoseWriter {
+    pub fn new(model: &Model) -> Result<Self, TooLarge> {
+        let (dof, ne) = (model.dof(), model.effectors.len());
+        if dof > MAX_DOF || ne > MAX_EFFECTORS {
+            return Err(TooLarge {
+                model: model.name.clone(),
+                dof,
+                effectors: ne,
+            });
+        }
+        let mut name = [0u8; MODEL_NAME_LEN];
+        let n = model.name.len().min(MODEL_NAME_LEN);
+        name[..n].copy_from_slice(&model.name.as_bytes()[..n]);
+        Ok(PoseWriter {
+            model: model.clone(),
+            name,
+            frames: vec![Frame::default(); dof],
+        })
+    }
+
+    /// Writes `r`, the pose of the frame of `head`, into `out` (every field).
+    pub fn write(&mut self, r: &TrackResult, head: Head, out: &mut Pose) {
+        let (dof, ne) = (self.model.dof(), self.model.effectors.len());
+        forward(&self.model, &r.params, &mut self.frames);
+        *out = Pose {
+            head,
+            model: self.name,
+            dof: dof as u32,
+            effector_count: ne as u32,
+            status: if !r.tracked {
+                pose_status::LOST
+            } else if r.jump {
+                pose_status::REACQUIRED
+            } else {
+                pose_status::TRACKED
+            },
+            matched_count: r.matched_effectors.iter().filter(|&&m| m).count() as u32,
+            residual: r.residual,
+            params: [0.0; MAX_DOF],
+            effectors: [[0.0; 2]; MAX_EFFECTORS],
+            matched: [0; MAX_EFFECTORS],
+        };
+        out.params[..dof].copy_from_slice(&r.params[..dof]);
+        for e in 0..ne {
+            let p = point(&self.model, &self.frames, Point::Effector(e)).0;
+            out.effectors[e] = [p.x, p.y];
+            out.matched[e] = r.matched_effectors[e] as u8;
+        }
+    }
+}
