@@ -68,14 +68,7 @@ pub fn skelstream(args: &[&str]) -> Output {
 
 /// Runs a command, killing it if it outlives `timeout`.
 pub fn run_with_timeout(cmd: &mut Command, timeout: std::time::Duration) -> Output {
-    use std::process::Stdio;
-    let child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawning");
-    wait_with_timeout(child, timeout)
+    wait_with_timeout(spawn_cmd(cmd.stdin(Stdio::null())), timeout)
 }
 
 /// Collects a child's output, killing it if it outlives `timeout`. The
@@ -303,52 +296,282 @@ pub fn child_running(launcher: u32, binary: &str) -> Option<u32> {
     })
 }
 
-/// Poses published so far, from the Prometheus endpoint.
-pub fn poses(port: u16) -> u64 {
-    http_get(port)
-        .and_then(|text| {
-            text.lines()
-                .find(|l| {
-                    l.starts_with("skelstream_published_total") && l.contains("stage=\"tracker\"")
-                })
-                .and_then(|l| l.rsplit(' ').next())
-                .and_then(|v| v.parse().ok())
-        })
-        .unwrap_or(0)
+/// Sends `signal` to `pid` (the one `kill(2)` of the tests).
+pub fn signal(pid: u32, signal: i32) {
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(pid as i32, signal) };
 }
 
-/// Every frame is accounted for at every stage: what the stage upstream
-/// published was processed, dropped or refused.
-pub fn assert_accounted(r: &Value) {
-    let stages = &r["stages"];
-    for s in ["distmap", "skeleton", "tracker"] {
-        let st = &stages[s];
-        let got = st["processed"].as_u64().unwrap()
-            + st["dropped"].as_u64().unwrap()
-            + st["errors"].as_u64().unwrap();
-        assert_eq!(st["received"].as_u64().unwrap(), got, "{s}: {st}");
+/// Starts `cmd` (stdin null unless set, stdout and stderr piped) under a
+/// guard that kills it if the test drops it unwaited.
+pub fn spawn_cmd(cmd: &mut Command) -> Spawned {
+    Spawned::new(
+        cmd.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawning a test process"),
+    )
+}
+
+/// A pose as the recorder saw it.
+#[derive(Clone, Copy, Debug)]
+pub struct SeenPose {
+    pub seq: u64,
+    pub status: u32,
+    pub trace: skelstream_protocol::Trace,
+}
+
+/// Everything a [`Recorder`] saw.
+#[derive(Clone, Debug, Default)]
+pub struct Recorded {
+    /// The `seq` of every ground truth, in arrival order (the synthetic
+    /// source publishes one for every frame, just before the frame), if
+    /// the recorder was asked to record them.
+    pub truths: Option<Vec<u64>>,
+    pub poses: Vec<SeenPose>,
+}
+
+/// An independent observer of a pipeline, beside its launcher: it records
+/// the `seq` of every ground truth (every frame the synthetic source
+/// published) and the `seq`, status and trace of every pose, over its own
+/// iceoryx2 subscriptions (the pose and truth topics keep a history, so a
+/// recorder that joins within 64 frames of the start misses nothing).
+pub struct Recorder {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    seen: std::sync::Arc<std::sync::Mutex<Recorded>>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Recorder {
+    /// Starts recording the poses and ground truths of the pipeline
+    /// `name` of prefix `prefix` (it may not exist yet: the recorder waits
+    /// up to a minute for its topics).
+    pub fn start(name: &str, prefix: &str) -> Recorder {
+        Self::recording(name, prefix, true)
+    }
+
+    /// Records poses only: for a source without ground truth, or frames
+    /// so fast (an overload test) that a truth buffer of 64 is no margin.
+    pub fn poses_only(name: &str, prefix: &str) -> Recorder {
+        Self::recording(name, prefix, false)
+    }
+
+    fn recording(name: &str, prefix: &str, truths: bool) -> Recorder {
+        use std::sync::{Arc, Mutex, atomic::AtomicBool};
+        let stop = Arc::new(AtomicBool::new(false));
+        let seen = Arc::new(Mutex::new(Recorded {
+            truths: truths.then(Vec::new),
+            poses: Vec::new(),
+        }));
+        let threads = [true, false][..1 + truths as usize]
+            .iter()
+            .copied()
+            .map(|poses| {
+                let (name, prefix) = (name.to_string(), prefix.to_string());
+                let (stop, seen) = (stop.clone(), seen.clone());
+                std::thread::spawn(move || record(&name, &prefix, poses, &stop, &seen))
+            })
+            .collect();
+        Recorder {
+            stop,
+            seen,
+            threads,
+        }
+    }
+
+    /// Poses seen so far.
+    pub fn poses(&self) -> usize {
+        self.seen.lock().unwrap().poses.len()
+    }
+
+    /// Waits (at most 60 s) until `n` poses were seen.
+    pub fn wait_for_poses(&self, n: usize) {
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        while self.poses() < n {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no {n} poses within 60 s (saw {})",
+                self.poses()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Stops recording (after the pipeline ended: what it published last
+    /// is still in the recorder's buffers) and returns what it saw.
+    pub fn finish(self) -> Recorded {
+        let seen = self.seen.clone();
+        drop(self);
+        seen.lock().unwrap().clone()
     }
 }
 
-/// Without a restart, every drop was seen by the stage itself (as a gap
-/// in its input): none was lost in flight.
-pub fn assert_every_drop_seen(r: &Value) {
-    for s in ["distmap", "skeleton", "tracker"] {
-        let st = &r["stages"][s];
-        assert_eq!(st["dropped"], st["dropped_seen"], "{s}: {st}");
+impl Drop for Recorder {
+    /// Stops the recorder and waits for its threads: their iceoryx2
+    /// nodes are gone when it returns.
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
     }
 }
 
-/// Waits (at most 60 s) until the pipeline behind metrics port `port` has
-/// published `n` poses.
-pub fn wait_for_poses(port: u16, n: u64) {
+/// One recorder thread: poses, or ground truths (each client owns its
+/// iceoryx2 node, which stays on its thread).
+fn record(
+    name: &str,
+    prefix: &str,
+    poses: bool,
+    stop: &std::sync::atomic::AtomicBool,
+    seen: &std::sync::Mutex<Recorded>,
+) {
+    use skelstream_client::Client;
+    use std::sync::atomic::Ordering::SeqCst;
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    while poses(port) < n {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "no {n} poses within 60 s"
+    // One node; its topics are opened as soon as they exist (the launcher
+    // creates them before it starts any stage).
+    let Ok(client) = Client::connect(name, prefix) else {
+        panic!("the recorder cannot create its node");
+    };
+    while client.poses().is_err() || client.truths().is_err() {
+        if stop.load(SeqCst) || std::time::Instant::now() > deadline {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let tick = Duration::from_millis(50);
+    if poses {
+        let mut stream = client.poses().expect("the pose topic");
+        loop {
+            let stopping = stop.load(SeqCst);
+            while let Ok(Some(p)) = stream.next(if stopping { Duration::ZERO } else { tick }) {
+                seen.lock().unwrap().poses.push(SeenPose {
+                    seq: p.head.seq,
+                    status: p.status,
+                    trace: p.head.trace,
+                });
+            }
+            if stopping {
+                return;
+            }
+        }
+    } else {
+        let mut stream = client.truths().expect("the truth topic");
+        loop {
+            let stopping = stop.load(SeqCst);
+            while let Ok(Some(t)) = stream.next(if stopping { Duration::ZERO } else { tick }) {
+                if let Some(truths) = seen.lock().unwrap().truths.as_mut() {
+                    truths.push(t.seq);
+                }
+            }
+            if stopping {
+                return;
+            }
+        }
+    }
+}
+
+impl Recorded {
+    /// Checks the report `r` of the run against what the observer saw:
+    /// - ground truth (when the source gives it): seq 0, 1, … with no gap
+    ///   or repeat, as many as the frames the report says were published;
+    /// - poses: as many as the report's poses, seqs strictly increasing
+    ///   (no pose reordered, repeated, or of a frame never published), and
+    ///   each pose's trace stamped in the order of the stages;
+    /// - every frame accounted for once ([`Recorded::assert_counts`]), and
+    ///   every frame a stage lost seen by the stage itself
+    ///   ([`Recorded::assert_every_drop_seen`]).
+    pub fn assert_observed(&self, r: &Value) {
+        self.assert_observed_but_unseen(r);
+        self.assert_every_drop_seen(r);
+    }
+
+    /// [`Recorded::assert_observed`] for a run in which a stage may have
+    /// been down when its last inputs came (a fixture that crashes or
+    /// hangs to the end): those frames are dropped there, but the stage
+    /// never saw them.
+    pub fn assert_observed_but_unseen(&self, r: &Value) {
+        let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"));
+        let published = n(&r["frames"]["published"]);
+        if let Some(truths) = &self.truths {
+            let expected: Vec<u64> = (0..truths.len() as u64).collect();
+            assert!(
+                *truths == expected,
+                "ground truths not 0, 1, …: first {:?}, {} in all",
+                &truths[..truths.len().min(8)],
+                truths.len()
+            );
+            assert_eq!(
+                truths.len() as u64,
+                published,
+                "frames published, observed vs reported: {r}"
+            );
+        }
+        self.assert_counts(r);
+        for w in self.poses.windows(2) {
+            assert!(
+                w[0].seq < w[1].seq,
+                "pose of frame {} after frame {}",
+                w[1].seq,
+                w[0].seq
+            );
+        }
+        for p in &self.poses {
+            assert!(
+                p.seq < published,
+                "a pose of frame {} never published",
+                p.seq
+            );
+            let t = &p.trace;
+            let mut last = t.capture_ns;
+            for (i, st) in t.stages.iter().enumerate() {
+                assert!(
+                    last <= st.received_ns && st.received_ns <= st.published_ns,
+                    "frame {}: stage {i}'s stamps out of order: {t:?}",
+                    p.seq
+                );
+                last = st.published_ns;
+            }
+        }
+    }
+
+    /// Every frame a stage lost it counted itself (`dropped =
+    /// dropped_seen`): none vanished unseen, which holds unless a stage was
+    /// down when its last inputs came.
+    pub fn assert_every_drop_seen(&self, r: &Value) {
+        for s in ["distmap", "skeleton", "tracker"] {
+            let st = &r["stages"][s];
+            assert_eq!(
+                st["dropped"], st["dropped_seen"],
+                "{s} lost frames it did not see: {st}"
+            );
+        }
+    }
+
+    /// The counts alone of [`Recorded::assert_observed`]: the poses seen
+    /// are the report's, and every frame is accounted for exactly once
+    /// (`published + injected = poses + Σ dropped_at + Σ errors_at +
+    /// in_flight_at_stop`, with the observer's count of poses).
+    pub fn assert_counts(&self, r: &Value) {
+        let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"));
+        let sum = |v: &Value| -> u64 {
+            v.as_object()
+                .unwrap_or_else(|| panic!("not a map: {v}"))
+                .values()
+                .map(n)
+                .sum()
+        };
+        let f = &r["frames"];
+        let poses = self.poses.len() as u64;
+        assert_eq!(poses, n(&f["poses"]), "poses, observed vs reported: {r}");
+        let frames_in = n(&f["published"]) + sum(&f["injected"]);
+        let accounted =
+            poses + sum(&f["dropped_at"]) + sum(&f["errors_at"]) + n(&f["in_flight_at_stop"]);
+        assert_eq!(
+            frames_in, accounted,
+            "published + injected = poses + dropped + refused + in flight: {f}"
         );
-        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

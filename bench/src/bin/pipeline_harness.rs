@@ -69,6 +69,13 @@ fn run_json(cmd: &mut Command) -> Result<Value> {
 }
 
 /// One run of the real pipeline; its report.
+/// Frames dropped anywhere, from a report's `frames` section.
+fn dropped(frames: &Value) -> f64 {
+    frames["dropped_at"]
+        .as_object()
+        .map_or(0.0, |m| m.values().filter_map(Value::as_f64).sum())
+}
+
 fn pipeline(o: &Opts, (w, h): (u32, u32), fps: f64, frames: u64, tag: &str) -> Result<Value> {
     let report =
         std::env::temp_dir().join(format!("skel-harness-{}-{tag}.json", std::process::id()));
@@ -120,7 +127,7 @@ fn machine() -> String {
 fn sustainable(o: &Opts, size: (u32, u32), start: f64) -> Result<(f64, Value)> {
     let ok = |r: &Value| {
         let published = f(&r["frames"]["published"]).max(1.0);
-        f(&r["frames"]["dropped"]) / published < 0.005
+        dropped(&r["frames"]) / published < 0.005
             && f(&r["stages"]["source"]["late"]) / published < 0.01
     };
     let frames_for = |fps: f64| ((fps * 3.0) as u64).clamp(200, 3000);
@@ -334,10 +341,10 @@ fn main() -> Result<()> {
             f(&r["sockets"]["end_to_end"]["p99"]),
             f(&r["sockets"]["end_to_end"]["p50"]) / f(&l["end_to_end"]["p50"]),
             hops.join(", "),
-            r["iceoryx2"]["frames"]["dropped"],
+            dropped(&r["iceoryx2"]["frames"]),
             f(&r["max_sustainable_fps"]),
             f(&r["overload"]["fps"]),
-            r["overload"]["frames"]["dropped"],
+            dropped(&r["overload"]["frames"]),
             f(&r["overload"]["end_to_end"]["p99"]),
         );
     }

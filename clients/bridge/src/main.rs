@@ -33,6 +33,8 @@ struct Args {
     parent: Option<u32>,
     /// How many times the launcher restarted this bridge.
     restarts: u32,
+    /// The launcher's ledger directory (see `skelstream_runtime::ledger`).
+    ledgers: Option<std::path::PathBuf>,
 }
 
 fn args() -> Result<Args> {
@@ -46,6 +48,7 @@ fn args() -> Result<Args> {
         listen: Vec::new(),
         parent: None,
         restarts: 0,
+        ledgers: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -60,9 +63,10 @@ fn args() -> Result<Args> {
             "--listen" => a.listen.push(v()?),
             "--parent" => a.parent = Some(v()?.parse()?),
             "--restarts" => a.restarts = v()?.parse()?,
+            "--ledgers" => a.ledgers = Some(v()?.into()),
             "-h" | "--help" => {
                 println!(
-                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N] [--restarts N] [--parent PID]"
+                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N] [--restarts N] [--parent PID] [--ledgers DIR]"
                 );
                 std::process::exit(0);
             }
@@ -197,7 +201,8 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("zenoh publisher {topic}: {e}"))
     };
     let (pose_out, skel_out, metrics_z) = (put("pose")?, put("skeleton")?, put("metrics")?);
-    let mut stats = StageStats::new(StageId::Bridge, a.restarts);
+    let mut stats =
+        skelstream_runtime::stage::open_stats(StageId::Bridge, a.restarts, a.ledgers.as_deref())?;
     let publish_own = |stats: &mut StageStats| {
         let mut m = StageMetrics::default();
         stats.snapshot(&mut m);
@@ -220,7 +225,7 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
             // Zenoh owns what it sends: the message is written once, into
             // its own buffer.
             match pose_out.put(message(Kind::Pose, &pose, &[])).wait() {
-                Ok(()) => stats.published(&pose.head.trace, received, now_ns()),
+                Ok(()) => stats.published_output(&pose.head.trace, received, now_ns()),
                 Err(_) => stats.error(),
             }
         }

@@ -39,7 +39,7 @@ def main() -> int:
                 r = json.load(f)
         sub.undeclare()
     poses = [skelstream.decode_wire(b)[0] for b in received]
-    local = r["frames"]["processed"]
+    local = r["frames"]["poses"]
     assert len(poses) == local, f"{len(poses)} poses over the bridge, {local} in the pipeline"
     seqs = [p.head.seq for p in poses]
     assert seqs == sorted(seqs), "in order"

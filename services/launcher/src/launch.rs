@@ -46,7 +46,7 @@ impl Outcome {
     /// stages that refused their inputs, and what to look at.
     pub fn nothing_processed(&self) -> Option<String> {
         let r = &self.report;
-        if self.stopped || r.frames.processed > 0 {
+        if self.stopped || r.frames.poses > 0 {
             return None;
         }
         let refused: Vec<String> = StageId::STAGES
@@ -99,8 +99,13 @@ pub fn processes(config: &PipelineConfig) -> Vec<StageId> {
 /// The command line of a process (a stage reads the config file; the
 /// bridge takes flags).
 fn arguments(stage: StageId, config: &PipelineConfig, config_path: &Path) -> Vec<String> {
+    // The ledgers are beside the config, in the launcher's run directory.
+    let dir = config_path.parent().unwrap_or(Path::new("."));
+    let ledgers = ["--ledgers".to_string(), dir.display().to_string()];
     if stage != StageId::Bridge {
-        return vec!["--config".into(), config_path.display().to_string()];
+        let mut args = vec!["--config".into(), config_path.display().to_string()];
+        args.extend(ledgers);
+        return args;
     }
     let (p, b) = (&config.pipeline, &config.bridge);
     let mut args = vec![
@@ -122,6 +127,7 @@ fn arguments(stage: StageId, config: &PipelineConfig, config_path: &Path) -> Vec
     if !b.zenoh_config.is_empty() {
         args.extend(["--zenoh-config".to_string(), b.zenoh_config.clone()]);
     }
+    args.extend(ledgers);
     args
 }
 
@@ -170,16 +176,17 @@ impl Children {
         out
     }
 
-    /// SIGTERM to every child, SIGKILL to those still there after `timeout`.
+    /// Stops the children in data-flow order, each after the one before
+    /// it has exited (SIGTERM, then SIGKILL after `timeout`): a stage
+    /// stops only once its upstream can send nothing more, so what it
+    /// leaves in its buffer is all that is in flight.
     fn stop(&mut self, timeout: Duration) {
-        for c in self.running.iter().flatten() {
-            signal(c.id(), libc::SIGTERM);
-        }
-        let deadline = Instant::now() + timeout;
         for s in StageId::ALL {
             let Some(c) = self.running[s.index()].as_mut() else {
                 continue;
             };
+            signal(c.id(), libc::SIGTERM);
+            let deadline = Instant::now() + timeout;
             loop {
                 match c.try_wait() {
                     Ok(Some(_)) | Err(_) => break,
@@ -192,7 +199,7 @@ impl Children {
                         let _ = c.wait();
                         break;
                     }
-                    Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                    Ok(None) => std::thread::sleep(Duration::from_millis(1)),
                 }
             }
             self.running[s.index()] = None;
@@ -366,7 +373,9 @@ fn run(
         config,
         options,
         watch,
-        monitor: Monitor::new(revolute),
+        monitor: Monitor::new(revolute)
+            .with_ledgers(config_path.parent().unwrap_or(Path::new(".")))
+            .context("create the stages' ledgers")?,
         sup: Supervisor::new(Policy::from_config(&config.launcher), &processes),
         children: Children {
             commands,

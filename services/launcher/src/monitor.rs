@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 
 use hdrhistogram::Histogram;
 use skelstream_protocol::{GroundTruth, Pose, Quantiles, StageId, StageMetrics, pose_status};
+use skelstream_runtime::ledger::{self, LedgerMap};
 
 use crate::report::{
     Accuracy, BridgeReport, EffectorError, Frames, Report, StageReport, SteadyState, Tracking,
@@ -46,16 +47,6 @@ impl Counts {
         }
     }
 
-    fn add(self, o: Counts) -> Self {
-        Counts {
-            published: self.published + o.published,
-            processed: self.processed + o.processed,
-            dropped: self.dropped + o.dropped,
-            errors: self.errors + o.errors,
-            overflows: self.overflows + o.overflows,
-        }
-    }
-
     /// Inputs the process accounted for.
     pub fn seen(&self) -> u64 {
         self.processed + self.errors + self.dropped
@@ -63,10 +54,12 @@ impl Counts {
 }
 
 pub struct Monitor {
-    /// Each process's newest snapshot (by `StageId::index`).
+    /// Each process's newest snapshot (by `StageId::index`). Its counts
+    /// cover every incarnation (a restarted stage goes on from its ledger).
     latest: [Option<StageMetrics>; PROCESSES],
-    /// What the incarnations before the current one counted.
-    carried: [Counts; PROCESSES],
+    /// Each process's ledger, when the monitor is its launcher's: exact
+    /// counts, also of a process killed since its last snapshot.
+    ledgers: [Option<LedgerMap>; PROCESSES],
     /// Which parameters are angles (the others are lengths).
     revolute: Vec<bool>,
     truths: VecDeque<GroundTruth>,
@@ -81,11 +74,25 @@ impl Monitor {
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; PROCESSES],
-            carried: [Counts::default(); PROCESSES],
+            ledgers: Default::default(),
             revolute,
             truths: VecDeque::with_capacity(TRUTHS),
             errors: Errors::default(),
         }
+    }
+
+    /// Reads the processes' ledgers in `dir` (the launcher's, which
+    /// creates them before it starts the processes).
+    pub fn with_ledgers(mut self, dir: &std::path::Path) -> std::io::Result<Self> {
+        for s in StageId::ALL {
+            self.ledgers[s.index()] = Some(LedgerMap::open(&ledger::path(dir, s))?);
+        }
+        Ok(self)
+    }
+
+    /// A process's ledger counts, if the monitor has its ledger.
+    pub fn ledger(&self, s: StageId) -> Option<ledger::Counts> {
+        self.ledgers[s.index()].as_ref().map(|l| l.counts())
     }
 
     pub fn latest(&self, s: StageId) -> Option<StageMetrics> {
@@ -103,12 +110,8 @@ impl Monitor {
             if old.pid == m.pid && old.snapshot >= m.snapshot {
                 return;
             }
-            if old.pid != m.pid {
-                if m.restarts < old.restarts {
-                    return;
-                }
-                // A new incarnation: keep what the last one counted.
-                self.carried[s] = self.carried[s].add(Counts::of(old));
+            if old.pid != m.pid && m.restarts < old.restarts {
+                return;
             }
         }
         self.latest[s] = Some(*m);
@@ -181,27 +184,42 @@ impl Monitor {
         })
     }
 
-    /// A process's counters over all its incarnations.
+    /// A process's counters over all its incarnations: from its ledger
+    /// when there is one, else from its newest snapshot.
     pub fn total(&self, s: StageId) -> Counts {
-        let m = self.latest[s.index()].as_ref().map(Counts::of);
-        self.carried[s.index()].add(m.unwrap_or_default())
-    }
-
-    /// Inputs that reached stage `s`: what its upstream published (0 for
-    /// the source). A killed upstream process may have published more
-    /// after its last snapshot: what this stage saw is then the better
-    /// count.
-    fn received(&self, s: StageId) -> u64 {
-        match s.upstream() {
-            None => 0,
-            Some(up) => self.total(up).published.max(self.total(s).seen()),
+        let overflows = self.latest[s.index()].map_or(0, |m| m.overflows);
+        match self.ledger(s) {
+            Some(l) => Counts {
+                published: l.published,
+                processed: l.published,
+                dropped: l.skipped + l.crashed,
+                errors: l.errors,
+                overflows,
+            },
+            None => self.latest[s.index()]
+                .as_ref()
+                .map(Counts::of)
+                .unwrap_or_default(),
         }
     }
 
-    /// Inputs of stage `s` not accounted for by the stage itself: in
-    /// flight, lost while it restarted, or lost at the end of the run.
-    pub fn unaccounted(&self, s: StageId) -> u64 {
-        self.received(s).saturating_sub(self.total(s).seen())
+    /// Inputs that reached stage `s`: what its upstream published (0 for
+    /// the source).
+    fn received(&self, s: StageId) -> u64 {
+        s.upstream().map_or(0, |up| self.total(up).published)
+    }
+
+    /// Inputs of worker `s` that it neither took nor skipped, nor held at
+    /// the stop: published while it was down and never followed by an
+    /// input it took (it died and did not come back), or still on the way
+    /// (while the run goes on). From the ledgers; without them, from the
+    /// snapshots.
+    pub fn unseen(&self, s: StageId) -> u64 {
+        let received = self.received(s);
+        match self.ledger(s) {
+            Some(l) => received.saturating_sub(l.taken + l.skipped + l.pending),
+            None => received.saturating_sub(self.total(s).seen()),
+        }
     }
 
     /// Whether a finite source is done and every frame it sent has been
@@ -211,9 +229,11 @@ impl Monitor {
             return false;
         };
         src.done == 1
-            && StageId::WORKERS
-                .iter()
-                .all(|&s| self.latest(s).is_some() && self.unaccounted(s) == 0)
+            && StageId::WORKERS.iter().all(|&s| {
+                self.latest(s).is_some()
+                    && self.unseen(s) == 0
+                    && self.ledger(s).is_none_or(|l| l.busy == 0)
+            })
     }
 
     /// Inputs every stage accounted for, summed: it grows while frames move.
@@ -229,8 +249,8 @@ impl Monitor {
         StageId::STAGES.iter().map(|&s| self.total(s).errors).sum()
     }
 
-    /// The report. `final_run`: the inputs still unaccounted for are
-    /// counted as dropped (they were in flight when the run ended).
+    /// The report. `final_run`: the inputs a stage never saw count as
+    /// dropped there (while the run goes on they may be on their way).
     /// `restarts` and `hangs` per process come from the supervisor.
     pub fn report(
         &self,
@@ -243,20 +263,38 @@ impl Monitor {
             pipeline: pipeline.into(),
             ..Report::default()
         };
-        let (mut dropped, mut errors) = (0, 0);
+        let mut frames = Frames {
+            published: self.total(StageId::Source).published,
+            poses: self.total(StageId::Tracker).published,
+            ..Frames::default()
+        };
         for s in StageId::STAGES {
             let m = self.latest(s).unwrap_or_default();
             let t = self.total(s);
-            let lost = if final_run { self.unaccounted(s) } else { 0 };
-            dropped += t.dropped + lost;
-            errors += t.errors;
+            let unseen = if final_run && s.upstream().is_some() {
+                self.unseen(s)
+            } else {
+                0
+            };
+            if s.upstream().is_some() {
+                frames
+                    .dropped_at
+                    .insert(s.name().into(), t.dropped + unseen);
+                frames.errors_at.insert(s.name().into(), t.errors);
+            }
+            if let Some(l) = self.ledger(s) {
+                frames.in_flight_at_stop += l.pending + l.busy;
+                if l.foreign > 0 {
+                    frames.injected.insert(s.name().into(), l.foreign);
+                }
+            }
             r.stages.insert(
                 s.name().into(),
                 StageReport {
                     received: s.upstream().map(|_| self.received(s)),
                     processed: t.processed,
                     published: t.published,
-                    dropped: t.dropped + lost,
+                    dropped: t.dropped + unseen,
                     dropped_seen: t.dropped,
                     errors: t.errors,
                     overflows: t.overflows,
@@ -287,12 +325,15 @@ impl Monitor {
         r.latency_us
             .insert("end_to_end".into(), (&tracker.end_to_end).into());
         let bridge = self.latest(StageId::Bridge);
-        r.bridge = bridge.map(|b| BridgeReport {
-            poses_forwarded: b.published,
-            errors: b.errors,
-            dropped: b.dropped,
-            tracker_to_bridge: (&b.hop).into(),
-            capture_to_network: (&b.end_to_end).into(),
+        r.bridge = bridge.map(|b| {
+            let t = self.total(StageId::Bridge);
+            BridgeReport {
+                poses_forwarded: t.published,
+                errors: t.errors,
+                dropped: t.dropped,
+                tracker_to_bridge: (&b.hop).into(),
+                capture_to_network: (&b.end_to_end).into(),
+            }
         });
         for s in StageId::ALL {
             if s.is_stage() || bridge.is_some() {
@@ -300,12 +341,7 @@ impl Monitor {
                 r.hangs.insert(s.name().into(), hangs(s));
             }
         }
-        r.frames = Frames {
-            published: self.total(StageId::Source).published,
-            processed: self.total(StageId::Tracker).processed,
-            dropped,
-            errors,
-        };
+        r.frames = frames;
         r.accuracy = self.accuracy();
         r.tracking = Tracking {
             poses: self.errors.poses,
@@ -406,20 +442,20 @@ mod tests {
         }
     }
 
-    /// A restarted stage's counters add to those of its earlier
-    /// incarnations; a late snapshot of a dead one is ignored. Seen failing
-    /// with the carried counts left out (totals of 5, not 12).
+    /// A restarted stage's snapshots go on from its ledger: the newest
+    /// incarnation's counts are the totals, and a late snapshot of a dead
+    /// one is ignored. Seen failing with the check of `restarts` left out
+    /// (the dead one's late 9 taken over the new one's 12).
     #[test]
-    fn restarts_carry_the_counts_of_earlier_incarnations() {
+    fn the_newest_incarnation_has_the_totals() {
         let mut m = Monitor::new(Vec::new());
         m.on_metrics(&snapshot(StageId::Distmap, 10, 1, 7, 7));
-        let mut second = snapshot(StageId::Distmap, 11, 1, 5, 5);
+        let mut second = snapshot(StageId::Distmap, 11, 1, 12, 12);
         second.restarts = 1;
         m.on_metrics(&second);
         // The old process's last word, arriving late.
         m.on_metrics(&snapshot(StageId::Distmap, 10, 2, 9, 9));
         assert_eq!(m.total(StageId::Distmap).published, 12);
-        assert_eq!(m.total(StageId::Distmap).processed, 12);
         assert_eq!(m.latest(StageId::Distmap).unwrap().pid, 11);
     }
 

@@ -31,17 +31,45 @@ impl From<&Quantiles> for Latency {
     }
 }
 
-/// What became of the frames, over the whole pipeline.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+/// What became of each frame, each counted once, from the stages'
+/// ledgers (what each stage took, skipped, refused and published, by the
+/// `index` of its inputs):
+/// `published + Σ injected = poses + Σ dropped_at + Σ errors_at + in_flight_at_stop`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Frames {
-    /// Frames the source published.
+    /// Frames the pipeline's source published.
     pub published: u64,
-    /// Poses the tracker published.
-    pub processed: u64,
-    /// Inputs dropped by any stage (and those in flight at the end).
-    pub dropped: u64,
-    /// Inputs refused by any stage.
-    pub errors: u64,
+    /// Frames of another publisher on a stage's input topic (an injector,
+    /// a replay, the bridge's remote frames), by the stage they entered.
+    pub injected: BTreeMap<String, u64>,
+    /// Frames whose pose was published (tracked or lost).
+    pub poses: u64,
+    /// Per worker: frames its upstream published that it never took
+    /// (overwritten before it woke, sent while it was down), and frames it
+    /// held when it died.
+    pub dropped_at: BTreeMap<String, u64>,
+    /// Per worker: frames it refused.
+    pub errors_at: BTreeMap<String, u64>,
+    /// Frames in a stage's buffer or in its hands when the run stopped.
+    pub in_flight_at_stop: u64,
+}
+
+impl Frames {
+    pub fn dropped(&self) -> u64 {
+        self.dropped_at.values().sum()
+    }
+
+    pub fn errors(&self) -> u64 {
+        self.errors_at.values().sum()
+    }
+
+    /// Frames in minus frames accounted for: 0 when every frame is
+    /// accounted for exactly once.
+    pub fn balance(&self) -> i64 {
+        let frames_in = self.published + self.injected.values().sum::<u64>();
+        frames_in as i64
+            - (self.poses + self.dropped() + self.errors() + self.in_flight_at_stop) as i64
+    }
 }
 
 /// Allocations from a stage's warm-up frame to its last frame.
@@ -55,15 +83,15 @@ pub struct SteadyState {
 /// One stage over all its incarnations.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageReport {
-    /// Inputs that reached it (None for the source).
+    /// What its upstream published (None for the source).
     pub received: Option<u64>,
     pub processed: u64,
     pub published: u64,
-    /// Overwritten before the stage could read them (seen by the stage as
-    /// gaps), plus those lost in flight when a stage restarted or the run
-    /// ended.
+    /// Its `frames.dropped_at`.
     pub dropped: u64,
-    /// The part of `dropped` the stage saw itself.
+    /// The part of `dropped` the stage counted itself (gaps of its input's
+    /// index, frames it held when it died); the rest it never saw: sent
+    /// while it was down and not followed by a frame it took.
     pub dropped_seen: u64,
     pub errors: u64,
     pub overflows: u64,
@@ -149,9 +177,20 @@ impl Report {
     pub fn summary(&self) -> String {
         use std::fmt::Write;
         let f = &self.frames;
+        let injected: u64 = f.injected.values().sum();
         let mut o = format!(
-            "skelstream run `{}`: {} frames published, {} poses, {} dropped, {} errors\n",
-            self.pipeline, f.published, f.processed, f.dropped, f.errors
+            "skelstream run `{}`: {} frames published{}, {} poses, {} dropped, {} refused, {} in flight at the stop\n",
+            self.pipeline,
+            f.published,
+            if injected > 0 {
+                format!(" (and {injected} injected)")
+            } else {
+                String::new()
+            },
+            f.poses,
+            f.dropped(),
+            f.errors(),
+            f.in_flight_at_stop
         );
         let _ = writeln!(
             o,
@@ -218,6 +257,14 @@ mod tests {
                 ..StageReport::default()
             },
         );
+        r.frames.published = 5;
+        r.frames.poses = 2;
+        r.frames.dropped_at.insert("distmap".into(), 1);
+        r.frames.errors_at.insert("tracker".into(), 1);
+        r.frames.in_flight_at_stop = 1;
+        assert_eq!(r.frames.balance(), 0);
+        r.frames.injected.insert("distmap".into(), 1);
+        assert_eq!(r.frames.balance(), 1, "an injected frame not accounted");
         let text = serde_json::to_string(&r).unwrap();
         let back: Report = serde_json::from_str(&text).unwrap();
         assert_eq!(back, r);

@@ -72,11 +72,15 @@ pub fn qos(topic: Topic, consumers: usize) -> Qos {
             buffer: 1,
             history: 0,
         },
+        // A history as deep as the buffer: a consumer that joins a running
+        // pipeline (an observer in a test, a recorder started late) gets
+        // the last 64 poses and truths first, so one that joins within
+        // 64 frames of the start misses nothing.
         Topic::Pose | Topic::Truth => Qos {
             max_publishers: 2,
             max_subscribers: 8,
             buffer: 64,
-            history: 0,
+            history: 64,
         },
         // Every stage publishes, and a restarted stage's dead port may
         // linger until it is cleaned up.

@@ -12,6 +12,7 @@
 
 pub mod config;
 pub mod ipc;
+pub mod ledger;
 pub mod metrics;
 pub mod port;
 pub mod pose_message;

@@ -4,6 +4,7 @@
 use hdrhistogram::Histogram;
 use skelstream_protocol::{Quantiles, StageId, StageMetrics, Trace};
 
+use crate::ledger::{self, Ledger, LedgerMap};
 use crate::process::{allocations, cpu_ns, now_ns};
 
 /// Frames processed before the allocation count starts: the first frames
@@ -29,34 +30,24 @@ pub fn quantiles(h: &Histogram<u64>) -> Quantiles {
     }
 }
 
-/// How many publishers of its input a stage tells apart: two per topic,
-/// and the dead ports of restarted ones until iceoryx2 cleans them up.
-const PUBLISHERS: usize = 4;
-
-/// The newest input of one publisher.
-#[derive(Clone, Copy, Debug)]
-struct Seen {
-    publisher: u128,
-    index: u64,
-    /// When it was last seen, in inputs taken (to forget the oldest).
-    at: u64,
-}
-
+/// A stage's counters and histograms. The frame counts live in its
+/// [`Ledger`] (they outlive the process and carry on across restarts);
+/// the rest is this incarnation's.
 pub struct StageStats {
     pub stage: StageId,
     pub restarts: u32,
     pub done: bool,
-    pub published: u64,
-    pub processed: u64,
-    pub dropped: u64,
-    pub errors: u64,
     pub overflows: u64,
     pub late: u64,
-    /// The newest input's index of each recent publisher (a topic may
-    /// have a second publisher: an injector, a replay, the bridge).
-    publishers: [Option<Seen>; PUBLISHERS],
-    /// Inputs taken, and inputs skipped (gaps of a publisher's index).
-    taken: u64,
+    ledger: LedgerMap,
+    /// The upstream stage's ledger: its output publisher's id tells the
+    /// pipeline's frames from another publisher's on the same topic.
+    upstream: Option<LedgerMap>,
+    /// Without an upstream ledger: the first publisher seen is taken for
+    /// the upstream stage.
+    first_publisher: Option<u128>,
+    /// Outputs of this incarnation (for the warm-up).
+    outputs: u64,
     compute: Histogram<u64>,
     hop: Histogram<u64>,
     end_to_end: Histogram<u64>,
@@ -69,19 +60,34 @@ pub struct StageStats {
 }
 
 impl StageStats {
+    /// A stage with a private ledger (started without a launcher; tests).
     pub fn new(stage: StageId, restarts: u32) -> Self {
+        Self::with_ledger(stage, restarts, LedgerMap::private(), None)
+    }
+
+    /// A stage on its ledger (and its upstream's, when it has one): a
+    /// frame the previous incarnation held when it died is counted as
+    /// crashed, and the counts go on from where it left them.
+    pub fn with_ledger(
+        stage: StageId,
+        restarts: u32,
+        ledger: LedgerMap,
+        upstream: Option<LedgerMap>,
+    ) -> Self {
+        let busy = Ledger::get(&ledger.busy);
+        Ledger::add(&ledger.crashed, busy);
+        Ledger::set(&ledger.busy, 0);
+        Ledger::add(&ledger.incarnations, 1);
         StageStats {
             stage,
             restarts,
             done: false,
-            published: 0,
-            processed: 0,
-            dropped: 0,
-            errors: 0,
             overflows: 0,
             late: 0,
-            publishers: [None; PUBLISHERS],
-            taken: 0,
+            ledger,
+            upstream,
+            first_publisher: None,
+            outputs: 0,
             compute: histogram(),
             hop: histogram(),
             end_to_end: histogram(),
@@ -93,62 +99,96 @@ impl StageStats {
         }
     }
 
+    pub fn ledger(&self) -> &Ledger {
+        &self.ledger
+    }
+
+    /// Outputs published, over every incarnation: the next output's
+    /// `index` (and the source's next `seq`).
+    pub fn published(&self) -> u64 {
+        Ledger::get(&self.ledger.published)
+    }
+
+    pub fn errors(&self) -> u64 {
+        Ledger::get(&self.ledger.errors)
+    }
+
+    /// Inputs of the upstream stage lost here: skipped (never taken) or
+    /// held by an incarnation that died.
+    pub fn dropped(&self) -> u64 {
+        Ledger::get(&self.ledger.skipped) + Ledger::get(&self.ledger.crashed)
+    }
+
+    /// Whether `publisher` is the upstream stage's output port.
+    pub fn is_upstream(&mut self, publisher: u128) -> bool {
+        match &self.upstream {
+            Some(up) => up.publisher() == publisher,
+            None => *self.first_publisher.get_or_insert(publisher) == publisher,
+        }
+    }
+
+    /// Records this stage's output port, for the next stage.
+    pub fn set_publisher(&self, id: u128) {
+        self.ledger.set_publisher(id);
+    }
+
     /// Accounts for an input with index `index` from the publisher
-    /// `publisher` (iceoryx2's unique id of the port): a jump of its index
-    /// counts the skipped inputs as dropped. A new publisher (an upstream
-    /// restarted, an injector) starts its own count: the inputs it sent
-    /// before this one were overwritten before this stage woke up, except
-    /// for the first publisher a restarted stage meets, which the earlier
-    /// incarnation may have seen (the launcher, which sees every
-    /// incarnation, settles those).
-    pub fn input(&mut self, publisher: u128, index: u64) {
-        self.taken += 1;
-        self.dirty = true;
-        let known = self
-            .publishers
-            .iter_mut()
-            .flatten()
-            .find(|s| s.publisher == publisher);
-        if let Some(s) = known {
-            self.dropped += index.saturating_sub(s.index + 1);
-            s.index = s.index.max(index);
-            s.at = self.taken;
-            return;
+    /// `publisher` (iceoryx2's unique id of the port). From the upstream
+    /// stage, a jump of its index (which carries on across that stage's
+    /// restarts, and is compared across this one's) counts the inputs in
+    /// between as skipped; an index already passed is a message seen
+    /// before (a topic's history, replayed to a restarted consumer) and
+    /// is not taken: false. From another publisher it is a frame entering
+    /// the pipeline here (`foreign`).
+    pub fn input(&mut self, publisher: u128, index: u64) -> bool {
+        if !self.is_upstream(publisher) {
+            Ledger::add(&self.ledger.foreign, 1);
+            Ledger::set(&self.ledger.busy, 1);
+            self.dirty = true;
+            return true;
         }
-        let first = self.publishers.iter().all(Option::is_none);
-        if !first || self.restarts == 0 {
-            self.dropped += index;
-        }
-        let seen = Seen {
-            publisher,
-            index,
-            at: self.taken,
+        let l = &self.ledger;
+        let last = Ledger::get(&l.last_index);
+        let gap = match last {
+            // The first input: the inputs before it were never taken.
+            ledger::NONE => index,
+            last if index > last => index - last - 1,
+            _ => return false,
         };
-        // A free slot, else the one seen longest ago (a dead port).
-        let slot = self
-            .publishers
-            .iter_mut()
-            .min_by_key(|s| s.map_or(0, |s| s.at))
-            .expect("PUBLISHERS > 0");
-        *slot = Some(seen);
+        Ledger::add(&l.skipped, gap);
+        Ledger::set(&l.last_index, index);
+        Ledger::add(&l.taken, 1);
+        Ledger::set(&l.busy, 1);
+        self.dirty = true;
+        true
     }
 
-    /// Inputs accounted for: taken, or skipped in a publisher's index.
+    /// An input left in the buffer at a stop (it stays in flight).
+    pub fn pending(&mut self, publisher: u128) {
+        if self.is_upstream(publisher) {
+            Ledger::add(&self.ledger.pending, 1);
+        }
+    }
+
+    /// Inputs accounted for: taken, or skipped in the upstream's index.
     pub fn inputs_seen(&self) -> u64 {
-        self.taken + self.dropped
+        Ledger::get(&self.ledger.taken) + Ledger::get(&self.ledger.skipped)
     }
 
+    /// An input refused (or, for the source, a frame it could not make).
     pub fn error(&mut self) {
-        self.errors += 1;
+        Ledger::add(&self.ledger.errors, 1);
+        Ledger::set(&self.ledger.busy, 0);
         self.dirty = true;
     }
 
     /// Records one published output: its compute time (received →
     /// published), its hop from the input's publication, and its age since
     /// capture. Times in ns of CLOCK_MONOTONIC.
-    pub fn published(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
-        self.processed += 1;
-        self.published += 1;
+    pub fn published_output(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
+        Ledger::add(&self.ledger.published, 1);
+        Ledger::set(&self.ledger.busy, 0);
+        self.outputs += 1;
         let _ = self
             .compute
             .record(published_ns.saturating_sub(received_ns).max(1));
@@ -160,7 +200,7 @@ impl StageStats {
             .end_to_end
             .record(published_ns.saturating_sub(trace.capture_ns).max(1));
         let a = allocations();
-        if self.processed == WARM_UP_FRAMES {
+        if self.outputs == WARM_UP_FRAMES {
             self.allocations_at_warm_up = a;
         }
         self.allocations_at_last = a;
@@ -178,18 +218,18 @@ impl StageStats {
             done: self.done as u32,
             snapshot: self.snapshot,
             inputs_seen: self.inputs_seen(),
-            published: self.published,
-            processed: self.processed,
-            dropped: self.dropped,
-            errors: self.errors,
+            published: self.published(),
+            processed: self.published(),
+            dropped: self.dropped(),
+            errors: self.errors(),
             overflows: self.overflows,
             late: self.late,
-            steady_allocs: if self.processed > WARM_UP_FRAMES {
+            steady_allocs: if self.outputs > WARM_UP_FRAMES {
                 self.allocations_at_last - self.allocations_at_warm_up
             } else {
                 0
             },
-            steady_frames: self.processed.saturating_sub(WARM_UP_FRAMES),
+            steady_frames: self.outputs.saturating_sub(WARM_UP_FRAMES),
             cpu_ns: cpu_ns(),
             wall_ns: now_ns() - self.started_ns,
             time_ns: now_ns(),
@@ -205,51 +245,52 @@ mod tests {
     use super::*;
 
     /// Seen failing with the gap computed as `index - last` (one too
-    /// many per jump) and with every publisher sharing one index.
+    /// many per jump) and with another publisher's frames taken for the
+    /// upstream's.
     #[test]
-    fn gaps_in_the_input_count_as_drops() {
+    fn gaps_in_the_upstream_index_count_as_skipped() {
         let mut s = StageStats::new(StageId::Distmap, 0);
         for i in [1, 2, 5, 6, 10] {
             s.input(7, i);
         }
         assert_eq!(
-            s.dropped, 6,
+            s.dropped(),
+            6,
             "input 0, missed before the first wake-up, and the gaps"
         );
         assert_eq!(s.inputs_seen(), 11);
-        // A restarted upstream is a new publisher, counting from 0.
-        s.input(8, 0);
-        s.input(8, 2);
-        assert_eq!(s.dropped, 7);
-        // A second publisher beside the first (an injector): each has
-        // its own gaps, their interleaving is none.
-        for (p, i) in [(9, 0), (8, 3), (9, 1), (8, 4), (9, 3)] {
+        // Another publisher (an injector) beside the upstream: its frames
+        // enter here, and make no gap in the upstream's.
+        for (p, i) in [(9, 0), (7, 11), (9, 1), (7, 12), (9, 3)] {
             s.input(p, i);
         }
-        assert_eq!(s.dropped, 8, "only injector frame 2 was skipped");
-        // A restarted stage leaves what came before its first input to
-        // the launcher.
-        let mut s = StageStats::new(StageId::Distmap, 1);
-        for i in [7, 8, 10] {
-            s.input(7, i);
-        }
-        assert_eq!(s.dropped, 1, "only the gap after the first input");
+        assert_eq!(s.dropped(), 6);
+        assert_eq!(Ledger::get(&s.ledger().foreign), 3);
+        assert_eq!(Ledger::get(&s.ledger().taken), 7);
+        // A message seen before (history) is not taken again.
+        assert!(!s.input(7, 12));
+        assert_eq!(Ledger::get(&s.ledger().taken), 7);
     }
 
-    /// More publishers than slots: the one seen longest ago is forgotten,
-    /// the live ones keep their counts. Seen failing with the newest
-    /// slot replaced instead.
+    /// A restarted stage goes on from its ledger: the frame the dead one
+    /// held is crashed, the inputs published while it was down are the
+    /// gap to its first input. Seen failing with `busy` not moved to
+    /// `crashed` at start.
     #[test]
-    fn dead_publishers_are_forgotten_first() {
-        let mut s = StageStats::new(StageId::Distmap, 0);
-        s.input(1, 0);
-        for p in 2..=(PUBLISHERS as u128 + 1) {
-            s.input(p, 0);
-            s.input(1, p as u64 - 1);
-        }
-        assert_eq!(s.dropped, 0);
-        s.input(1, PUBLISHERS as u64 + 1);
-        assert_eq!(s.dropped, 0, "publisher 1 is still known");
+    fn a_restarted_stage_counts_what_it_missed() {
+        // The ledger as a first incarnation left it, dying with frame 41.
+        let l = LedgerMap::private();
+        Ledger::set(&l.last_index, 41);
+        Ledger::set(&l.taken, 42);
+        Ledger::set(&l.published, 41);
+        Ledger::set(&l.busy, 1);
+        let mut s = StageStats::with_ledger(StageId::Distmap, 1, l, None);
+        assert_eq!(s.dropped(), 1, "frame 41, held by the dead incarnation");
+        s.input(3, 50);
+        assert_eq!(s.dropped(), 1 + 8, "frames 42..=49, sent while it was down");
+        s.published_output(&Trace::default(), 1, 2);
+        assert_eq!(s.published(), 42);
+        assert_eq!(Ledger::get(&s.ledger().busy), 0);
     }
 
     #[test]
@@ -259,11 +300,11 @@ mod tests {
         for i in 1..=1000u64 {
             t.capture_ns = 0;
             t.stages[0].published_ns = 10;
-            s.published(&t, 10 + i, 10 + 2 * i);
+            s.published_output(&t, 10 + i, 10 + 2 * i);
         }
         let mut m = StageMetrics::default();
         s.snapshot(&mut m);
-        assert_eq!(m.processed, 1000);
+        assert_eq!(m.published, 1000);
         assert_eq!(m.compute.count, 1000);
         let p50 = m.compute.p50 as f64;
         assert!((p50 - 500.0).abs() < 2.0, "{p50}");

@@ -147,7 +147,7 @@ pub struct Sent {
 impl StageStats {
     /// Records a message sent through an [`Output`].
     pub fn sent(&mut self, s: &Sent) {
-        self.published(&s.trace, s.received_ns, s.published_ns);
+        self.published_output(&s.trace, s.received_ns, s.published_ns);
     }
 }
 
@@ -187,6 +187,17 @@ impl<C: Channel> Output<C> {
     /// Messages sent so far (the next one's `index`).
     pub fn sent(&self) -> u64 {
         self.sent
+    }
+
+    /// Goes on from `sent` messages (a restarted stage's count, from its
+    /// ledger): the `index` carries on without a repeat.
+    pub fn continue_from(&mut self, sent: u64) {
+        self.sent = sent;
+    }
+
+    /// iceoryx2's unique id of this port (the `origin` of its samples).
+    pub fn id(&self) -> u128 {
+        self.publisher.id().value()
     }
 
     /// Sends `sample` with `head` (its `seq` and trace; `index` and this
@@ -318,6 +329,14 @@ impl<C: Channel> Input<C> {
         drain(&self.listener);
     }
 
+    /// Releases what is left in the buffer at a stop, counting the
+    /// upstream's as pending (in flight).
+    pub fn release_pending(&self, stats: &mut StageStats) {
+        while let Ok(Some(s)) = self.receive() {
+            stats.pending(s.origin().value());
+        }
+    }
+
     fn receive(&self) -> Result<Option<SampleOf<C>>, PortError> {
         C::receive(&self.subscriber).map_err(|why| PortError::Receive {
             topic: C::TOPIC.name(),
@@ -327,26 +346,34 @@ impl<C: Channel> Input<C> {
 
     /// The newest sample held (older ones are released: latest frame
     /// wins; each skipped one shows in `stats` as a gap of its
-    /// publisher's index), or None.
+    /// publisher's index), or None; a message seen before (see
+    /// [`StageStats::input`]) is released untaken.
     pub fn newest(&self, stats: &mut StageStats) -> Result<Option<Taken<C>>, PortError> {
         let mut newest = None;
         while let Some(s) = self.receive()? {
             newest = Some(s);
         }
-        Ok(newest.map(|s| self.taken(s, stats)))
+        Ok(newest.and_then(|s| self.taken(s, stats)))
     }
 
-    /// The oldest sample held, or None (for consumers of every message).
+    /// The oldest sample held not seen before, or None (for consumers of
+    /// every message).
     pub fn next(&self, stats: &mut StageStats) -> Result<Option<Taken<C>>, PortError> {
-        Ok(self.receive()?.map(|s| self.taken(s, stats)))
+        while let Some(s) = self.receive()? {
+            if let Some(t) = self.taken(s, stats) {
+                return Ok(Some(t));
+            }
+        }
+        Ok(None)
     }
 
-    fn taken(&self, sample: Sample<Sv, C::Payload, C::Header>, stats: &mut StageStats) -> Taken<C> {
+    fn taken(&self, sample: SampleOf<C>, stats: &mut StageStats) -> Option<Taken<C>> {
         let received_ns = now_ns();
-        stats.input(sample.origin().value(), C::head(&sample).index);
-        Taken {
-            sample,
-            received_ns,
-        }
+        stats
+            .input(sample.origin().value(), C::head(&sample).index)
+            .then_some(Taken {
+                sample,
+                received_ns,
+            })
     }
 }

@@ -17,9 +17,10 @@ use iceoryx2::prelude::FileDescriptorBased;
 use skelstream_protocol::{StageId, StageMetrics, Topic};
 
 use crate::config::{ConfigError, PipelineConfig};
-use crate::ipc::{Ipc, IpcError, Sv, drain, notify};
+use crate::ipc::{Ipc, IpcError, Sv, notify};
+use crate::ledger::{self, LedgerMap};
 use crate::metrics::StageStats;
-use crate::port::{Channel, Input, Taken};
+use crate::port::{Channel, Input, Output, Taken};
 use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -128,7 +129,7 @@ pub fn sleep_until(deadline_ns: u64) -> bool {
 
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
-    #[error("usage: {0} --config FILE [--restarts N] [--parent PID]")]
+    #[error("usage: {0} --config FILE [--restarts N] [--parent PID] [--ledgers DIR]")]
     Usage(String),
     #[error(transparent)]
     Config(#[from] ConfigError),
@@ -136,6 +137,8 @@ pub enum StartError {
     Ipc(#[from] IpcError),
     #[error("the launcher (pid {0}) is gone")]
     Orphan(u32),
+    #[error("ledger {path}: {why}")]
+    Ledger { path: String, why: String },
 }
 
 /// The `main` of a stage process: starts the stage (exit code 2 on a bad
@@ -164,6 +167,32 @@ pub fn main<E: std::fmt::Display>(
     }
 }
 
+/// The stage's counters on its ledger in `dir` (and its upstream's), or
+/// on a private one without a launcher.
+pub fn open_stats(
+    stage: StageId,
+    restarts: u32,
+    dir: Option<&std::path::Path>,
+) -> Result<StageStats, StartError> {
+    let Some(dir) = dir else {
+        return Ok(StageStats::new(stage, restarts));
+    };
+    let open = |s: StageId| {
+        let p = ledger::path(dir, s);
+        LedgerMap::open(&p).map_err(|e| StartError::Ledger {
+            path: p.display().to_string(),
+            why: e.to_string(),
+        })
+    };
+    let upstream = stage.upstream().map(open).transpose()?;
+    Ok(StageStats::with_ledger(
+        stage,
+        restarts,
+        open(stage)?,
+        upstream,
+    ))
+}
+
 /// A running stage: its config, node, counters and metrics port.
 pub struct Stage {
     pub config: PipelineConfig,
@@ -184,13 +213,14 @@ impl Stage {
         let name = stage.name();
         let usage = || StartError::Usage(format!("skelstream-{name}"));
         let mut args = std::env::args().skip(1);
-        let (mut path, mut restarts, mut parent) = (None, 0u32, None);
+        let (mut path, mut restarts, mut parent, mut ledgers) = (None, 0u32, None, None);
         while let Some(a) = args.next() {
             let mut value = || args.next().ok_or_else(usage);
             match a.as_str() {
                 "--config" => path = Some(value()?),
                 "--restarts" => restarts = value()?.parse().map_err(|_| usage())?,
                 "--parent" => parent = Some(value()?.parse::<u32>().map_err(|_| usage())?),
+                "--ledgers" => ledgers = Some(std::path::PathBuf::from(value()?)),
                 _ => return Err(usage()),
             }
         }
@@ -215,7 +245,7 @@ impl Stage {
         Ok(Stage {
             interval_ns: config.metrics.interval_ms * 1_000_000,
             config,
-            stats: StageStats::new(stage, restarts),
+            stats: open_stats(stage, restarts, ledgers.as_deref())?,
             metrics,
             metrics_notifier,
             ipc,
@@ -274,7 +304,7 @@ impl Stage {
             eprintln!(
                 "skelstream-{}: input refused ({} so far): {why}",
                 self.name(),
-                self.stats.errors
+                self.stats.errors()
             );
         }
     }
@@ -291,20 +321,29 @@ impl Stage {
         }
     }
 
-    /// The worker loop: waits on `listener` and calls `on_input` at each
+    /// Makes `output` this stage's: its `index` goes on from the
+    /// ledger's count, and its id is recorded for the next stage.
+    pub fn adopt<C: Channel>(&mut self, output: &mut Output<C>) {
+        output.continue_from(self.stats.published());
+        self.stats.set_publisher(output.id());
+    }
+
+    /// The worker loop: waits on `input` and calls `on_input` at each
     /// wake-up (after draining the listener) until a stop signal; metrics
-    /// go out while it runs and once more at the end.
-    pub fn serve(&mut self, listener: &Listener<Sv>, mut on_input: impl FnMut(&mut Stage)) {
+    /// go out while it runs and once more at the end, after what is left
+    /// in the input's buffer is counted as pending.
+    pub fn serve<C: Channel>(&mut self, input: &Input<C>, mut on_input: impl FnMut(&mut Stage)) {
         // The first snapshot says the ports are up: the launcher starts the
         // source only when every worker has said so.
         self.publish_metrics();
         while !stop_requested() {
-            if wait(&[listener], self.until_metrics_due()) != 0 {
-                drain(listener);
+            if wait(&[&input.listener], self.until_metrics_due()) != 0 {
+                input.drain();
                 on_input(self);
             }
             self.tick();
         }
+        input.release_pending(&mut self.stats);
         self.publish_metrics();
     }
 }

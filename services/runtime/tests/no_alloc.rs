@@ -55,7 +55,7 @@ fn a_frame_round_trip_allocates_nothing() {
     for i in 50..250 {
         step(i, true);
     }
-    assert_eq!(stats.dropped, 0, "no frame skipped");
+    assert_eq!(stats.dropped(), 0, "no frame skipped");
     assert_eq!(
         elsewhere, 0,
         "allocations outside the loans in 200 round trips"

@@ -1,5 +1,6 @@
 //! A fixture stage for the fault tests, in the role of the distance-map
-//! worker: it takes frames like the real one (and publishes nothing), and
+//! worker: it takes frames like the real one and refuses each (it
+//! publishes nothing), and
 //! after `N` frames, as `SKELSTREAM_FIXTURE` says, it either hangs for good
 //! (`hang-after=N`: no more metrics, deaf to SIGTERM) or aborts
 //! (`crash-after=N`).
@@ -19,12 +20,15 @@ fn run(stage: &mut Stage) -> Result<(), String> {
             format!("SKELSTREAM_FIXTURE={spec:?}: expected hang-after=N or crash-after=N")
         })?;
     let input = Input::<Frames>::open(&stage.ipc).map_err(|e| e.to_string())?;
-    stage.serve(&input.listener, |stage| {
-        if stage.newest(&input).is_some() {
-            stage.stats.processed += 1;
-            stage.stats.dirty = true;
+    // This incarnation's frames (the ledger's counts cover them all).
+    let mut taken = 0;
+    stage.serve(&input, |stage| {
+        if let Some(f) = stage.newest(&input) {
+            // Taken and not published: refused, so that it is accounted.
+            stage.refuse(format_args!("fixture: frame {} swallowed", f.head().seq));
+            taken += 1;
         }
-        if stage.stats.processed >= n {
+        if taken >= n {
             match mode.as_str() {
                 "crash-after" => std::process::abort(),
                 _ => loop {

@@ -68,6 +68,7 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
         zport,
         &["--frames", "150", "--fps", "60", "--model", "arm2"],
     );
+    let observer = Recorder::start(&name, &prefix);
     run_ok(&args);
     let mut poses: Vec<Pose> = Vec::new();
     while let Ok(Some(s)) = sub.recv_timeout(Duration::from_secs(2)) {
@@ -79,7 +80,8 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
         poses.push(p);
     }
     let r = read_report(&report);
-    let local = r["frames"]["processed"].as_u64().unwrap() as usize;
+    observer.finish().assert_observed(&r);
+    let local = r["frames"]["poses"].as_u64().unwrap() as usize;
     assert_eq!(
         poses.len(),
         local,
@@ -132,13 +134,11 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
             "--source", "y4m", "--model", "arm2", "--width", "640", "--height", "480",
         ],
     );
-    let mut child = Command::new(bin("skelstream"))
-        .args(&args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdin(Stdio::piped()),
+    );
     let stdin = child.stdin.take();
     // A remote frame: arm2 at rest (links of 100 and 80 px from (320, 240)).
     let (w, h) = (640usize, 480usize);
@@ -172,10 +172,16 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
         while Instant::now() < end {
             send(seq);
             seq += 1;
-            if let Ok(Some(s)) = poses_back.recv_timeout(Duration::from_millis(200)) {
+            // (A restarted bridge first forwards the poses it missed while
+            // it was down, from the pose topic's history.)
+            while let Ok(Some(s)) = poses_back.recv_timeout(Duration::from_millis(200)) {
                 let bytes = s.payload().to_bytes();
                 let (k, body) = decode(&bytes).unwrap();
-                return value::<Pose>(k, body, true).ok().map(|(p, _)| p);
+                if let Some((p, _)) = value::<Pose>(k, body, true).ok()
+                    && p.head.seq >= from
+                {
+                    return Some(p);
+                }
             }
         }
         None
@@ -198,8 +204,7 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
     .iter()
     .map(|b| child_running(child.id(), b).unwrap())
     .collect();
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(bridge as i32, libc::SIGKILL) };
+    signal(bridge, libc::SIGKILL);
     while poses_back.try_recv().ok().flatten().is_some() {}
     let again = got(1000, Duration::from_secs(60)).expect("poses again after the bridge restarted");
     assert!(
@@ -218,8 +223,7 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
     .collect();
     assert_eq!(stages_before, stages_after, "the stages were not restarted");
     drop(stdin);
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
@@ -249,6 +253,7 @@ fn a_remote_peer_that_goes_away_does_not_stall_the_pipeline() {
         zport,
         &["--frames", "300", "--fps", "100", "--model", "arm2"],
     );
+    let observer = Recorder::start(&name, &prefix);
     let child = spawn(&args);
     let mut n = 0;
     while n < 30 {
@@ -264,8 +269,8 @@ fn a_remote_peer_that_goes_away_does_not_stall_the_pipeline() {
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 300, "{r}");
     assert!(
-        r["frames"]["processed"].as_u64().unwrap() >= 285,
+        r["frames"]["poses"].as_u64().unwrap() >= 285,
         "the stages went on: {r}"
     );
-    assert_accounted(&r);
+    observer.finish().assert_observed(&r);
 }

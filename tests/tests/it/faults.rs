@@ -30,27 +30,29 @@ fn run_with_fixture(test: &str, fixture: &str) -> (Value, String) {
     let (name, prefix) = names(test);
     let config = fixture_config(&dir, &name, &prefix);
     let report = dir.join("report.json");
-    let child = std::process::Command::new(bin("skelstream"))
-        .args([
-            "run",
-            "--quiet",
-            "--config",
-            config.to_str().unwrap(),
-            "--report",
-        ])
-        .arg(&report)
-        .env("SKELSTREAM_FIXTURE", fixture)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let observer = Recorder::start(&name, &prefix);
+    let child = spawn_cmd(
+        std::process::Command::new(bin("skelstream"))
+            .args([
+                "run",
+                "--quiet",
+                "--config",
+                config.to_str().unwrap(),
+                "--report",
+            ])
+            .arg(&report)
+            .env("SKELSTREAM_FIXTURE", fixture),
+    );
     let out = wait_with_timeout(child, TIMEOUT);
     // The fixture publishes no distance map, so the run makes no pose: it
     // ends by itself and exits 1, saying so.
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     assert!(stderr(&out).contains("no pose"), "{}", stderr(&out));
+    let r = read_report(&report);
+    // The fixture may be down (crashed, or hung) when the last frames come.
+    observer.finish().assert_observed_but_unseen(&r);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
-    (read_report(&report), stderr(&out))
+    (r, stderr(&out))
 }
 
 #[test]
@@ -81,10 +83,10 @@ fn a_crashing_stage_is_restarted_with_backoff_and_the_others_keep_running() {
     for s in ["source", "skeleton", "tracker"] {
         assert_eq!(r["restarts"][s], 0, "{s}: {r}");
     }
-    // Every frame the fixture took is counted across its incarnations.
+    // Every frame the fixture took is counted (refused) across its
+    // incarnations.
     let d = &r["stages"]["distmap"];
-    assert!(d["processed"].as_u64().unwrap() >= 120, "{d}");
-    assert_accounted(&r);
+    assert!(d["errors"].as_u64().unwrap() >= 120, "{d}");
 }
 
 #[test]
@@ -92,20 +94,13 @@ fn a_killed_source_is_restarted() {
     let dir = scratch_dir("source-kill");
     let (name, prefix) = names("srckill");
     let report = dir.join("report.json");
-    let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
-    args.extend([
-        "--frames".into(),
-        "600".into(),
-        "--fps".into(),
-        "100".into(),
-    ]);
-    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    args.extend(["--frames", "600", "--fps", "100"].map(String::from));
+    let observer = Recorder::start(&name, &prefix);
     let child = spawn(&args);
-    wait_for_poses(port, 100);
+    observer.wait_for_poses(100);
     let victim = child_running(child.id(), "skelstream-source").expect("a source child");
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    signal(victim, libc::SIGKILL);
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
@@ -113,10 +108,10 @@ fn a_killed_source_is_restarted() {
     for s in ["distmap", "skeleton", "tracker"] {
         assert_eq!(r["restarts"][s], 0, "{s}: {r}");
     }
-    // The new source starts its sequence again and runs its 600 frames;
-    // the frames of the first one count too.
-    assert!(r["frames"]["published"].as_u64().unwrap() > 600, "{r}");
-    assert_accounted(&r);
+    // The new source goes on from the first one's last frame (its ledger):
+    // the seqs carry on without a repeat, and the run has its 600 frames.
+    assert_eq!(r["frames"]["published"], 600, "{r}");
+    observer.finish().assert_observed(&r);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
@@ -125,15 +120,17 @@ fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     let dir = scratch_dir("launcher-kill");
     let (name, prefix) = names("lnchkill");
     let report = dir.join("report.json");
-    let port = free_port();
-    let mut args = run_args(&name, &prefix, &report);
-    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let args = run_args(&name, &prefix, &report);
+    let observer = Recorder::poses_only(&name, &prefix);
     let mut child = spawn(&args);
-    wait_for_poses(port, 20);
+    observer.wait_for_poses(20);
     let stages = children(child.id());
     assert_eq!(stages.len(), 4, "{stages:?}");
     child.kill().unwrap();
     child.wait().unwrap();
+    // The observer's own node goes too, so that only the pipeline's files
+    // are looked for.
+    drop(observer);
     let deadline = Instant::now() + Duration::from_secs(20);
     while stages.iter().any(|&p| alive(p)) {
         assert!(Instant::now() < deadline, "stages outlived their launcher");
@@ -199,13 +196,11 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
         "--height".into(),
         "480".into(),
     ]);
-    let mut child = std::process::Command::new(bin("skelstream"))
-        .args(&args)
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_cmd(
+        std::process::Command::new(bin("skelstream"))
+            .args(&args)
+            .stdin(std::process::Stdio::piped()),
+    );
     let stdin = child.stdin.take();
     let ipc = Ipc::new(&name, "rogue", &prefix).unwrap();
     let metrics = ipc.subscriber(&ipc.metrics().unwrap()).unwrap();
@@ -288,8 +283,7 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
         std::thread::sleep(Duration::from_millis(20));
     }
     drop(stdin);
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let err = stderr(&out);

@@ -6,14 +6,12 @@ use std::process::{Command, Stdio};
 use skelstream_tests::{bin, scratch_dir, skelstream, stderr};
 
 fn ik(args: &[&str], input: &str) -> (Vec<serde_json::Value>, std::process::Output) {
-    let mut child = Command::new(bin("skelstream"))
-        .arg("ik")
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = skelstream_tests::spawn_cmd(
+        Command::new(bin("skelstream"))
+            .arg("ik")
+            .args(args)
+            .stdin(Stdio::piped()),
+    );
     child
         .stdin
         .take()

@@ -20,12 +20,12 @@ fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame()
     let report = dir.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--frames", "300", "--fps", "100", "--model", "arm3"].map(String::from));
+    let observer = Recorder::start(&name, &prefix);
     run_ok(&args);
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 300, "{r}");
-    assert_accounted(&r);
-    assert_every_drop_seen(&r);
-    let processed = r["frames"]["processed"].as_u64().unwrap();
+    observer.finish().assert_observed(&r);
+    let processed = r["frames"]["poses"].as_u64().unwrap();
     assert!(processed >= 270, "most frames reach the tracker: {r}");
     let a = &r["accuracy"];
     assert!(a["joint_rmse_deg"].as_f64().unwrap() <= 1.0, "{a}");
@@ -61,18 +61,17 @@ fn two_pipelines_run_side_by_side_without_interfering() {
         let name = format!("{name}-{which}");
         let mut args = run_args(&name, &prefix, &report);
         args.extend(["--frames", "200", "--fps", "60", "--model", model].map(String::from));
-        (spawn(&args), report)
+        (Recorder::start(&name, &prefix), spawn(&args), report)
     };
-    let (a, ra) = start("a", "arm2");
-    let (b, rb) = start("b", "arm3");
+    let (xa, a, ra) = start("a", "arm2");
+    let (xb, b, rb) = start("b", "arm3");
     let (oa, ob) = (wait_with_timeout(a, TIMEOUT), wait_with_timeout(b, TIMEOUT));
     assert!(oa.status.success(), "{}", stderr(&oa));
     assert!(ob.status.success(), "{}", stderr(&ob));
-    for (report, dof) in [(ra, 2), (rb, 3)] {
+    for (observer, report, dof) in [(xa, ra, 2), (xb, rb, 3)] {
         let r = read_report(&report);
         assert_eq!(r["frames"]["published"], 200, "{r}");
-        assert_accounted(&r);
-        assert_every_drop_seen(&r);
+        observer.finish().assert_observed(&r);
         // Each tracked its own figure: a pose of the other model would
         // not match this pipeline's ground truth.
         let a = &r["accuracy"];
@@ -135,10 +134,10 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let observer = Recorder::start(&name, &prefix);
     let child = spawn(&args);
     let pid = child.id();
-    // Wait (bounded) until poses flow, seen on the Prometheus endpoint.
-    wait_for_poses(port, 20);
+    observer.wait_for_poses(20);
     let text = http_get(port).unwrap();
     assert!(text.contains("skelstream_latency_seconds{"), "{text}");
     // Shared memory and sockets are the user's alone (iceoryx2's node
@@ -151,8 +150,7 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     let mut stages = Vec::new();
     stages.extend(children(pid));
     assert_eq!(stages.len(), 4, "the launcher runs four stages: {stages:?}");
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    signal(pid, libc::SIGTERM);
     let out = wait_with_timeout(child, Duration::from_secs(30));
     assert!(out.status.success(), "{}", stderr(&out));
     for s in &stages {
@@ -160,7 +158,7 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
     }
     let r = read_report(&report);
     assert!(r["frames"]["published"].as_u64().unwrap() >= 20, "{r}");
-    assert_accounted(&r);
+    observer.finish().assert_observed(&r);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
@@ -212,12 +210,13 @@ fn an_image_directory_runs_end_to_end_and_a_corrupt_file_is_counted() {
         ]
         .map(String::from),
     );
+    let observer = Recorder::poses_only(&name, &prefix);
     let out = run_ok(&args);
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 24, "{r}");
     assert_eq!(r["stages"]["source"]["errors"], 1, "the corrupt file: {r}");
     assert!(stderr(&out).contains("f0010b.png"), "{}", stderr(&out));
-    assert_accounted(&r);
+    observer.finish().assert_observed(&r);
     assert!(r["accuracy"].is_null(), "no ground truth for image files");
     assert!(
         r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
@@ -238,34 +237,37 @@ fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
     s
 }
 
+/// `y4m_run` to a successful end: the report (checked against an
+/// observer) and stderr.
 fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
-    let (out, report) = y4m_run(test, stream);
+    let (out, report, observed) = y4m_run(test, stream);
     assert!(out.status.success(), "{}", stderr(&out));
-    (read_report(&report), stderr(&out))
+    let r = read_report(&report);
+    observed.assert_observed(&r);
+    (r, stderr(&out))
 }
 
 /// `skelstream run --source y4m` fed `stream` on stdin, to its end: its
-/// output and where its report is.
-fn y4m_run(test: &str, stream: Vec<u8>) -> (std::process::Output, std::path::PathBuf) {
+/// output, where its report is, and what an observer saw of its poses.
+fn y4m_run(test: &str, stream: Vec<u8>) -> (std::process::Output, std::path::PathBuf, Recorded) {
     let dir = scratch_dir(test);
     let (name, prefix) = names(test);
     let report = dir.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
-    let mut child = Command::new(bin("skelstream"))
-        .args(&args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let observer = Recorder::poses_only(&name, &prefix);
+    let mut child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdin(Stdio::piped()),
+    );
     let mut stdin = child.stdin.take().unwrap();
     let writer = std::thread::spawn(move || {
         let _ = stdin.write_all(&stream);
     });
     let out = wait_with_timeout(child, TIMEOUT);
     writer.join().unwrap();
-    (out, report)
+    (out, report, observer.finish())
 }
 
 /// `ffmpeg … | skelstream run --source y4m` at any size with no size
@@ -278,8 +280,8 @@ fn a_y4m_stream_of_any_size_is_sized_from_its_header() {
     let frames = gray_frames(12, w, h);
     let (r, err) = run_y4m("y4m720", y4m(&frames, w, h));
     assert_eq!(r["frames"]["published"], 12, "{r}");
-    assert_eq!(r["frames"]["errors"], 0, "{r}\n{err}");
-    assert!(r["frames"]["processed"].as_u64().unwrap() > 0, "{r}");
+    assert_eq!(r["stages"]["source"]["errors"], 0, "{r}\n{err}");
+    assert!(r["frames"]["poses"].as_u64().unwrap() > 0, "{r}");
 }
 
 /// Exit codes: 2 for an input refused before any process starts, 1 for a
@@ -287,7 +289,7 @@ fn a_y4m_stream_of_any_size_is_sized_from_its_header() {
 /// with `Outcome::nothing_processed` always None (exit 0 after 0 poses).
 #[test]
 fn a_run_that_processes_nothing_exits_non_zero_saying_why() {
-    let (out, _) = y4m_run("y4mnot", b"hello, not a video\n".to_vec());
+    let (out, _, _) = y4m_run("y4mnot", b"hello, not a video\n".to_vec());
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("not a YUV4MPEG2 stream"), "{err}");
@@ -295,7 +297,7 @@ fn a_run_that_processes_nothing_exits_non_zero_saying_why() {
 
     let mut stream = b"YUV4MPEG2 W64 H48 F30:1 C420jpeg\nGARBAGE\n".to_vec();
     stream.extend([7u8; 64 * 48 * 3 / 2]);
-    let (out, report) = y4m_run("y4mbad", stream);
+    let (out, report, _) = y4m_run("y4mbad", stream);
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(1), "{err}");
     let last = err.trim().lines().last().unwrap_or("");
@@ -313,8 +315,7 @@ fn a_y4m_stream_on_stdin_runs_end_to_end() {
     let frames = gray_frames(30, w, h);
     let (r, _) = run_y4m("y4m", y4m(&frames, w, h));
     assert_eq!(r["frames"]["published"], 30, "{r}");
-    assert_eq!(r["frames"]["errors"], 0, "{r}");
-    assert_accounted(&r);
+    assert_eq!(r["stages"]["source"]["errors"], 0, "{r}");
     assert!(
         r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
         "{r}"
@@ -334,7 +335,6 @@ fn a_y4m_stream_cut_in_mid_frame_is_reported_and_the_rest_goes_through() {
         err.contains("frame 9") && err.contains("ends after"),
         "{err}"
     );
-    assert_accounted(&r);
 }
 
 #[test]
@@ -383,19 +383,13 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     let dir = scratch_dir("pipeline-restart");
     let (name, prefix) = names("restart");
     let report = dir.join("report.json");
-    let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
-    args.extend(
-        ["--frames", "900", "--fps", "100", "--metrics-addr"]
-            .map(String::from)
-            .into_iter()
-            .chain([format!("127.0.0.1:{port}")]),
-    );
+    args.extend(["--frames", "900", "--fps", "100"].map(String::from));
+    let observer = Recorder::start(&name, &prefix);
     let child = spawn(&args);
-    wait_for_poses(port, 100);
+    observer.wait_for_poses(100);
     let victim = child_running(child.id(), "skelstream-distmap").expect("a distmap child");
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    signal(victim, libc::SIGKILL);
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
@@ -410,12 +404,12 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
         assert_eq!(r["restarts"][s], 0, "{s}: {err}\n{r}");
     }
     assert_eq!(r["frames"]["published"], 900, "{r}");
-    assert_accounted(&r);
+    observer.finish().assert_observed(&r);
     // Only what was in flight while distmap was down is lost: the backoff
     // is 100 ms, the restart well under a second at 100 fps.
     let lost = r["stages"]["distmap"]["dropped"].as_u64().unwrap();
     assert!(lost < 300, "{r}");
-    assert!(r["frames"]["processed"].as_u64().unwrap() >= 600, "{r}");
+    assert!(r["frames"]["poses"].as_u64().unwrap() >= 600, "{r}");
     assert!(
         r["accuracy"]["tracked_fraction"].as_f64().unwrap() >= 0.95,
         "{r}"
@@ -447,47 +441,40 @@ fn wakeups(pid: u32) -> u64 {
 #[test]
 fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
     let (name, prefix) = names("idle");
-    let mut child = Command::new(bin("skelstream"))
-        .args([
-            "run",
-            "--quiet",
-            "--source",
-            "y4m",
-            "--width",
-            "640",
-            "--height",
-            "480",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args([
+                "run",
+                "--quiet",
+                "--source",
+                "y4m",
+                "--width",
+                "640",
+                "--height",
+                "480",
+                "--pipeline",
+                &name,
+                "--ipc-prefix",
+                &prefix,
+            ])
+            .stdin(Stdio::piped()),
+    );
     let stdin = child.stdin.take().unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     while children(child.id()).len() < 4 {
         assert!(Instant::now() < deadline, "the stages did not start");
         std::thread::sleep(Duration::from_millis(50));
     }
-    let top = Command::new(bin("skelstream"))
-        .args([
-            "top",
-            "--once",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-            "--timeout",
-            "30",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let top = spawn_cmd(Command::new(bin("skelstream")).args([
+        "top",
+        "--once",
+        "--pipeline",
+        &name,
+        "--ipc-prefix",
+        &prefix,
+        "--timeout",
+        "30",
+    ]));
     let top = wait_with_timeout(top, Duration::from_secs(60));
     assert!(top.status.success(), "{}", stderr(&top));
     let view = String::from_utf8_lossy(&top.stdout);
@@ -495,21 +482,16 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
         assert!(view.contains(s), "{view}");
     }
     // inspect sees the pipeline: its services, its four stages alive.
-    let inspect = Command::new(bin("skelstream"))
-        .args([
-            "inspect",
-            "--json",
-            "--window-ms",
-            "2000",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let inspect = spawn_cmd(Command::new(bin("skelstream")).args([
+        "inspect",
+        "--json",
+        "--window-ms",
+        "2000",
+        "--pipeline",
+        &name,
+        "--ipc-prefix",
+        &prefix,
+    ]));
     let inspect = wait_with_timeout(inspect, Duration::from_secs(60));
     assert!(inspect.status.success(), "{}", stderr(&inspect));
     let v: Value = serde_json::from_slice(&inspect.stdout).unwrap();
@@ -548,8 +530,7 @@ fn an_idle_pipeline_uses_no_cpu_and_top_shows_it() {
         );
     }
     drop(stdin);
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     let out = wait_with_timeout(child, Duration::from_secs(30));
     assert!(out.status.success(), "{}", stderr(&out));
 }
@@ -614,6 +595,7 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
         ]
         .map(String::from),
     );
+    let observer = Recorder::poses_only(&name, &prefix);
     let child = spawn(&args);
     let deadline = Instant::now() + Duration::from_secs(60);
     while children(child.id()).len() < 4 {
@@ -642,7 +624,7 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     }
     let r = read_report(&report);
     assert_eq!(r["frames"]["published"], 5000, "{r}");
-    assert_accounted(&r);
+    observer.finish().assert_observed(&r);
     let d = &r["stages"]["distmap"];
     assert!(d["dropped"].as_u64().unwrap() > 1000, "overloaded: {d}");
     assert!(d["processed"].as_u64().unwrap() > 100, "{d}");
@@ -670,41 +652,37 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
     let dir = scratch_dir("pipeline-record");
     let (name, prefix) = names("record");
     let report = dir.join("report.json");
-    let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
-    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
-    args.push(format!("127.0.0.1:{port}"));
+    args.extend(["--fps", "60", "--model", "arm2"].map(String::from));
+    let observer = Recorder::poses_only(&name, &prefix);
     let child = spawn(&args);
-    wait_for_poses(port, 5);
+    observer.wait_for_poses(5);
     let (jsonl, gif, pngs) = (
         dir.join("poses.jsonl"),
         dir.join("run.gif"),
         dir.join("frames"),
     );
-    let rec = Command::new(bin("skelstream"))
-        .args([
-            "record",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-            "--frames",
-            "30",
-            "-o",
-        ])
-        .arg(&jsonl)
-        .arg("--video")
-        .arg(&gif)
-        .arg("--frames-dir")
-        .arg(&pngs)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let rec = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args([
+                "record",
+                "--pipeline",
+                &name,
+                "--ipc-prefix",
+                &prefix,
+                "--frames",
+                "30",
+                "-o",
+            ])
+            .arg(&jsonl)
+            .arg("--video")
+            .arg(&gif)
+            .arg("--frames-dir")
+            .arg(&pngs),
+    );
     let rec = wait_with_timeout(rec, TIMEOUT);
     assert!(rec.status.success(), "{}", stderr(&rec));
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
 
@@ -760,11 +738,7 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
 
 /// A pipeline whose own source waits on stdin: it only sees what is fed to
 /// it. Returns the launcher and the stdin that keeps it waiting.
-fn idle_pipeline(
-    name: &str,
-    prefix: &str,
-    report: &Path,
-) -> (std::process::Child, std::process::ChildStdin) {
+fn idle_pipeline(name: &str, prefix: &str, report: &Path) -> (Spawned, std::process::ChildStdin) {
     let mut args = run_args(name, prefix, report);
     // Sized by the flags: the stream never says its size.
     args.extend(
@@ -773,13 +747,11 @@ fn idle_pipeline(
         ]
         .map(String::from),
     );
-    let mut child = Command::new(bin("skelstream"))
-        .args(&args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdin(Stdio::piped()),
+    );
     let stdin = child.stdin.take().unwrap();
     (child, stdin)
 }
@@ -797,8 +769,7 @@ fn replay_into(dir: &Path, tag: &str, input: &[&str]) -> Vec<Value> {
     let r = run_with_timeout(&mut cmd, TIMEOUT);
     assert!(r.status.success(), "{}", stderr(&r));
     drop(stdin);
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     let o = wait_with_timeout(child, TIMEOUT);
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::read_to_string(&out)
@@ -816,12 +787,11 @@ fn replays_are_deterministic_and_follow_the_recording() {
     let dir = scratch_dir("pipeline-replay");
     let (name, prefix) = names("replaysrc");
     let report = dir.join("report.json");
-    let port = free_port();
     let mut args = run_args(&name, &prefix, &report);
-    args.extend(["--fps", "60", "--model", "arm2", "--metrics-addr"].map(String::from));
-    args.push(format!("127.0.0.1:{port}"));
+    args.extend(["--fps", "60", "--model", "arm2"].map(String::from));
+    let observer = Recorder::poses_only(&name, &prefix);
     let child = spawn(&args);
-    wait_for_poses(port, 5);
+    observer.wait_for_poses(5);
     let (sil, recorded) = (dir.join("silhouettes"), dir.join("recorded.jsonl"));
     let mut rec = Command::new(bin("skelstream"));
     rec.args([
@@ -839,8 +809,7 @@ fn replays_are_deterministic_and_follow_the_recording() {
     .arg(&sil);
     let r = run_with_timeout(&mut rec, TIMEOUT);
     assert!(r.status.success(), "{}", stderr(&r));
-    // SAFETY: kill has no memory effects.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    signal(child.id(), libc::SIGTERM);
     assert!(wait_with_timeout(child, TIMEOUT).status.success());
 
     let sil_arg = ["--frames", sil.to_str().unwrap()];

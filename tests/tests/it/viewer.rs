@@ -2,7 +2,7 @@
 //! loads the page of a viewer following a running pipeline; frames advance
 //! and latencies show in the DOM it leaves.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use skelstream_tests::*;
@@ -44,22 +44,20 @@ fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
     args.extend(["--fps", "60", "--model", "arm3"].map(String::from));
     let pipeline = spawn(&args);
     let port = free_port();
-    let mut viewer = Command::new(bin("skelstream"))
-        .args([
-            "viewer",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-            "--max-fps",
-            "30",
-            "--addr",
-        ])
-        .arg(format!("127.0.0.1:{port}"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let viewer = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args([
+                "viewer",
+                "--pipeline",
+                &name,
+                "--ipc-prefix",
+                &prefix,
+                "--max-fps",
+                "30",
+                "--addr",
+            ])
+            .arg(format!("127.0.0.1:{port}")),
+    );
     let deadline = Instant::now() + Duration::from_secs(60);
     while !get(port, "/frame.png").is_some_and(|r| r.starts_with("HTTP/1.1 200")) {
         assert!(
@@ -97,12 +95,10 @@ fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
         assert!(dom.contains(&format!("<th>{row}</th>")), "{row} row\n{dom}");
     }
     assert!(dom.contains("<rect"), "the histogram is drawn");
-    // SAFETY: kill has no memory effects.
-    unsafe {
-        libc::kill(viewer.id() as i32, libc::SIGTERM);
-        libc::kill(pipeline.id() as i32, libc::SIGTERM);
-    }
-    let _ = viewer.wait();
+    signal(viewer.id(), libc::SIGTERM);
+    signal(pipeline.id(), libc::SIGTERM);
+    let viewer = wait_with_timeout(viewer, TIMEOUT);
+    assert!(viewer.status.success(), "{}", stderr(&viewer));
     let out = wait_with_timeout(pipeline, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
 }

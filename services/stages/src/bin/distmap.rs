@@ -23,9 +23,10 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let max_pixels = stage.config.max_frame_pixels();
     let input = Input::<Frames>::open(&stage.ipc)?;
     let mut output = Output::<Distmaps>::open_slice(&stage.ipc, StageId::Distmap, max_pixels)?;
+    stage.adopt(&mut output);
     let mut scratch = Scratch::new();
     let mut failure = None;
-    stage.serve(&input.listener, |stage| {
+    stage.serve(&input, |stage| {
         // Latest frame wins: older ones still queued count as dropped.
         let Some(frame) = stage.newest(&input) else {
             return;

@@ -26,10 +26,11 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let max_pixels = stage.config.max_frame_pixels();
     let input = Input::<Distmaps>::open(&stage.ipc)?;
     let mut output = Output::<Skeletons>::open(&stage.ipc, StageId::Skeleton)?;
+    stage.adopt(&mut output);
     let (mut mask, mut pixels) = (vec![0u8; max_pixels], vec![0u8; max_pixels]);
     let (mut graph, mut scratch) = (Graph::default(), Scratch::new());
     let mut failure = None;
-    stage.serve(&input.listener, |stage| {
+    stage.serve(&input, |stage| {
         let Some(dist) = stage.newest(&input) else {
             return;
         };

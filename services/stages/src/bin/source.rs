@@ -94,10 +94,11 @@ struct Pacer {
 }
 
 impl Pacer {
-    fn new(period_ns: u64) -> Self {
+    /// A clock whose frame `first` is now.
+    fn new(period_ns: u64, first: u64) -> Self {
         Pacer {
             anchor_ns: now_ns(),
-            anchor_frame: 0,
+            anchor_frame: first,
             period_ns,
         }
     }
@@ -124,6 +125,9 @@ fn run(stage: &mut Stage) -> Result<()> {
         frames: Output::open_slice(&stage.ipc, StageId::Source, cfg.max_frame_pixels())?,
         max_pixels: cfg.max_frame_pixels(),
     };
+    // A restarted source goes on from the frames the earlier ones
+    // published: its seq and its frame count carry on.
+    stage.adopt(&mut out.frames);
     let limit = if cfg.pipeline.frames == 0 {
         u64::MAX
     } else {
@@ -164,8 +168,9 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
     let mut frames = vec![Frame::default(); dof];
     let mut scratch = Vec::with_capacity(w * h);
-    let mut pacer = Pacer::new(period_ns);
-    for t in 0..limit {
+    let first = out.seq();
+    let mut pacer = Pacer::new(period_ns, first);
+    for t in first..limit {
         let Some(capture_ns) = pacer.wait(t, stage) else {
             break;
         };
@@ -218,37 +223,37 @@ fn silhouette(level: Option<u8>, invert: bool, gray: &[u8], w: usize, h: usize, 
 fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
     let files =
         skelstream_source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
-    let mut pacer = Pacer::new(period_ns);
-    let mut t = 0u64;
-    'outer: loop {
-        for f in &files {
-            if t >= limit {
-                break 'outer;
-            }
-            if pacer.wait(t, stage).is_none() {
-                break 'outer;
-            }
-            t += 1;
-            // Decoding allocates (the image crate owns its buffers); the
-            // silhouette is then written straight into the sample.
-            let gray = match image::open(f) {
-                Ok(img) => img.into_luma8(),
-                Err(e) => {
-                    stage.refuse(format_args!("{}: {e}", f.display()));
-                    continue;
-                }
-            };
-            let (w, h) = (gray.width() as usize, gray.height() as usize);
-            let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
-            out.publish(stage, (w, h), now_ns(), |mask| {
-                silhouette(level, invert, gray.as_raw(), w, h, mask);
-                true
-            })?;
-            stage.tick();
-        }
-        if !stage.config.source.looped {
+    // A restarted source goes on with the file after the last one an
+    // earlier incarnation tried (published or refused).
+    let first = stage.stats.published() + stage.stats.errors();
+    let n = files.len() as u64;
+    let end = if stage.config.source.looped {
+        limit
+    } else {
+        limit.min(n)
+    };
+    let mut pacer = Pacer::new(period_ns, first);
+    for t in first..end {
+        if pacer.wait(t, stage).is_none() {
             break;
         }
+        let f = &files[(t % n) as usize];
+        // Decoding allocates (the image crate owns its buffers); the
+        // silhouette is then written straight into the sample.
+        let gray = match image::open(f) {
+            Ok(img) => img.into_luma8(),
+            Err(e) => {
+                stage.refuse(format_args!("{}: {e}", f.display()));
+                continue;
+            }
+        };
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
+        let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+        out.publish(stage, (w, h), now_ns(), |mask| {
+            silhouette(level, invert, gray.as_raw(), w, h, mask);
+            true
+        })?;
+        stage.tick();
     }
     Ok(())
 }
@@ -310,8 +315,9 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     std::thread::spawn(move || y4m_reader(header, events_tx, buffers_rx));
     let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
     let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
-    let (mut size, mut t) = (None, 0u64);
-    let mut pacer = Pacer::new(period_ns);
+    // (A restarted y4m source reads on from where stdin is.)
+    let (mut size, mut t) = (None, out.seq());
+    let mut pacer = Pacer::new(period_ns, t);
     while t < limit && !stop_requested() {
         let event = match events.recv_timeout(tick) {
             Ok(e) => e,

@@ -30,9 +30,10 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
     let input = Input::<Skeletons>::open(&stage.ipc)?;
     let mut output = Output::<Poses>::open(&stage.ipc, StageId::Tracker)?;
+    stage.adopt(&mut output);
     let mut graph = Graph::default();
     let mut failure = None;
-    stage.serve(&input.listener, |stage| {
+    stage.serve(&input, |stage| {
         let Some(msg) = stage.newest(&input) else {
             return;
         };

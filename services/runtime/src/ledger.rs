@@ -1,0 +1,219 @@
+//! A stage's ledger: its frame counts in a small file mapped into memory,
+//! so that they outlive the process. A stage killed with SIGKILL leaves
+//! them exact to its last frame (its `metrics` snapshots are up to one
+//! interval old); the next incarnation of the stage continues them (so
+//! its output `index`, and the source's `seq`, carry on without a
+//! repeat); the launcher reads them for the report's frame accounting.
+//!
+//! The launcher creates one zeroed file per process in its run
+//! directory (`<run dir>/<stage>.ledger`) and passes the directory as
+//! `--ledgers DIR`; a stage started without it keeps a private ledger in
+//! anonymous memory. Every field is written by its stage alone, with one
+//! atomic store per event (no system call, no allocation).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use skelstream_protocol::StageId;
+
+/// `last_index` when no input was taken yet.
+pub const NONE: u64 = u64::MAX;
+
+/// The counts of one process over all its incarnations.
+#[repr(C)]
+#[derive(Debug, Default)]
+pub struct Ledger {
+    /// Outputs sent (the next output's `index`; the source's next `seq`).
+    pub published: AtomicU64,
+    /// Inputs taken from the pipeline's upstream stage.
+    pub taken: AtomicU64,
+    /// Inputs refused (and, for the source, frames it could not make).
+    pub errors: AtomicU64,
+    /// Inputs of the upstream stage this one never took: overwritten
+    /// before it woke (a gap of their `index`), or published while it was
+    /// down (the gap its next incarnation finds).
+    pub skipped: AtomicU64,
+    /// 1 while an input is taken and neither published nor refused.
+    pub busy: AtomicU64,
+    /// Inputs in flight in an incarnation that died (its `busy`, moved
+    /// here by the next one).
+    pub crashed: AtomicU64,
+    /// The newest upstream `index` taken ([`NONE`] before the first).
+    pub last_index: AtomicU64,
+    /// Inputs left in the subscriber's buffer at a stop: in flight.
+    pub pending: AtomicU64,
+    /// Inputs taken from another publisher on the same topic (an
+    /// injector, a replay, the bridge's remote frames, a rogue): they
+    /// enter the pipeline here.
+    pub foreign: AtomicU64,
+    /// The iceoryx2 id of this process's output publisher (low and high
+    /// 64 bits): how the next stage tells it from other publishers.
+    pub publisher_lo: AtomicU64,
+    pub publisher_hi: AtomicU64,
+    /// Incarnations that started.
+    pub incarnations: AtomicU64,
+}
+
+/// The bytes of a ledger file.
+pub const SIZE: usize = std::mem::size_of::<Ledger>();
+
+impl Ledger {
+    pub fn get(v: &AtomicU64) -> u64 {
+        v.load(Ordering::Acquire)
+    }
+
+    pub fn set(v: &AtomicU64, x: u64) {
+        v.store(x, Ordering::Release);
+    }
+
+    pub fn add(v: &AtomicU64, x: u64) {
+        // One writer: a load and a store, not a locked add.
+        v.store(v.load(Ordering::Relaxed) + x, Ordering::Release);
+    }
+
+    pub fn publisher(&self) -> u128 {
+        (Self::get(&self.publisher_hi) as u128) << 64 | Self::get(&self.publisher_lo) as u128
+    }
+
+    pub fn set_publisher(&self, id: u128) {
+        Self::set(&self.publisher_lo, id as u64);
+        Self::set(&self.publisher_hi, (id >> 64) as u64);
+    }
+
+    /// A copy of every count, for reports.
+    pub fn counts(&self) -> Counts {
+        Counts {
+            published: Self::get(&self.published),
+            taken: Self::get(&self.taken),
+            errors: Self::get(&self.errors),
+            skipped: Self::get(&self.skipped),
+            busy: Self::get(&self.busy),
+            crashed: Self::get(&self.crashed),
+            pending: Self::get(&self.pending),
+            foreign: Self::get(&self.foreign),
+            incarnations: Self::get(&self.incarnations),
+        }
+    }
+}
+
+/// What a ledger holds, copied out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub published: u64,
+    pub taken: u64,
+    pub errors: u64,
+    pub skipped: u64,
+    pub busy: u64,
+    pub crashed: u64,
+    pub pending: u64,
+    pub foreign: u64,
+    pub incarnations: u64,
+}
+
+/// A ledger mapped from its file (shared with the other processes that
+/// map it), or private.
+pub struct LedgerMap {
+    ptr: std::ptr::NonNull<Ledger>,
+}
+
+// SAFETY: the mapping holds atomics only; it is unmapped once, on drop.
+unsafe impl Send for LedgerMap {}
+unsafe impl Sync for LedgerMap {}
+
+/// The ledger file of process `s` in the launcher's directory `dir`.
+pub fn path(dir: &Path, s: StageId) -> PathBuf {
+    dir.join(format!("{}.ledger", s.name()))
+}
+
+impl LedgerMap {
+    /// Creates (zeroed) the ledger file at `path` if it is not there, and
+    /// maps it.
+    pub fn open(path: &Path) -> std::io::Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)?;
+        if file.metadata()?.len() < SIZE as u64 {
+            file.set_len(SIZE as u64)?;
+        }
+        use std::os::fd::AsRawFd;
+        Self::map(file.as_raw_fd(), libc::MAP_SHARED)
+    }
+
+    /// A ledger in anonymous memory: for a stage started without a
+    /// launcher, and for tests.
+    pub fn private() -> Self {
+        Self::map(-1, libc::MAP_SHARED | libc::MAP_ANONYMOUS).expect("anonymous memory")
+    }
+
+    fn map(fd: i32, flags: i32) -> std::io::Result<Self> {
+        // SAFETY: a fresh mapping of SIZE bytes, read-write; the file (if
+        // any) is at least SIZE bytes long.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                SIZE,
+                libc::PROT_READ | libc::PROT_WRITE,
+                flags,
+                fd,
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(std::io::Error::last_os_error());
+        }
+        let ptr = std::ptr::NonNull::new(p as *mut Ledger).expect("mmap returns non-null");
+        let m = LedgerMap { ptr };
+        if Ledger::get(&m.last_index) == 0 && Ledger::get(&m.incarnations) == 0 {
+            // A fresh ledger: no input taken yet.
+            Ledger::set(&m.last_index, NONE);
+        }
+        Ok(m)
+    }
+}
+
+impl std::ops::Deref for LedgerMap {
+    type Target = Ledger;
+    fn deref(&self) -> &Ledger {
+        // SAFETY: mapped for the life of self; atomics are valid for any
+        // bit pattern (zeroed memory is all counts 0).
+        unsafe { self.ptr.as_ref() }
+    }
+}
+
+impl Drop for LedgerMap {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, unmapped once.
+        unsafe { libc::munmap(self.ptr.as_ptr() as *mut libc::c_void, SIZE) };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two mappings of one file see each other's counts, and a fresh
+    /// file starts with no input taken. Seen failing with MAP_PRIVATE.
+    #[test]
+    fn a_ledger_file_is_shared_and_outlives_its_mapping() {
+        let dir = std::env::temp_dir().join(format!("ledger-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = path(&dir, StageId::Distmap);
+        let _ = std::fs::remove_file(&p);
+        let a = LedgerMap::open(&p).unwrap();
+        assert_eq!(Ledger::get(&a.last_index), NONE);
+        Ledger::add(&a.published, 5);
+        Ledger::add(&a.incarnations, 1);
+        let b = LedgerMap::open(&p).unwrap();
+        assert_eq!(Ledger::get(&b.published), 5);
+        Ledger::add(&b.published, 2);
+        assert_eq!(Ledger::get(&a.published), 7);
+        drop((a, b));
+        let c = LedgerMap::open(&p).unwrap();
+        assert_eq!(c.counts().published, 7, "the file keeps the counts");
+        assert_eq!(Ledger::get(&c.last_index), NONE);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
