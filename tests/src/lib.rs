@@ -7,7 +7,8 @@ use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use serde_json::Value;
+use skelstream_launcher::report::Report;
+use skelstream_protocol::StageId;
 
 /// The workspace's target directory for this profile (`target/debug`),
 /// found from the test executable (`target/debug/deps/<test>`).
@@ -210,9 +211,11 @@ pub fn run_ok(args: &[String]) -> std::process::Output {
     out
 }
 
-pub fn read_report(path: &Path) -> Value {
+/// The run report `skelstream run --report` wrote, as the launcher's
+/// typed `Report`.
+pub fn read_report(path: &Path) -> Report {
     let text = std::fs::read_to_string(path).expect("the report was written");
-    serde_json::from_str(&text).expect("the report is JSON")
+    serde_json::from_str(&text).expect("the report is a skelstream report")
 }
 
 /// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
@@ -482,7 +485,7 @@ impl Recorded {
     /// - every frame accounted for once ([`Recorded::assert_counts`]), and
     ///   every frame a stage lost seen by the stage itself
     ///   ([`Recorded::assert_every_drop_seen`]).
-    pub fn assert_observed(&self, r: &Value) {
+    pub fn assert_observed(&self, r: &Report) {
         self.assert_observed_but_unseen(r);
         self.assert_every_drop_seen(r);
     }
@@ -491,9 +494,8 @@ impl Recorded {
     /// been down when its last inputs came (a fixture that crashes or
     /// hangs to the end): those frames are dropped there, but the stage
     /// never saw them.
-    pub fn assert_observed_but_unseen(&self, r: &Value) {
-        let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"));
-        let published = n(&r["frames"]["published"]);
+    pub fn assert_observed_but_unseen(&self, r: &Report) {
+        let published = r.frames.published;
         if let Some(truths) = &self.truths {
             let expected: Vec<u64> = (0..truths.len() as u64).collect();
             assert!(
@@ -505,7 +507,7 @@ impl Recorded {
             assert_eq!(
                 truths.len() as u64,
                 published,
-                "frames published, observed vs reported: {r}"
+                "frames published, observed vs reported: {r:?}"
             );
         }
         self.assert_counts(r);
@@ -539,12 +541,12 @@ impl Recorded {
     /// Every frame a stage lost it counted itself (`dropped =
     /// dropped_seen`): none vanished unseen, which holds unless a stage was
     /// down when its last inputs came.
-    pub fn assert_every_drop_seen(&self, r: &Value) {
-        for s in ["distmap", "skeleton", "tracker"] {
-            let st = &r["stages"][s];
+    pub fn assert_every_drop_seen(&self, r: &Report) {
+        for s in StageId::WORKERS {
+            let st = r.stage(s);
             assert_eq!(
-                st["dropped"], st["dropped_seen"],
-                "{s} lost frames it did not see: {st}"
+                st.dropped, st.dropped_seen,
+                "{s} lost frames it did not see: {st:?}"
             );
         }
     }
@@ -553,24 +555,15 @@ impl Recorded {
     /// are the report's, and every frame is accounted for exactly once
     /// (`published + injected = poses + Σ dropped_at + Σ errors_at +
     /// in_flight_at_stop`, with the observer's count of poses).
-    pub fn assert_counts(&self, r: &Value) {
-        let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"));
-        let sum = |v: &Value| -> u64 {
-            v.as_object()
-                .unwrap_or_else(|| panic!("not a map: {v}"))
-                .values()
-                .map(n)
-                .sum()
-        };
-        let f = &r["frames"];
+    pub fn assert_counts(&self, r: &Report) {
+        let f = &r.frames;
         let poses = self.poses.len() as u64;
-        assert_eq!(poses, n(&f["poses"]), "poses, observed vs reported: {r}");
-        let frames_in = n(&f["published"]) + sum(&f["injected"]);
-        let accounted =
-            poses + sum(&f["dropped_at"]) + sum(&f["errors_at"]) + n(&f["in_flight_at_stop"]);
+        assert_eq!(poses, f.poses, "poses, observed vs reported: {r:?}");
+        let frames_in = f.published + f.injected.values().sum::<u64>();
+        let accounted = poses + f.dropped() + f.errors() + f.in_flight_at_stop;
         assert_eq!(
             frames_in, accounted,
-            "published + injected = poses + dropped + refused + in flight: {f}"
+            "published + injected = poses + dropped + refused + in flight: {f:?}"
         );
     }
 }

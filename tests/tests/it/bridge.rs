@@ -81,7 +81,7 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
     }
     let r = read_report(&report);
     observer.finish().assert_observed(&r);
-    let local = r["frames"]["poses"].as_u64().unwrap() as usize;
+    let local = r.frames.poses as usize;
     assert_eq!(
         poses.len(),
         local,
@@ -98,17 +98,10 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
             "trace: {t:?}"
         );
     }
-    let b = &r["bridge"];
-    assert_eq!(
-        b["poses_forwarded"].as_u64().unwrap() as usize,
-        local,
-        "{b}"
-    );
-    assert!(
-        b["capture_to_network"]["p50"].as_f64().unwrap() > 0.0,
-        "{b}"
-    );
-    assert_eq!(r["restarts"]["bridge"], 0);
+    let b = r.bridge.expect("the bridge ran");
+    assert_eq!(b.poses_forwarded as usize, local, "{b:?}");
+    assert!(b.capture_to_network.p50 > 0.0, "{b:?}");
+    assert_eq!(r.restarts["bridge"], 0);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
@@ -227,14 +220,11 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
-    assert_eq!(r["restarts"]["bridge"], 1, "{r}");
+    assert_eq!(r.restarts["bridge"], 1, "{r:?}");
     for s in ["source", "distmap", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s}: {r}");
+        assert_eq!(r.restarts[s], 0, "{s}: {r:?}");
     }
-    assert!(
-        r["stages"]["distmap"]["processed"].as_u64().unwrap() >= 2,
-        "{r}"
-    );
+    assert!(r.stages["distmap"].processed >= 2, "{r:?}");
 }
 
 #[test]
@@ -267,10 +257,7 @@ fn a_remote_peer_that_goes_away_does_not_stall_the_pipeline() {
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
-    assert_eq!(r["frames"]["published"], 300, "{r}");
-    assert!(
-        r["frames"]["poses"].as_u64().unwrap() >= 285,
-        "the stages went on: {r}"
-    );
+    assert_eq!(r.frames.published, 300, "{r:?}");
+    assert!(r.frames.poses >= 285, "the stages went on: {r:?}");
     observer.finish().assert_observed(&r);
 }

@@ -3,7 +3,6 @@
 
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
 use skelstream_protocol::{FrameHeader, Head, MAX_EDGES, StageId, StageMetrics, Topic, pixel};
 use skelstream_runtime::Ipc;
 use skelstream_runtime::ipc::notify;
@@ -25,7 +24,7 @@ fn fixture_config(dir: &std::path::Path, name: &str, prefix: &str) -> std::path:
     path
 }
 
-fn run_with_fixture(test: &str, fixture: &str) -> (Value, String) {
+fn run_with_fixture(test: &str, fixture: &str) -> (skelstream_launcher::report::Report, String) {
     let dir = scratch_dir(test);
     let (name, prefix) = names(test);
     let config = fixture_config(&dir, &name, &prefix);
@@ -62,16 +61,13 @@ fn a_hung_stage_is_detected_by_its_deadline_killed_and_restarted() {
         err.contains("stage distmap") && err.contains("hung"),
         "{err}"
     );
-    assert!(r["hangs"]["distmap"].as_u64().unwrap() >= 1, "{r}");
-    assert!(r["restarts"]["distmap"].as_u64().unwrap() >= 1, "{r}");
+    assert!(r.hangs["distmap"] >= 1, "{r:?}");
+    assert!(r.restarts["distmap"] >= 1, "{r:?}");
     for s in ["source", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s} kept running: {r}");
-        assert_eq!(r["hangs"][s], 0, "{s}: {r}");
+        assert_eq!(r.restarts[s], 0, "{s} kept running: {r:?}");
+        assert_eq!(r.hangs[s], 0, "{s}: {r:?}");
     }
-    assert_eq!(
-        r["frames"]["published"], 400,
-        "the source kept running: {r}"
-    );
+    assert_eq!(r.frames.published, 400, "the source kept running: {r:?}");
 }
 
 #[test]
@@ -79,14 +75,14 @@ fn a_crashing_stage_is_restarted_with_backoff_and_the_others_keep_running() {
     let (r, err) = run_with_fixture("crash", "crash-after=60");
     assert!(err.contains("stage distmap exited"), "{err}");
     assert!(err.contains("restarting in 100 ms"), "{err}");
-    assert!(r["restarts"]["distmap"].as_u64().unwrap() >= 2, "{r}");
+    assert!(r.restarts["distmap"] >= 2, "{r:?}");
     for s in ["source", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s}: {r}");
+        assert_eq!(r.restarts[s], 0, "{s}: {r:?}");
     }
     // Every frame the fixture took is counted (refused) across its
     // incarnations.
-    let d = &r["stages"]["distmap"];
-    assert!(d["errors"].as_u64().unwrap() >= 120, "{d}");
+    let d = &r.stages["distmap"];
+    assert!(d.errors >= 120, "{d:?}");
 }
 
 #[test]
@@ -104,13 +100,13 @@ fn a_killed_source_is_restarted() {
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
-    assert_eq!(r["restarts"]["source"], 1, "{r}");
+    assert_eq!(r.restarts["source"], 1, "{r:?}");
     for s in ["distmap", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s}: {r}");
+        assert_eq!(r.restarts[s], 0, "{s}: {r:?}");
     }
     // The new source goes on from the first one's last frame (its ledger):
     // the seqs carry on without a repeat, and the run has its 600 frames.
-    assert_eq!(r["frames"]["published"], 600, "{r}");
+    assert_eq!(r.frames.published, 600, "{r:?}");
     observer.finish().assert_observed(&r);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
@@ -143,7 +139,7 @@ fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--frames".into(), "30".into()]);
     run_ok(&args);
-    assert_eq!(read_report(&report)["frames"]["published"], 30);
+    assert_eq!(read_report(&report).frames.published, 30);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
@@ -288,21 +284,18 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
     assert!(out.status.success(), "{}", stderr(&out));
     let err = stderr(&out);
     let r = read_report(&report);
-    let d = &r["stages"]["distmap"];
-    assert_eq!(d["errors"], 4, "{err}\n{d}");
-    assert_eq!(d["processed"], 2, "{d}");
+    let d = &r.stages["distmap"];
+    assert_eq!(d.errors, 4, "{err}\n{d:?}");
+    assert_eq!(d.processed, 2, "{d:?}");
     assert!(err.contains("payload has 100 bytes"), "{err}");
     assert!(err.contains("beyond the configured maximum"), "{err}");
     assert!(err.contains("unknown pixel format 77"), "{err}");
     assert!(err.contains("edge 0 joins node 9"), "{err}");
-    assert_eq!(r["stages"]["tracker"]["errors"], 1, "{r}");
+    assert_eq!(r.stages["tracker"].errors, 1, "{r:?}");
     // The empty mask gives a lost pose, not a crash.
-    assert!(
-        r["tracking"]["tracked_fraction"].as_f64().unwrap() < 1.0,
-        "{r}"
-    );
+    assert!(r.tracking.tracked_fraction < 1.0, "{r:?}");
     for s in ["source", "distmap", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s}: {err}");
+        assert_eq!(r.restarts[s], 0, "{s}: {err}");
     }
     drop((frames, notifier, skeletons, skel_notifier, metrics, ipc));
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));

@@ -23,30 +23,27 @@ fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame()
     let observer = Recorder::start(&name, &prefix);
     run_ok(&args);
     let r = read_report(&report);
-    assert_eq!(r["frames"]["published"], 300, "{r}");
+    assert_eq!(r.frames.published, 300, "{r:?}");
     observer.finish().assert_observed(&r);
-    let processed = r["frames"]["poses"].as_u64().unwrap();
-    assert!(processed >= 270, "most frames reach the tracker: {r}");
-    let a = &r["accuracy"];
-    assert!(a["joint_rmse_deg"].as_f64().unwrap() <= 1.0, "{a}");
-    assert!(
-        a["effector_error_px"]["median"].as_f64().unwrap() <= 1.0,
-        "{a}"
-    );
-    assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.97, "{a}");
+    let processed = r.frames.poses;
+    assert!(processed >= 270, "most frames reach the tracker: {r:?}");
+    let a = r.accuracy.expect("the synthetic source gives an accuracy");
+    assert!(a.joint_rmse_deg.unwrap() <= 1.0, "{a:?}");
+    assert!(a.effector_error_px.median <= 1.0, "{a:?}");
+    assert!(a.tracked_fraction >= 0.97, "{a:?}");
     for s in ["source", "distmap", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0);
+        assert_eq!(r.restarts[s], 0);
         // iceoryx2 allocates once per loaned sample (the source loans a
         // frame and a ground truth); the stages' code adds nothing per
         // frame beyond the metrics snapshots (a few a second).
-        let st = &r["stages"][s]["steady_state"];
+        let st = &r.stages[s].steady_state;
         let loans = if s == "source" { 2.0 } else { 1.0 };
-        let per_frame = st["allocations_per_frame"].as_f64().unwrap();
-        assert!(per_frame <= loans + 0.25, "{s}: {st}");
+        let per_frame = st.allocations_per_frame;
+        assert!(per_frame <= loans + 0.25, "{s}: {st:?}");
     }
-    let l = &r["latency_us"];
-    assert_eq!(l["end_to_end"]["count"].as_u64().unwrap(), processed);
-    assert!(l["end_to_end"]["p50"].as_f64().unwrap() > 0.0);
+    let lat = &r.latency_us;
+    assert_eq!(lat["end_to_end"].count, processed);
+    assert!(lat["end_to_end"].p50 > 0.0);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
@@ -70,16 +67,13 @@ fn two_pipelines_run_side_by_side_without_interfering() {
     assert!(ob.status.success(), "{}", stderr(&ob));
     for (observer, report, dof) in [(xa, ra, 2), (xb, rb, 3)] {
         let r = read_report(&report);
-        assert_eq!(r["frames"]["published"], 200, "{r}");
+        assert_eq!(r.frames.published, 200, "{r:?}");
         observer.finish().assert_observed(&r);
         // Each tracked its own figure: a pose of the other model would
         // not match this pipeline's ground truth.
-        let a = &r["accuracy"];
-        assert!(
-            a["joint_rmse_deg"].as_f64().unwrap() <= 1.5,
-            "dof {dof}: {a}"
-        );
-        assert!(a["tracked_fraction"].as_f64().unwrap() >= 0.95, "{a}");
+        let a = r.accuracy.expect("the synthetic source gives an accuracy");
+        assert!(a.joint_rmse_deg.unwrap() <= 1.5, "dof {dof}: {a:?}");
+        assert!(a.tracked_fraction >= 0.95, "{a:?}");
     }
 }
 
@@ -157,7 +151,7 @@ fn sigterm_stops_every_process_and_leaves_no_shared_memory() {
         assert!(!alive(*s), "stage {s} outlived the launcher");
     }
     let r = read_report(&report);
-    assert!(r["frames"]["published"].as_u64().unwrap() >= 20, "{r}");
+    assert!(r.frames.published >= 20, "{r:?}");
     observer.finish().assert_observed(&r);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
@@ -213,15 +207,12 @@ fn an_image_directory_runs_end_to_end_and_a_corrupt_file_is_counted() {
     let observer = Recorder::poses_only(&name, &prefix);
     let out = run_ok(&args);
     let r = read_report(&report);
-    assert_eq!(r["frames"]["published"], 24, "{r}");
-    assert_eq!(r["stages"]["source"]["errors"], 1, "the corrupt file: {r}");
+    assert_eq!(r.frames.published, 24, "{r:?}");
+    assert_eq!(r.stages["source"].errors, 1, "the corrupt file: {r:?}");
     assert!(stderr(&out).contains("f0010b.png"), "{}", stderr(&out));
     observer.finish().assert_observed(&r);
-    assert!(r["accuracy"].is_null(), "no ground truth for image files");
-    assert!(
-        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
-        "{r}"
-    );
+    assert!(r.accuracy.is_none(), "no ground truth for image files");
+    assert!(r.tracking.tracked_fraction >= 0.9, "{r:?}");
 }
 
 fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
@@ -239,7 +230,7 @@ fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
 
 /// `y4m_run` to a successful end: the report (checked against an
 /// observer) and stderr.
-fn run_y4m(test: &str, stream: Vec<u8>) -> (Value, String) {
+fn run_y4m(test: &str, stream: Vec<u8>) -> (skelstream_launcher::report::Report, String) {
     let (out, report, observed) = y4m_run(test, stream);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
@@ -279,9 +270,9 @@ fn a_y4m_stream_of_any_size_is_sized_from_its_header() {
     let (w, h) = (1280, 720);
     let frames = gray_frames(12, w, h);
     let (r, err) = run_y4m("y4m720", y4m(&frames, w, h));
-    assert_eq!(r["frames"]["published"], 12, "{r}");
-    assert_eq!(r["stages"]["source"]["errors"], 0, "{r}\n{err}");
-    assert!(r["frames"]["poses"].as_u64().unwrap() > 0, "{r}");
+    assert_eq!(r.frames.published, 12, "{r:?}");
+    assert_eq!(r.stages["source"].errors, 0, "{r:?}\n{err}");
+    assert!(r.frames.poses > 0, "{r:?}");
 }
 
 /// Exit codes: 2 for an input refused before any process starts, 1 for a
@@ -306,7 +297,7 @@ fn a_run_that_processes_nothing_exits_non_zero_saying_why() {
         "{err}"
     );
     let r = read_report(&report);
-    assert_eq!(r["frames"]["published"], 0, "{r}");
+    assert_eq!(r.frames.published, 0, "{r:?}");
 }
 
 #[test]
@@ -314,12 +305,9 @@ fn a_y4m_stream_on_stdin_runs_end_to_end() {
     let (w, h) = (640, 480);
     let frames = gray_frames(30, w, h);
     let (r, _) = run_y4m("y4m", y4m(&frames, w, h));
-    assert_eq!(r["frames"]["published"], 30, "{r}");
-    assert_eq!(r["stages"]["source"]["errors"], 0, "{r}");
-    assert!(
-        r["tracking"]["tracked_fraction"].as_f64().unwrap() >= 0.9,
-        "{r}"
-    );
+    assert_eq!(r.frames.published, 30, "{r:?}");
+    assert_eq!(r.stages["source"].errors, 0, "{r:?}");
+    assert!(r.tracking.tracked_fraction >= 0.9, "{r:?}");
 }
 
 #[test]
@@ -329,8 +317,8 @@ fn a_y4m_stream_cut_in_mid_frame_is_reported_and_the_rest_goes_through() {
     let mut stream = y4m(&frames, w, h);
     stream.truncate(stream.len() - 1000);
     let (r, err) = run_y4m("y4mcut", stream);
-    assert_eq!(r["frames"]["published"], 9, "{r}");
-    assert_eq!(r["stages"]["source"]["errors"], 1, "{r}");
+    assert_eq!(r.frames.published, 9, "{r:?}");
+    assert_eq!(r.stages["source"].errors, 1, "{r:?}");
     assert!(
         err.contains("frame 9") && err.contains("ends after"),
         "{err}"
@@ -399,20 +387,20 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     );
     let r = read_report(&report);
     let err = stderr(&out);
-    assert_eq!(r["restarts"]["distmap"], 1, "{err}\n{r}");
+    assert_eq!(r.restarts["distmap"], 1, "{err}\n{r:?}");
     for s in ["source", "skeleton", "tracker"] {
-        assert_eq!(r["restarts"][s], 0, "{s}: {err}\n{r}");
+        assert_eq!(r.restarts[s], 0, "{s}: {err}\n{r:?}");
     }
-    assert_eq!(r["frames"]["published"], 900, "{r}");
+    assert_eq!(r.frames.published, 900, "{r:?}");
     observer.finish().assert_observed(&r);
     // Only what was in flight while distmap was down is lost: the backoff
     // is 100 ms, the restart well under a second at 100 fps.
-    let lost = r["stages"]["distmap"]["dropped"].as_u64().unwrap();
-    assert!(lost < 300, "{r}");
-    assert!(r["frames"]["poses"].as_u64().unwrap() >= 600, "{r}");
+    let lost = r.stages["distmap"].dropped;
+    assert!(lost < 300, "{r:?}");
+    assert!(r.frames.poses >= 600, "{r:?}");
     assert!(
-        r["accuracy"]["tracked_fraction"].as_f64().unwrap() >= 0.95,
-        "{r}"
+        r.accuracy.expect("an accuracy").tracked_fraction >= 0.95,
+        "{r:?}"
     );
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
@@ -623,23 +611,20 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
         assert_eq!(a.1, b.1, "stage {p}: open descriptors");
     }
     let r = read_report(&report);
-    assert_eq!(r["frames"]["published"], 5000, "{r}");
+    assert_eq!(r.frames.published, 5000, "{r:?}");
     observer.finish().assert_observed(&r);
-    let d = &r["stages"]["distmap"];
-    assert!(d["dropped"].as_u64().unwrap() > 1000, "overloaded: {d}");
-    assert!(d["processed"].as_u64().unwrap() > 100, "{d}");
+    let d = &r.stages["distmap"];
+    assert!(d.dropped > 1000, "overloaded: {d:?}");
+    assert!(d.processed > 100, "{d:?}");
     // No queue: the frame the distance map takes is the newest one, so it
     // waited less than the map takes to compute one (a queue of k frames
     // would make it wait k of them). Both are measured in the same run,
     // so the check holds however loaded the machine is.
-    let l = &r["latency_us"];
-    let (wait, work) = (
-        l["source_to_distmap"]["p99"].as_f64().unwrap(),
-        l["distmap"]["p50"].as_f64().unwrap(),
-    );
+    let lat = &r.latency_us;
+    let (wait, work) = (lat["source_to_distmap"].p99, lat["distmap"].p50);
     assert!(
         wait < work,
-        "waits p99 {wait} µs, computes p50 {work} µs: {l}"
+        "waits p99 {wait} µs, computes p50 {work} µs: {lat:?}"
     );
 }
 
