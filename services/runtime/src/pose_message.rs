@@ -74,3 +74,54 @@ impl PoseWriter {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use skelstream_tracker::Status;
+
+    /// A tracking result becomes its pose: status from `tracked`/`jump`,
+    /// the parameters, and the effector where forward kinematics puts it.
+    /// Seen failing with TRACKED and REACQUIRED swapped, and with the
+    /// effectors computed before `forward` (from the previous pose).
+    #[test]
+    fn a_result_becomes_its_pose() {
+        let model = Model::preset("arm2").unwrap();
+        let mut w = PoseWriter::new(&model).unwrap();
+        let mut r = TrackResult {
+            params: vec![0.3, -0.5],
+            residual: 1.5,
+            matched_effectors: vec![true; model.effectors.len()],
+            matched_pivots: 0,
+            tracked: true,
+            jump: false,
+            status: Status::Converged,
+        };
+        let head = Head {
+            seq: 9,
+            ..Head::default()
+        };
+        // SAFETY: a Pose is plain numbers; all-zero is a valid value.
+        let mut out: Pose = unsafe { std::mem::zeroed() };
+        w.write(&r, head, &mut out);
+        assert_eq!(out.status, pose_status::TRACKED);
+        assert_eq!(out.head.seq, 9);
+        assert_eq!(&out.params[..2], &[0.3, -0.5]);
+        assert_eq!(out.residual, 1.5);
+        let mut frames = vec![Frame::default(); 2];
+        forward(&model, &r.params, &mut frames);
+        let p = point(&model, &frames, Point::Effector(0)).0;
+        assert_eq!(out.effectors[0], [p.x, p.y]);
+        assert_eq!(out.matched_count, model.effectors.len() as u32);
+        r.jump = true;
+        r.params = vec![-1.0, 1.0];
+        w.write(&r, head, &mut out);
+        assert_eq!(out.status, pose_status::REACQUIRED);
+        forward(&model, &r.params, &mut frames);
+        let p = point(&model, &frames, Point::Effector(0)).0;
+        assert_eq!(out.effectors[0], [p.x, p.y], "the new pose's hand");
+        r.tracked = false;
+        w.write(&r, head, &mut out);
+        assert_eq!(out.status, pose_status::LOST);
+    }
+}

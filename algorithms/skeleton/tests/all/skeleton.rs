@@ -2,7 +2,9 @@
 
 use crate::common::{Rng, capsule, disc, edt, random_shape};
 use skelstream_skeleton::topology::{SIMPLE, components_and_holes, neighbourhood};
-use skelstream_skeleton::{Graph, Mask, Method, NodeKind, Params, Prune, Scratch, skeletonize};
+use skelstream_skeleton::{
+    Graph, Mask, Method, NodeKind, Params, Prune, Scratch, skeletonize, skeletonize_distmap,
+};
 
 fn run(px: &[u8], w: usize, h: usize, method: Method, prune: Prune) -> (Vec<u8>, Graph) {
     let d = edt(px, w, h);
@@ -391,5 +393,34 @@ fn skeleton_moves_with_the_shape() {
             assert_eq!(ga.nodes.len(), gb.nodes.len());
             assert_eq!(ga.edges.len(), gb.edges.len());
         }
+    }
+}
+
+/// The skeleton stage's step (`skeletonize_distmap`, which sees only the
+/// distance map) gives what `skeletonize` gives on the shape itself, on
+/// random shapes: the stage, `demo` and the benches compute the same.
+/// Seen failing with the silhouette recovered as `v >= 0.0` (every pixel
+/// foreground).
+#[test]
+fn the_stage_step_from_the_distance_map_equals_the_skeleton_of_the_shape() {
+    let mut rng = Rng(0x0d15_7a9c_e5ee_d001);
+    for case in 0..100 {
+        let (w, h, px) = random_shape(&mut rng);
+        let (want, g_want) = run(&px, w, h, Method::Medial, Params::default().prune());
+        let d = edt(&px, w, h);
+        let (mut mask, mut out, mut g) = (vec![7u8; w * h], vec![0u8; w * h], Graph::default());
+        skeletonize_distmap(
+            &d,
+            (w, h),
+            &Params::default(),
+            &mut mask,
+            &mut out,
+            &mut g,
+            &mut Scratch::new(),
+        )
+        .unwrap();
+        assert_eq!(out, want, "case {case} {w}x{h}: skeleton pixels");
+        assert_eq!(g.nodes.len(), g_want.nodes.len(), "case {case}: nodes");
+        assert_eq!(g.edges.len(), g_want.edges.len(), "case {case}: edges");
     }
 }
