@@ -6,7 +6,9 @@ use std::collections::VecDeque;
 
 use hdrhistogram::Histogram;
 use skelstream_protocol::{GroundTruth, Pose, Quantiles, StageId, StageMetrics, pose_status};
+use skelstream_protocol::{STAGES, Trace};
 use skelstream_runtime::ledger::{self, LedgerMap};
+use skelstream_runtime::metrics::quantiles;
 
 use crate::report::{
     Accuracy, BridgeReport, EffectorError, Frames, Report, StageReport, SteadyState, Tracking,
@@ -25,8 +27,42 @@ struct Errors {
     effector: Option<Histogram<u64>>,
 }
 
-/// Counters of a process summed over its incarnations (a restarted
-/// process starts its counters again).
+/// The latencies of every frame that became a pose, from the pose's trace:
+/// each stage's compute, each hop, and capture to pose. Measured by the
+/// launcher, they cover the whole run, across every restart of every stage
+/// (a stage's own histograms start again with each of its processes).
+struct Latencies {
+    compute: [Histogram<u64>; STAGES],
+    hop: [Histogram<u64>; STAGES],
+    end_to_end: Histogram<u64>,
+}
+
+impl Latencies {
+    fn new() -> Self {
+        let h = || Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds");
+        Latencies {
+            compute: std::array::from_fn(|_| h()),
+            hop: std::array::from_fn(|_| h()),
+            end_to_end: h(),
+        }
+    }
+
+    fn record(&mut self, t: &Trace) {
+        let ns = |a: u64, b: u64| b.saturating_sub(a).max(1);
+        for s in StageId::STAGES {
+            let st = t.stages[s.index()];
+            let _ = self.compute[s.index()].record(ns(st.received_ns, st.published_ns));
+            if let Some(up) = s.upstream() {
+                let up = t.stages[up.index()].published_ns;
+                let _ = self.hop[s.index()].record(ns(up, st.received_ns));
+            }
+        }
+        let last = t.stages[StageId::Tracker.index()].published_ns;
+        let _ = self.end_to_end.record(ns(t.capture_ns, last));
+    }
+}
+
+/// Counters of a process over its incarnations.
 #[derive(Clone, Copy, Default, Debug, PartialEq)]
 pub struct Counts {
     pub published: u64,
@@ -64,6 +100,7 @@ pub struct Monitor {
     revolute: Vec<bool>,
     truths: VecDeque<GroundTruth>,
     errors: Errors,
+    latencies: Latencies,
 }
 
 /// How many ground truths are kept to pair with poses: a slow consumer
@@ -78,6 +115,7 @@ impl Monitor {
             revolute,
             truths: VecDeque::with_capacity(TRUTHS),
             errors: Errors::default(),
+            latencies: Latencies::new(),
         }
     }
 
@@ -125,6 +163,7 @@ impl Monitor {
     }
 
     pub fn on_pose(&mut self, p: &Pose) {
+        self.latencies.record(&p.head.trace);
         let a = &mut self.errors;
         a.poses += 1;
         if p.status != pose_status::LOST {
@@ -316,14 +355,18 @@ impl Monitor {
                     pid: m.pid,
                 },
             );
-            r.latency_us.insert(s.name().into(), (&m.compute).into());
+            let l = &self.latencies;
+            r.latency_us
+                .insert(s.name().into(), (&quantiles(&l.compute[s.index()])).into());
             if let Some(hop) = s.hop() {
-                r.latency_us.insert(hop.into(), (&m.hop).into());
+                r.latency_us
+                    .insert(hop.into(), (&quantiles(&l.hop[s.index()])).into());
             }
         }
-        let tracker = self.latest(StageId::Tracker).unwrap_or_default();
-        r.latency_us
-            .insert("end_to_end".into(), (&tracker.end_to_end).into());
+        r.latency_us.insert(
+            "end_to_end".into(),
+            (&quantiles(&self.latencies.end_to_end)).into(),
+        );
         let bridge = self.latest(StageId::Bridge);
         r.bridge = bridge.map(|b| {
             let t = self.total(StageId::Bridge);

@@ -85,6 +85,9 @@ fn a_crashing_stage_is_restarted_with_backoff_and_the_others_keep_running() {
     assert!(d.errors >= 120, "{d:?}");
 }
 
+/// A source killed with SIGKILL: restarted, it goes on from its ledger
+/// (its `seq` and frame count carry on). Seen failing with the restarted
+/// source not adopting its ledger (700 frames published, seqs repeated).
 #[test]
 fn a_killed_source_is_restarted() {
     let dir = scratch_dir("source-kill");

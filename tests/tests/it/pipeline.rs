@@ -8,11 +8,17 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use skelstream_launcher::report::Report;
 use skelstream_model::Model;
 use skelstream_model::kinematics::Frame;
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_tests::*;
 
+/// The default pipeline against its ground truth, with an independent
+/// observer of every frame's and pose's `seq`. Seen failing with a frame
+/// silently lost in the distance-map stage (the observer's balance: 300
+/// frames in, 294 accounted for) and with a pose given a later frame's
+/// `seq` (out of order).
 #[test]
 fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame() {
     let dir = scratch_dir("pipeline-synthetic");
@@ -366,6 +372,14 @@ fn bad_configs_are_refused_with_the_field_named() {
     assert!(stderr(&out).contains("pipeline.fps"), "{}", stderr(&out));
 }
 
+/// A worker killed with SIGKILL mid-run: restarted, its counts carried on
+/// from its ledger, every frame accounted for, its latencies in the report
+/// over the whole run. Before the ledgers this failed the observer's
+/// balance by one (the dead process's last snapshot was stale: 900
+/// published, 901 accounted for). The latency counts were seen failing
+/// with the report's compute rows taken from the stages' own histograms
+/// again (the source's 900 for 885 poses; a restarted stage's histogram
+/// starts again with its process).
 #[test]
 fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     let dir = scratch_dir("pipeline-restart");
@@ -395,6 +409,11 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     observer.finish().assert_observed(&r);
     // Only what was in flight while distmap was down is lost: the backoff
     // is 100 ms, the restart well under a second at 100 fps.
+    // The report's latencies cover the whole run, across the restart:
+    // one compute and one hop of each stage per pose.
+    for k in Report::latency_rows() {
+        assert_eq!(r.latency(k).count, r.frames.poses, "{k}: {r:?}");
+    }
     let lost = r.stages["distmap"].dropped;
     assert!(lost < 300, "{r:?}");
     assert!(r.frames.poses >= 600, "{r:?}");
@@ -564,6 +583,8 @@ fn open_fds(pid: u32) -> usize {
 /// drops are counted, no queue grows (a frame waits less than one frame's
 /// computation before the distance map takes it), and neither
 /// memory nor descriptors grow from the middle of the run to its end.
+/// The observer's balance was seen failing with the skipped frames
+/// counted twice.
 #[test]
 fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     let dir = scratch_dir("pipeline-overload");
