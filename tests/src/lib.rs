@@ -218,8 +218,9 @@ pub fn read_report(path: &Path) -> Report {
     serde_json::from_str(&text).expect("the report is a skelstream report")
 }
 
-/// Files of this prefix left in /dev/shm and /tmp/iceoryx2, except
-/// iceoryx2's persistent node counter (`*.global_mgmt`, kept by design).
+/// Files of this prefix left in /dev/shm and /tmp/iceoryx2, iceoryx2's
+/// node counter (`*.global_mgmt`) included: the last node of a private
+/// prefix to go (the launcher, a client) removes it.
 pub fn leftovers(prefix: &str) -> Vec<String> {
     let mut found = Vec::new();
     fn walk(dir: &Path, prefix: &str, found: &mut Vec<String>) {
@@ -232,7 +233,7 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
                 walk(&p, prefix, found);
             } else {
                 let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(prefix) && !name.ends_with(".global_mgmt") {
+                if name.starts_with(prefix) {
                     found.push(p.display().to_string());
                 }
             }
@@ -299,6 +300,14 @@ pub fn child_running(launcher: u32, binary: &str) -> Option<u32> {
     })
 }
 
+/// For a test that made an iceoryx2 node of its own (not a client's):
+/// once that node is gone, removes the prefix's node counter if no node of
+/// the prefix is left (what a launcher or a client does as it goes).
+pub fn release_prefix(prefix: &str) {
+    skelstream_runtime::ipc::remove_counter_if_unused(prefix, None)
+        .expect("list the nodes of the test's prefix");
+}
+
 /// Sends `signal` to `pid` (the one `kill(2)` of the tests).
 pub fn signal(pid: u32, signal: i32) {
     // SAFETY: kill has no memory effects.
@@ -340,6 +349,7 @@ pub struct Recorded {
 /// iceoryx2 subscriptions (the pose and truth topics keep a history, so a
 /// recorder that joins within 64 frames of the start misses nothing).
 pub struct Recorder {
+    prefix: String,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     seen: std::sync::Arc<std::sync::Mutex<Recorded>>,
     threads: Vec<std::thread::JoinHandle<()>>,
@@ -376,6 +386,7 @@ impl Recorder {
             })
             .collect();
         Recorder {
+            prefix: prefix.to_string(),
             stop,
             seen,
             threads,
@@ -411,12 +422,15 @@ impl Recorder {
 
 impl Drop for Recorder {
     /// Stops the recorder and waits for its threads: their iceoryx2
-    /// nodes are gone when it returns.
+    /// nodes are gone when it returns (and, if the pipeline is gone too,
+    /// the prefix's node counter: its two nodes may go at one moment, each
+    /// seeing the other).
     fn drop(&mut self) {
         self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
+        let _ = skelstream_runtime::ipc::remove_counter_if_unused(&self.prefix, None);
     }
 }
 

@@ -5,6 +5,7 @@ zero-copy NumPy views of the right shape and content.
 Run: SKELSTREAM_BIN=target/debug/skelstream python clients/python/tests/test_client.py
 """
 
+import gc
 import itertools
 import os
 import signal
@@ -22,6 +23,7 @@ def main() -> int:
     name, prefix = f"py-{os.getpid()}", f"py{os.getpid()}_"
     run = subprocess.Popen([binary, "run", "--quiet", "--pipeline", name, "--ipc-prefix", prefix,
                             "--fps", "60", "--model", "arm2"])
+    client = None
     try:
         client = skelstream.connect(name, prefix)
         poses = list(itertools.islice(client.poses(timeout=60.0), 30))
@@ -47,6 +49,10 @@ def main() -> int:
         assert ((a > 0) == (a >= 1.0)).all()
         del dist
     finally:
+        # The client's node goes first: the launcher, last out of the
+        # test's prefix, then leaves no file of it behind.
+        del client
+        gc.collect()
         run.send_signal(signal.SIGTERM)
         try:
             code = run.wait(timeout=30)

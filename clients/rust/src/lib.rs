@@ -70,6 +70,20 @@ pub type Result<T> = std::result::Result<T, ClientError>;
 /// [`Client::wait_ready`] first.
 pub struct Client {
     ipc: Ipc,
+    prefix: String,
+}
+
+impl Drop for Client {
+    /// The last node of a private resource prefix to go removes
+    /// iceoryx2's node counter of the prefix: nothing is left in /dev/shm.
+    fn drop(&mut self) {
+        if self.prefix != skelstream_runtime::ipc::DEFAULT_PREFIX {
+            let _ = skelstream_runtime::ipc::remove_counter_if_unused(
+                &self.prefix,
+                Some(&self.ipc.node),
+            );
+        }
+    }
 }
 
 impl Client {
@@ -81,7 +95,10 @@ impl Client {
         // A client never creates a service: it would fix its settings
         // (subscriber slots, buffers) for the pipeline that comes later.
         ipc.create = false;
-        Ok(Client { ipc })
+        Ok(Client {
+            ipc,
+            prefix: prefix.to_string(),
+        })
     }
 
     pub fn poses(&self) -> Result<Stream<Pose, ()>> {

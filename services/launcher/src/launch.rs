@@ -396,6 +396,15 @@ fn run(
     watch.poll(&mut monitor, &mut sup, Duration::ZERO);
     // A killed child leaves its resources: remove them now.
     ipc.node.try_cleanup_dead_nodes();
+    // The last one out of a private prefix removes iceoryx2's node
+    // counter too (no file of the pipeline's is left).
+    drop(watch);
+    if config.pipeline.ipc_prefix != skelstream_runtime::ipc::DEFAULT_PREFIX {
+        let _ = skelstream_runtime::ipc::remove_counter_if_unused(
+            &config.pipeline.ipc_prefix,
+            Some(&ipc.node),
+        );
+    }
     if !options.quiet && std::io::stderr().is_terminal() {
         eprintln!();
     }

@@ -92,7 +92,7 @@ impl Default for Pipeline {
             fps: 60.0,
             frames: 0,
             consumers: 3,
-            ipc_prefix: "iox2_".into(),
+            ipc_prefix: crate::ipc::DEFAULT_PREFIX.into(),
         }
     }
 }

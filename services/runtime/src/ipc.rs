@@ -21,6 +21,7 @@
 
 use std::fmt::Debug;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -326,4 +327,46 @@ pub fn notify(notifier: &Notifier<Sv>) {
 /// Empties a listener, so that its WaitSet does not wake again at once.
 pub fn drain(listener: &Listener<Sv>) {
     let _ = listener.try_wait(|_| {});
+}
+
+/// iceoryx2's own default resource prefix (and `pipeline.ipc_prefix`'s):
+/// shared with any other iceoryx2 application of the machine, so its node
+/// counter is never removed.
+pub const DEFAULT_PREFIX: &str = "iox2_";
+
+/// Removes iceoryx2's node counter of the resource prefix `prefix` (the
+/// `<prefix>…_node.<version>.global_mgmt` file in /dev/shm, which iceoryx2
+/// keeps after the last node of a prefix is gone) when no node of the
+/// prefix is left, alive or of unknown state. Returns whether it removed
+/// one. For private prefixes (a test's, a `--ipc-prefix` of one
+/// deployment): a node of the prefix that is being created at this very
+/// moment would find its counter gone and make a new one.
+/// `me`: a node of the caller's that is about to go (not counted).
+pub fn remove_counter_if_unused(prefix: &str, me: Option<&Node<Sv>>) -> Result<bool, IpcError> {
+    let config = iceoryx2_config(prefix)?;
+    let mine = me.map(|n| n.id().value());
+    let mut others = 0;
+    ctx!(
+        Node::<Sv>::list(&config, |n| {
+            let id = match &n {
+                NodeState::Alive(v) => Some(v.id().value()),
+                NodeState::Dead(_) => return CallbackProgression::Continue,
+                _ => None,
+            };
+            if id.is_none() || id != mine {
+                others += 1;
+            }
+            CallbackProgression::Continue
+        }),
+        "list the nodes of prefix {prefix}"
+    )?;
+    if others > 0 {
+        return Ok(false);
+    }
+    // SAFETY: no process of this prefix is running (just checked; see the
+    // caveat above): the segment is iceoryx2's counter of node ids.
+    ctx!(
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Sv>(&config) },
+        "remove the node counter of prefix {prefix}"
+    )
 }

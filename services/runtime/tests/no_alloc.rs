@@ -61,4 +61,7 @@ fn a_frame_round_trip_allocates_nothing() {
         "allocations outside the loans in 200 round trips"
     );
     assert_eq!(in_loans, 200, "iceoryx2's allocations in 200 loans");
+    drop((output, input, ipc));
+    // The test's prefix leaves nothing behind.
+    skelstream_runtime::ipc::remove_counter_if_unused("skeltest_", None).unwrap();
 }

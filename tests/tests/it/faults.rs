@@ -114,6 +114,10 @@ fn a_killed_source_is_restarted() {
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
+/// A launcher killed with SIGKILL: its stages follow it, the next start
+/// of the same pipeline cleans up what it left, and a run with a private
+/// prefix leaves no file at all, iceoryx2's node counter included. Seen
+/// failing with the launcher's removal of the counter switched off.
 #[test]
 fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     let dir = scratch_dir("launcher-kill");
@@ -301,5 +305,6 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
         assert_eq!(r.restarts[s], 0, "{s}: {err}");
     }
     drop((frames, notifier, skeletons, skel_notifier, metrics, ipc));
+    release_prefix(&prefix);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }

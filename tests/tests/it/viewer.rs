@@ -95,10 +95,12 @@ fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
         assert!(dom.contains(&format!("<th>{row}</th>")), "{row} row\n{dom}");
     }
     assert!(dom.contains("<rect"), "the histogram is drawn");
+    // The viewer first, then the pipeline: the last one out of the prefix
+    // removes its node counter.
     signal(viewer.id(), libc::SIGTERM);
-    signal(pipeline.id(), libc::SIGTERM);
     let viewer = wait_with_timeout(viewer, TIMEOUT);
     assert!(viewer.status.success(), "{}", stderr(&viewer));
+    signal(pipeline.id(), libc::SIGTERM);
     let out = wait_with_timeout(pipeline, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
 }
