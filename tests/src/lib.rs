@@ -398,6 +398,30 @@ impl Recorder {
         self.seen.lock().unwrap().poses.len()
     }
 
+    /// Waits (at most `within`) for the first pose of a frame captured
+    /// after `t_ns` (CLOCK_MONOTONIC): the time it was published, or None.
+    pub fn wait_for_pose_captured_after(&self, t_ns: u64, within: Duration) -> Option<u64> {
+        let deadline = std::time::Instant::now() + within;
+        loop {
+            let found = self
+                .seen
+                .lock()
+                .unwrap()
+                .poses
+                .iter()
+                .rev()
+                .take_while(|p| p.trace.capture_ns > t_ns)
+                .last()
+                .map(|p| {
+                    p.trace.stages[skelstream_protocol::StageId::Tracker.index()].published_ns
+                });
+            if found.is_some() || std::time::Instant::now() > deadline {
+                return found;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// Waits (at most 60 s) until `n` poses were seen.
     pub fn wait_for_poses(&self, n: usize) {
         let deadline = std::time::Instant::now() + Duration::from_secs(60);

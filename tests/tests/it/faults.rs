@@ -308,3 +308,134 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
     release_prefix(&prefix);
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
+
+/// Resident memory (kB) and open descriptors of a process.
+fn footprint(pid: u32) -> (u64, usize) {
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0);
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
+    (rss, fds)
+}
+
+/// Chaos: 3000 frames at 60 fps with the Zenoh bridge; every 1–3 s a
+/// random process (a stage or the bridge, never the same twice running)
+/// is killed with SIGKILL, 15 times, and one stage is hung once (SIGSTOP:
+/// the real stage stops answering, and the launcher's watchdog must kill
+/// it; the fixture would publish nothing). Seeded. After each fault the
+/// pipeline recovers: a frame captured after it becomes a pose. At the
+/// end the observer's accounting matches the report exactly, no process
+/// and no file of the prefix is left, and the launcher's memory and
+/// descriptors did not grow. Prints frames lost per fault and the
+/// recovery times (README, fault model). Seen failing with the frame a
+/// killed stage held not counted (`busy` not moved to `crashed`: 3000
+/// published, 2999 accounted for).
+#[test]
+fn chaos_kills_and_a_hang_lose_only_what_they_must() {
+    let dir = scratch_dir("chaos");
+    let (name, prefix) = names("chaos");
+    let config = dir.join("pipeline.toml");
+    std::fs::write(
+        &config,
+        "[launcher]\nhang_timeout_ms = 1500\nstop_timeout_ms = 1000\n[bridge]\nenabled = true\n",
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--config",
+            config.to_str().unwrap(),
+            "--frames",
+            "3000",
+            "--fps",
+            "60",
+        ]
+        .map(String::from),
+    );
+    let observer = Recorder::start(&name, &prefix);
+    let child = spawn(&args);
+    observer.wait_for_poses(60);
+    let launcher = child.id();
+    let seed: u64 = 0x00c4_a05e_ed00_0001;
+    let mut rng = seed;
+    let mut next = |n: u64| {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng % n
+    };
+    let processes = [
+        "skelstream-source",
+        "skelstream-distmap",
+        "skelstream-skeleton",
+        "skelstream-tracker",
+        "skelstream-bridge",
+    ];
+    let mut last = usize::MAX;
+    let mut recoveries = Vec::new();
+    let mut footprint_after_warm_up = None;
+    for fault in 0..16 {
+        std::thread::sleep(Duration::from_millis(1000 + next(2000)));
+        // The sixth fault is the hang, of a stage: it stops, and the
+        // watchdog (1.5 s) must find and replace it.
+        let hang = fault == 5;
+        let mut which = next(processes.len() as u64 - hang as u64) as usize;
+        if which == last {
+            which = (which + 1) % (processes.len() - hang as usize);
+        }
+        last = which;
+        let pid = child_running(launcher, processes[which])
+            .unwrap_or_else(|| panic!("fault {fault}: no {} running", processes[which]));
+        let t = skelstream_runtime::process::now_ns();
+        signal(pid, if hang { libc::SIGSTOP } else { libc::SIGKILL });
+        let back = observer
+            .wait_for_pose_captured_after(t, Duration::from_secs(30))
+            .unwrap_or_else(|| {
+                panic!(
+                    "fault {fault} ({} {}): no pose of a later frame within 30 s",
+                    if hang { "hung" } else { "killed" },
+                    processes[which]
+                )
+            });
+        recoveries.push((processes[which], hang, back.saturating_sub(t) / 1000));
+        if fault == 2 {
+            footprint_after_warm_up = Some(footprint(launcher));
+        }
+    }
+    let before = footprint_after_warm_up.unwrap();
+    let after = footprint(launcher);
+    let out = wait_with_timeout(child, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    let seen = observer.finish();
+    seen.assert_observed(&r);
+    assert_eq!(r.frames.published, 3000, "{r:?}");
+    let restarts: u32 = r.restarts.values().sum();
+    let hangs: u32 = r.hangs.values().sum();
+    assert_eq!(hangs, 1, "one hang, found by the watchdog: {r:?}");
+    assert!(restarts >= 16, "every fault restarted: {r:?}");
+    assert!(
+        after.0 <= before.0 + 2048,
+        "launcher RSS {} kB then {} kB",
+        before.0,
+        after.0
+    );
+    assert_eq!(before.1, after.1, "launcher descriptors");
+    assert!(children(launcher).is_empty());
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+    let mut times: Vec<u64> = recoveries.iter().map(|r| r.2).collect();
+    times.sort_unstable();
+    let lost = r.frames.dropped() + r.frames.errors() + r.frames.in_flight_at_stop;
+    eprintln!(
+        "chaos (seed {seed:#x}): {} faults, {lost} frames lost of 3000 ({:.1} per fault), \
+         recovery p50 {} ms max {} ms; {recoveries:?}",
+        recoveries.len(),
+        lost as f64 / recoveries.len() as f64,
+        times[times.len() / 2] / 1000,
+        times[times.len() - 1] / 1000,
+    );
+}
