@@ -186,8 +186,28 @@ impl StageStats {
     /// published), its hop from the input's publication, and its age since
     /// capture. Times in ns of CLOCK_MONOTONIC.
     pub fn published_output(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
-        Ledger::add(&self.ledger.published, 1);
+        self.count_output();
+        self.record_output(trace, received_ns, published_ns);
+    }
+
+    /// Counts an output in the ledger (and the input it came from as
+    /// done), just before it is sent: a process killed in the middle of a
+    /// send then leaves a count the next stage agrees with (it sees the
+    /// index, or its gap), not one short.
+    pub fn count_output(&mut self) {
         Ledger::set(&self.ledger.busy, 0);
+        Ledger::add(&self.ledger.published, 1);
+    }
+
+    /// Takes back [`StageStats::count_output`] after a send that failed.
+    pub fn uncount_output(&mut self) {
+        let p = Ledger::get(&self.ledger.published);
+        Ledger::set(&self.ledger.published, p.saturating_sub(1));
+    }
+
+    /// Records an output sent (counted by [`StageStats::count_output`]):
+    /// its compute time, hop and age in the histograms.
+    pub fn record_output(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
         self.outputs += 1;
         let _ = self
             .compute

@@ -229,6 +229,31 @@ impl<C: Channel> Output<C> {
     }
 }
 
+impl<C: Channel> Output<C> {
+    /// [`Output::send`] for a stage: the output is counted in the stage's
+    /// ledger before it is sent (taken back if the send fails), and its
+    /// latencies recorded after.
+    pub fn send_counted(
+        &mut self,
+        sample: SampleMut<Sv, C::Payload, C::Header>,
+        head: Head,
+        received_ns: u64,
+        stats: &mut StageStats,
+    ) -> Result<(), PortError> {
+        stats.count_output();
+        match self.send(sample, head, received_ns) {
+            Ok(s) => {
+                stats.record_output(&s.trace, s.received_ns, s.published_ns);
+                Ok(())
+            }
+            Err(e) => {
+                stats.uncount_output();
+                Err(e)
+            }
+        }
+    }
+}
+
 impl<T, C> Output<C>
 where
     T: Debug + ZeroCopySend + 'static,

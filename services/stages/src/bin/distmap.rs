@@ -67,9 +67,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             method: method_index,
             _reserved: 0,
         };
-        match output.send(sample, h.head, received_ns) {
-            Ok(sent) => stage.stats.sent(&sent),
-            Err(e) => stage.refuse(format_args!("{e}")),
+        if let Err(e) = output.send_counted(sample, h.head, received_ns, &mut stage.stats) {
+            stage.refuse(format_args!("{e}"));
         }
     });
     match failure {

@@ -64,9 +64,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         if write_skeleton(&graph, h.head, sample.payload_mut()) {
             stage.stats.overflows += 1;
         }
-        match output.send(sample, h.head, received_ns) {
-            Ok(sent) => stage.stats.sent(&sent),
-            Err(e) => stage.refuse(format_args!("{e}")),
+        if let Err(e) = output.send_counted(sample, h.head, received_ns, &mut stage.stats) {
+            stage.refuse(format_args!("{e}"));
         }
     });
     match failure {

@@ -76,8 +76,8 @@ impl Out {
             stride: w as u32,
             format: pixel::MASK8,
         };
-        let sent = self.frames.send(sample, head, received_ns)?;
-        stage.stats.sent(&sent);
+        self.frames
+            .send_counted(sample, head, received_ns, &mut stage.stats)?;
         Ok(())
     }
 }

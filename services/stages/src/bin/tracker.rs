@@ -52,9 +52,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             }
         };
         writer.write(r, head, sample.payload_mut());
-        match output.send(sample, head, received_ns) {
-            Ok(sent) => stage.stats.sent(&sent),
-            Err(e) => stage.refuse(format_args!("{e}")),
+        if let Err(e) = output.send_counted(sample, head, received_ns, &mut stage.stats) {
+            stage.refuse(format_args!("{e}"));
         }
     });
     match failure {
