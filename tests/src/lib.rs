@@ -248,6 +248,19 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
     found
 }
 
+/// Resident memory (kB) and open descriptors of a process (0, 0 once it
+/// is gone).
+pub fn footprint(pid: u32) -> (u64, usize) {
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0);
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
+    (rss, fds)
+}
+
 /// The pids of a process's children.
 pub fn children(pid: u32) -> Vec<u32> {
     let path = format!("/proc/{pid}/task/{pid}/children");
@@ -535,13 +548,20 @@ impl Recorded {
     pub fn assert_observed_but_unseen(&self, r: &Report) {
         let published = r.frames.published;
         if let Some(truths) = &self.truths {
+            // A source killed between a frame's ground truth and the frame
+            // itself announced a frame it never published: its successor
+            // (which goes on from the frames published) sends that truth
+            // again. A repeat is that; a gap or a disorder is a fault.
+            let mut truths = truths.clone();
+            truths.dedup();
             let expected: Vec<u64> = (0..truths.len() as u64).collect();
-            assert!(
-                *truths == expected,
-                "ground truths not 0, 1, …: first {:?}, {} in all",
-                &truths[..truths.len().min(8)],
-                truths.len()
-            );
+            if let Some(i) = (0..truths.len()).find(|&i| truths[i] != expected[i]) {
+                panic!(
+                    "ground truths not 0, 1, …: {:?} at {i} ({} in all)",
+                    &truths[i.saturating_sub(2)..(i + 3).min(truths.len())],
+                    truths.len()
+                );
+            }
             assert_eq!(
                 truths.len() as u64,
                 published,

@@ -52,6 +52,14 @@ pub struct Args {
     /// The iceoryx2 resource prefix (isolates the shared memory).
     #[arg(long)]
     ipc_prefix: Option<String>,
+    /// The stages' scheduling policy (`launcher.scheduling`): the fair
+    /// scheduler, or real time at each stage's priority.
+    #[arg(long, value_parser = ["normal", "fifo", "rr"])]
+    scheduling: Option<String>,
+    /// Refuse to start when the real-time policy cannot be had (instead of
+    /// saying so and running at normal priority).
+    #[arg(long)]
+    require_realtime: bool,
     /// No status line.
     #[arg(long, short)]
     quiet: bool,
@@ -99,6 +107,15 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     if let Some(v) = &args.metrics_addr {
         c.metrics.addr = v.clone();
     }
+    if let Some(v) = &args.scheduling {
+        use skelstream_runtime::config::Scheduling;
+        c.launcher.scheduling = match v.as_str() {
+            "fifo" => Scheduling::Fifo,
+            "rr" => Scheduling::Rr,
+            _ => Scheduling::Normal,
+        };
+    }
+    c.launcher.require_realtime |= args.require_realtime;
     Ok(c)
 }
 
@@ -127,6 +144,11 @@ pub fn run(args: Args) -> Result<()> {
     let lock = skelstream_launcher::exclusive::lock(&p.name, &p.ipc_prefix)?;
     if size_and_validate(&args, &mut config)? == Sized::Stopped {
         return Ok(());
+    }
+    // A real-time policy this process may not have: refused here (exit 2)
+    // when required, else said once and the stages run at normal priority.
+    if let Some(why) = skelstream_launcher::realtime_or_normal(&mut config)? {
+        eprintln!("skelstream: {why}");
     }
     let options = skelstream_launcher::Options { quiet: args.quiet };
     let outcome = skelstream_launcher::launch(&config, &options, &lock)?;

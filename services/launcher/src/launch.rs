@@ -70,6 +70,41 @@ impl Outcome {
     }
 }
 
+/// Checks that the stages may run at the configured real-time policy, by
+/// trying it on a short-lived thread of the launcher (which itself stays
+/// at normal priority). When they may not: an error if
+/// `launcher.require_realtime`, else the config falls back to `normal` and
+/// the one line to say so is returned.
+pub fn realtime_or_normal(config: &mut PipelineConfig) -> Result<Option<String>> {
+    use skelstream_runtime::config::Scheduling;
+    let policy = config.launcher.scheduling;
+    if policy == Scheduling::Normal {
+        return Ok(None);
+    }
+    let top = StageId::STAGES
+        .iter()
+        .filter_map(|&s| config.priority_of(s))
+        .max()
+        .unwrap_or(1);
+    let probe =
+        std::thread::spawn(move || skelstream_runtime::process::set_scheduling(policy, top))
+            .join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("the probe thread panicked")));
+    let Err(e) = probe else {
+        return Ok(None);
+    };
+    let why = format!(
+        "cannot run the stages at launcher.scheduling = \"{}\" (priority up to {top}): {e}; {}",
+        policy.name(),
+        skelstream_runtime::process::realtime_limits()
+    );
+    if config.launcher.require_realtime {
+        anyhow::bail!("{why} (required by --require-realtime)");
+    }
+    config.launcher.scheduling = Scheduling::Normal;
+    Ok(Some(format!("{why}: running at normal priority")))
+}
+
 /// The binary that runs `stage`: the configured one, or
 /// `skelstream-<stage>` beside the running executable.
 pub fn binary_of(stage: StageId, config: &PipelineConfig) -> Result<PathBuf> {

@@ -17,6 +17,6 @@ pub mod monitor;
 pub mod report;
 pub mod supervisor;
 
-pub use launch::{Options, Outcome, launch};
+pub use launch::{Options, Outcome, launch, realtime_or_normal};
 pub use monitor::Monitor;
 pub use report::Report;

@@ -113,6 +113,40 @@ pub struct Launcher {
     /// heartbeat, sent every quarter of this) for this long is hung: it is
     /// killed and restarted.
     pub hang_timeout_ms: u64,
+    /// The stages' scheduling policy: `normal` (the kernel's fair
+    /// scheduler), or a real-time one, `fifo` or `rr`, at each stage's
+    /// `priority`. Only a stage's working thread runs at it; the launcher,
+    /// its watchdog, the metrics and the y4m reader stay normal.
+    pub scheduling: Scheduling,
+    /// Refuse to start (exit 2) when the real-time policy cannot be had;
+    /// otherwise the launcher says so in one line and runs the stages at
+    /// normal priority.
+    pub require_realtime: bool,
+    /// CPU time a real-time stage may use without blocking before the
+    /// kernel stops it (RLIMIT_RTTIME: SIGXCPU, then SIGKILL 100 ms
+    /// later), so that a runaway stage cannot freeze its core; the
+    /// launcher then restarts it.
+    pub realtime_limit_ms: u64,
+}
+
+/// A scheduling policy (`sched(7)`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scheduling {
+    #[default]
+    Normal,
+    Fifo,
+    Rr,
+}
+
+impl Scheduling {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheduling::Normal => "normal",
+            Scheduling::Fifo => "fifo",
+            Scheduling::Rr => "rr",
+        }
+    }
 }
 
 /// How the launcher starts one process.
@@ -128,6 +162,11 @@ pub struct StageLaunch {
     /// Another binary (a build of your own, or a test fixture); by default
     /// `skelstream-<stage>` beside the `skelstream` binary.
     pub binary: Option<String>,
+    /// Its real-time priority (1-99) under `launcher.scheduling = "fifo"`
+    /// or `"rr"`. Absent: each stage above the one before it (source 10,
+    /// distmap 20, skeleton 30, tracker 40), so that a frame in flight
+    /// finishes before the next one starts.
+    pub priority: Option<i32>,
 }
 
 impl Default for Launcher {
@@ -138,6 +177,9 @@ impl Default for Launcher {
             restart_max_ms: 3000,
             stop_timeout_ms: 2000,
             hang_timeout_ms: 5000,
+            scheduling: Scheduling::Normal,
+            require_realtime: false,
+            realtime_limit_ms: 500,
         }
     }
 }
@@ -295,6 +337,11 @@ impl PipelineConfig {
             {
                 return Err(bad(field("binary"), format!("{b} is not a file")));
             }
+            if let Some(p) = launch.priority
+                && !(1..=99).contains(&p)
+            {
+                return Err(bad(field("priority"), format!("{p} is not in 1..=99")));
+            }
         }
         let l = &self.launcher;
         if l.restart_backoff_ms == 0 || l.restart_max_ms < l.restart_backoff_ms {
@@ -305,6 +352,9 @@ impl PipelineConfig {
         }
         if l.stop_timeout_ms == 0 {
             return Err(bad("launcher.stop_timeout_ms", "must be > 0"));
+        }
+        if !(10..=60_000).contains(&l.realtime_limit_ms) {
+            return Err(bad("launcher.realtime_limit_ms", "must be in 10..=60000"));
         }
         if !(1000..=3_600_000).contains(&l.hang_timeout_ms)
             || l.hang_timeout_ms < 4 * self.metrics.interval_ms
@@ -368,6 +418,19 @@ impl PipelineConfig {
             .get(stage.name())
             .cloned()
             .unwrap_or_default()
+    }
+
+    /// A stage's real-time priority (see [`StageLaunch::priority`]); None
+    /// for a process that is not a stage (the bridge).
+    pub fn priority_of(&self, stage: StageId) -> Option<i32> {
+        if !stage.is_stage() {
+            return None;
+        }
+        Some(
+            self.launch_of(stage)
+                .priority
+                .unwrap_or(10 * (stage.index() as i32 + 1)),
+        )
     }
 
     /// The CPU a stage is pinned to, if any.

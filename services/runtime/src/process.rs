@@ -48,6 +48,62 @@ pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Sets the calling thread's scheduling policy (`sched_setscheduler` on
+/// thread 0: only this thread, and the threads it starts after).
+pub fn set_scheduling(policy: crate::config::Scheduling, priority: i32) -> std::io::Result<()> {
+    use crate::config::Scheduling;
+    let (policy, priority) = match policy {
+        Scheduling::Normal => (libc::SCHED_OTHER, 0),
+        Scheduling::Fifo => (libc::SCHED_FIFO, priority),
+        Scheduling::Rr => (libc::SCHED_RR, priority),
+    };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: a valid sched_param; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, policy, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Why a real-time policy may be refused here: the soft RLIMIT_RTPRIO
+/// (and whether the process is root), in words for a one-line message.
+pub fn realtime_limits() -> String {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given.
+    unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut r) };
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    format!(
+        "RLIMIT_RTPRIO is {} (`ulimit -r`){}",
+        r.rlim_cur,
+        if root {
+            ""
+        } else {
+            ", not root; raise the limit, or grant CAP_SYS_NICE"
+        }
+    )
+}
+
+/// Bounds the CPU time a real-time thread of this process may use without
+/// blocking: SIGXCPU after `ms`, SIGKILL 100 ms later (RLIMIT_RTTIME).
+pub fn limit_realtime(ms: u64) -> std::io::Result<()> {
+    let soft = ms * 1000;
+    let r = libc::rlimit {
+        rlim_cur: soft,
+        rlim_max: soft + 100_000,
+    };
+    // SAFETY: a valid rlimit.
+    if unsafe { libc::setrlimit(libc::RLIMIT_RTTIME, &r) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Asks the kernel to send SIGTERM to this process when its parent dies,
 /// so that no stage outlives a killed launcher. Returns false if the parent
 /// is already gone (the caller should exit).

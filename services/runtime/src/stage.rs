@@ -137,6 +137,12 @@ pub enum StartError {
     Ipc(#[from] IpcError),
     #[error("the launcher (pid {0}) is gone")]
     Orphan(u32),
+    #[error("cannot run at launcher.scheduling = \"{policy}\", priority {priority}: {why}")]
+    Realtime {
+        policy: &'static str,
+        priority: i32,
+        why: String,
+    },
     #[error("ledger {path}: {why}")]
     Ledger { path: String, why: String },
 }
@@ -163,6 +169,42 @@ pub fn main<E: std::fmt::Display>(
         Err(e) => {
             eprintln!("skelstream-{name}: {e:#}");
             std::process::ExitCode::from(1)
+        }
+    }
+}
+
+/// Puts the calling (working) thread of a stage at its real-time policy
+/// and priority when the config asks for one, after bounding its CPU
+/// time without blocking (`launcher.realtime_limit_ms`): a stage that
+/// spins is stopped by the kernel and restarted by the launcher. The
+/// launcher has checked that the policy may be had; a refusal here is an
+/// error if it is required, else one line and normal priority.
+fn set_realtime(stage: StageId, config: &PipelineConfig) -> Result<(), StartError> {
+    use crate::config::Scheduling;
+    let l = &config.launcher;
+    let Some(priority) = config.priority_of(stage) else {
+        return Ok(());
+    };
+    if l.scheduling == Scheduling::Normal {
+        return Ok(());
+    }
+    let fail = |e: std::io::Error| StartError::Realtime {
+        policy: l.scheduling.name(),
+        priority,
+        why: format!("{e}; {}", crate::process::realtime_limits()),
+    };
+    let r = crate::process::limit_realtime(l.realtime_limit_ms)
+        .and_then(|()| crate::process::set_scheduling(l.scheduling, priority));
+    match r {
+        Ok(()) => Ok(()),
+        Err(e) if l.require_realtime => Err(fail(e)),
+        Err(e) => {
+            eprintln!(
+                "skelstream-{}: {} (running at normal priority)",
+                stage.name(),
+                fail(e)
+            );
+            Ok(())
         }
     }
 }
@@ -238,6 +280,7 @@ impl Stage {
         {
             eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
         }
+        set_realtime(stage, &config)?;
         let mut ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
         ipc.consumers = config.pipeline.consumers as usize;
         let metrics = ipc.publisher(&ipc.metrics()?)?;

@@ -3,7 +3,7 @@
 //! publishes nothing), and
 //! after `N` frames, as `SKELSTREAM_FIXTURE` says, it either hangs for good
 //! (`hang-after=N`: no more metrics, deaf to SIGTERM) or aborts
-//! (`crash-after=N`).
+//! (`crash-after=N`), or spins without blocking (`spin-after=N`).
 
 use std::process::ExitCode;
 
@@ -17,7 +17,9 @@ fn run(stage: &mut Stage) -> Result<(), String> {
         .split_once('=')
         .and_then(|(m, n)| Some((m.to_string(), n.parse::<u64>().ok()?)))
         .ok_or_else(|| {
-            format!("SKELSTREAM_FIXTURE={spec:?}: expected hang-after=N or crash-after=N")
+            format!(
+                "SKELSTREAM_FIXTURE={spec:?}: expected hang-after=N, crash-after=N or spin-after=N"
+            )
         })?;
     let input = Input::<Frames>::open(&stage.ipc).map_err(|e| e.to_string())?;
     // This incarnation's frames (the ledger's counts cover them all).
@@ -31,6 +33,11 @@ fn run(stage: &mut Stage) -> Result<(), String> {
         if taken >= n {
             match mode.as_str() {
                 "crash-after" => std::process::abort(),
+                // Runaway: busy forever, never blocking (under a real-time
+                // policy, only RLIMIT_RTTIME stops it).
+                "spin-after" => loop {
+                    std::hint::spin_loop();
+                },
                 _ => loop {
                     // Hung: no metrics, no exit, whatever the signals.
                     std::thread::sleep(std::time::Duration::from_secs(3600));

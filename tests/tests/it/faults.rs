@@ -309,18 +309,6 @@ fn hostile_messages_are_refused_and_counted_and_nothing_crashes() {
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
-/// Resident memory (kB) and open descriptors of a process.
-fn footprint(pid: u32) -> (u64, usize) {
-    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .unwrap_or_default()
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
-        .unwrap_or(0);
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
-    (rss, fds)
-}
-
 /// Chaos: 3000 frames at 60 fps with the Zenoh bridge; every 1–3 s a
 /// random process (a stage or the bridge, never the same twice running)
 /// is killed with SIGKILL, 15 times, and one stage is hung once (SIGSTOP:

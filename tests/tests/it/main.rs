@@ -10,5 +10,6 @@ mod faults;
 mod ik_cli;
 mod pipeline;
 mod python_client;
+mod realtime;
 mod skeleton_cli;
 mod viewer;

@@ -355,6 +355,18 @@ fn bad_configs_are_refused_with_the_field_named() {
             "launcher.stage.tracer",
         ),
         ("[tracker]\ngate_px = -1.0\n", "tracker.gate_px"),
+        (
+            "[launcher.stage.tracker]\npriority = 0\n",
+            "launcher.stage.tracker.priority",
+        ),
+        (
+            "[launcher]\nscheduling = \"deadline\"\n",
+            "launcher.scheduling",
+        ),
+        (
+            "[launcher]\nrealtime_limit_ms = 1\n",
+            "launcher.realtime_limit_ms",
+        ),
         ("[metrics]\naddr = \"everywhere\"\n", "metrics.addr"),
         ("[pipeline\n", "TOML"),
     ];
@@ -564,20 +576,6 @@ fn world_writable(prefix: &str) -> Vec<String> {
     found
 }
 
-/// Resident memory of a process, kB.
-fn rss_kb(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .unwrap_or_default()
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
-        .unwrap_or(0)
-}
-
-fn open_fds(pid: u32) -> usize {
-    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
-}
-
 /// Overload: frames come five times faster than the distance map can go
 /// (Danielsson's, ~4 ms a frame, at 1000 fps). Latest frame wins: the
 /// drops are counted, no queue grows (a frame waits less than one frame's
@@ -614,9 +612,9 @@ fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     // Mid-run, then near the end (5 s of frames).
     std::thread::sleep(Duration::from_millis(1500));
     let stages = children(child.id());
-    let mid: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    let mid: Vec<(u64, usize)> = stages.iter().map(|&p| footprint(p)).collect();
     std::thread::sleep(Duration::from_millis(2500));
-    let end: Vec<(u64, usize)> = stages.iter().map(|&p| (rss_kb(p), open_fds(p))).collect();
+    let end: Vec<(u64, usize)> = stages.iter().map(|&p| footprint(p)).collect();
     let out = wait_with_timeout(child, TIMEOUT);
     assert!(out.status.success(), "{}", stderr(&out));
     for ((p, a), b) in stages.iter().zip(&mid).zip(&end) {

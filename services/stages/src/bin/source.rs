@@ -276,6 +276,12 @@ fn y4m_reader(
     buffers: std::sync::mpsc::Receiver<Vec<u8>>,
 ) {
     use skelstream_source::y4m::{Reader, parse_header};
+    // The reader blocks on a pipe: it stays at normal priority whatever
+    // the stage's working thread runs at.
+    let _ = skelstream_runtime::process::set_scheduling(
+        skelstream_runtime::config::Scheduling::Normal,
+        0,
+    );
     let stdin = std::io::stdin().lock();
     // The launcher may have read the header already (to size the pipeline).
     let reader = match header.as_str() {

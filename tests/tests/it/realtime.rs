@@ -1,0 +1,169 @@
+//! Real-time scheduling: the stages' working threads at their policy and
+//! priority, everything else at normal priority, and a runaway stage
+//! stopped by the kernel (RLIMIT_RTTIME) and restarted.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use skelstream_tests::*;
+
+/// (policy, rt_priority) of a thread, from /proc (fields 41 and 40).
+fn scheduling(pid: u32, tid: u32) -> (u32, u32) {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/task/{tid}/stat")).unwrap_or_default();
+    let f: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let at = |i: usize| f.get(i).and_then(|v| v.parse().ok()).unwrap_or(u32::MAX);
+    (at(38), at(37))
+}
+
+fn threads(pid: u32) -> Vec<u32> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| e.file_name().to_str()?.parse().ok())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn may_run_realtime() -> bool {
+    Command::new("chrt")
+        .args(["-f", "10", "true"])
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+const SCHED_OTHER: u32 = 0;
+const SCHED_FIFO: u32 = 1;
+
+/// `--scheduling fifo`: each stage's main (working) thread runs SCHED_FIFO
+/// at its priority (source 10 < distmap 20 < skeleton 30 < tracker 40);
+/// every other thread (the y4m reader) and the launcher stay normal.
+/// Where real time may not be had, the launcher says so in one line and
+/// everything runs normal. Seen failing with the y4m reader left at the
+/// source's policy (it inherits it).
+#[test]
+fn the_stages_run_at_their_real_time_priorities_and_the_rest_stays_normal() {
+    let (name, prefix) = names("rtprio");
+    let dir = scratch_dir("rtprio");
+    let mut args = run_args(&name, &prefix, &dir.join("report.json"));
+    args.extend(
+        [
+            "--scheduling",
+            "fifo",
+            "--source",
+            "y4m",
+            "--width",
+            "640",
+            "--height",
+            "480",
+        ]
+        .map(String::from),
+    );
+    let mut child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args(&args)
+            .stdin(Stdio::piped()),
+    );
+    let stdin = child.stdin.take();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let binaries = [
+        ("skelstream-source", 10),
+        ("skelstream-distmap", 20),
+        ("skelstream-skeleton", 30),
+        ("skelstream-tracker", 40),
+    ];
+    let pids: Vec<(u32, u32)> = loop {
+        let found: Vec<_> = binaries
+            .iter()
+            .filter_map(|&(b, p)| child_running(child.id(), b).map(|pid| (pid, p)))
+            .collect();
+        // The source's reader thread is up once stdin is being read.
+        if found.len() == 4 && threads(found[0].0).len() >= 2 {
+            break found;
+        }
+        assert!(Instant::now() < deadline, "the stages did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let rt = may_run_realtime();
+    for &(pid, priority) in &pids {
+        for tid in threads(pid) {
+            let (policy, prio) = scheduling(pid, tid);
+            if tid == pid && rt {
+                assert_eq!((policy, prio), (SCHED_FIFO, priority), "stage {pid}");
+            } else {
+                assert_eq!(policy, SCHED_OTHER, "thread {tid} of stage {pid}");
+            }
+        }
+    }
+    for tid in threads(child.id()) {
+        assert_eq!(scheduling(child.id(), tid).0, SCHED_OTHER, "the launcher");
+    }
+    drop(stdin);
+    signal(child.id(), libc::SIGTERM);
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    if !rt {
+        let err = stderr(&out);
+        let said: Vec<_> = err
+            .lines()
+            .filter(|l| l.contains("RLIMIT_RTPRIO"))
+            .collect();
+        assert_eq!(said.len(), 1, "one line naming the limit: {err}");
+    }
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
+/// A stage that spins under SCHED_FIFO (the fixture, `spin-after=30`) is
+/// stopped by the kernel once it has used `launcher.realtime_limit_ms`
+/// of CPU without blocking, and restarted; the hang watchdog (5 s) never
+/// has to act. Seen failing with the RLIMIT_RTTIME guard left out (the
+/// watchdog found it hung after 5 s instead).
+#[test]
+fn a_spinning_real_time_stage_is_stopped_by_the_kernel_and_restarted() {
+    if !may_run_realtime() {
+        eprintln!("SCHED_FIFO is not permitted here: the guard cannot be exercised");
+        return;
+    }
+    let dir = scratch_dir("rtspin");
+    let (name, prefix) = names("rtspin");
+    let config = dir.join("pipeline.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[pipeline]\nname = \"{name}\"\nipc_prefix = \"{prefix}\"\nfps = 100.0\nframes = 300\n\
+             [launcher]\nscheduling = \"fifo\"\nrealtime_limit_ms = 100\nrequire_realtime = true\n\
+             [launcher.stage.distmap]\nbinary = \"{}\"\n",
+            bin("skelstream-fixture").display()
+        ),
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    let observer = Recorder::start(&name, &prefix);
+    let child = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args([
+                "run",
+                "--quiet",
+                "--config",
+                config.to_str().unwrap(),
+                "--report",
+            ])
+            .arg(&report)
+            .env("SKELSTREAM_FIXTURE", "spin-after=30"),
+    );
+    let out = wait_with_timeout(child, TIMEOUT);
+    // The fixture publishes nothing: no pose, exit 1 saying so.
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    let r = read_report(&report);
+    observer.finish().assert_observed_but_unseen(&r);
+    assert!(r.restarts["distmap"] >= 1, "{err}\n{r:?}");
+    assert_eq!(r.hangs["distmap"], 0, "the kernel, not the watchdog: {err}");
+    assert!(err.contains("stage distmap exited"), "{err}");
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
