@@ -569,6 +569,18 @@ impl Recorded {
             );
         }
         self.assert_counts(r);
+        // Deadlines: the poses later than the frame period after their
+        // capture, counted here from the traces seen.
+        let period_ns = (r.deadline.period_us * 1000.0).round() as u64;
+        let late = self
+            .poses
+            .iter()
+            .filter(|p| {
+                let pose = p.trace.stages[StageId::Tracker.index()].published_ns;
+                period_ns > 0 && pose - p.trace.capture_ns > period_ns
+            })
+            .count() as u64;
+        assert_eq!(late, r.deadline.late_poses, "late poses: {:?}", r.deadline);
         for w in self.poses.windows(2) {
             assert!(
                 w[0].seq < w[1].seq,

@@ -70,6 +70,18 @@ impl Outcome {
     }
 }
 
+/// Each frame's deadline: its period at the configured rate, for the
+/// sources that keep one (synthetic, images, a paced y4m stream).
+fn deadline_ns(config: &PipelineConfig) -> u64 {
+    use skelstream_source::SourceKind;
+    let paced = config.source.kind != SourceKind::Y4m || config.source.pace;
+    if paced {
+        (1e9 / config.pipeline.fps) as u64
+    } else {
+        0
+    }
+}
+
 /// Checks that the stages may run at the configured real-time policy, by
 /// trying it on a short-lived thread of the launcher (which itself stays
 /// at normal priority). When they may not: an error if
@@ -409,6 +421,7 @@ fn run(
         options,
         watch,
         monitor: Monitor::new(revolute)
+            .with_deadline(deadline_ns(config))
             .with_ledgers(config_path.parent().unwrap_or(Path::new(".")))
             .context("create the stages' ledgers")?,
         sup: Supervisor::new(Policy::from_config(&config.launcher), &processes),

@@ -62,6 +62,12 @@ impl Latencies {
     }
 }
 
+/// Whether the pose of `t` came later than `period_ns` after its capture.
+pub fn late(t: &Trace, period_ns: u64) -> bool {
+    let pose = t.stages[StageId::Tracker.index()].published_ns;
+    pose.saturating_sub(t.capture_ns) > period_ns
+}
+
 /// Counters of a process over its incarnations.
 #[derive(Clone, Copy, Default, Debug, PartialEq)]
 pub struct Counts {
@@ -101,6 +107,9 @@ pub struct Monitor {
     truths: VecDeque<GroundTruth>,
     errors: Errors,
     latencies: Latencies,
+    /// Each frame's deadline (its period), ns; 0 for none.
+    period_ns: u64,
+    late_poses: u64,
 }
 
 /// How many ground truths are kept to pair with poses: a slow consumer
@@ -116,7 +125,20 @@ impl Monitor {
             truths: VecDeque::with_capacity(TRUTHS),
             errors: Errors::default(),
             latencies: Latencies::new(),
+            period_ns: 0,
+            late_poses: 0,
         }
+    }
+
+    /// Counts the poses later than `period_ns` after their capture.
+    pub fn with_deadline(mut self, period_ns: u64) -> Self {
+        self.period_ns = period_ns;
+        self
+    }
+
+    /// Poses later than the deadline so far.
+    pub fn late_poses(&self) -> u64 {
+        self.late_poses
     }
 
     /// Reads the processes' ledgers in `dir` (the launcher's, which
@@ -164,6 +186,9 @@ impl Monitor {
 
     pub fn on_pose(&mut self, p: &Pose) {
         self.latencies.record(&p.head.trace);
+        if self.period_ns > 0 && late(&p.head.trace, self.period_ns) {
+            self.late_poses += 1;
+        }
         let a = &mut self.errors;
         a.poses += 1;
         if p.status != pose_status::LOST {
@@ -385,6 +410,10 @@ impl Monitor {
             }
         }
         r.frames = frames;
+        r.deadline = crate::report::Deadline {
+            period_us: self.period_ns as f64 / 1000.0,
+            late_poses: self.late_poses,
+        };
         r.accuracy = self.accuracy();
         r.tracking = Tracking {
             poses: self.errors.poses,
@@ -455,6 +484,18 @@ impl Monitor {
         }
         let t = self.latest(StageId::Tracker).unwrap_or_default();
         series("end_to_end", "capture_to_pose", &t.end_to_end);
+        if self.period_ns > 0 {
+            let _ = writeln!(
+                o,
+                "# HELP skelstream_late_poses_total poses later than the frame period after their capture"
+            );
+            let _ = writeln!(o, "# TYPE skelstream_late_poses_total counter");
+            let _ = writeln!(
+                o,
+                "skelstream_late_poses_total{{pipeline=\"{pipeline}\"}} {}",
+                self.late_poses
+            );
+        }
         if let Some(r) = self.joint_rmse_deg() {
             let _ = writeln!(
                 o,

@@ -147,6 +147,17 @@ pub struct Report {
     pub hangs: BTreeMap<String, u32>,
     pub stages: BTreeMap<String, StageReport>,
     pub bridge: Option<BridgeReport>,
+    pub deadline: Deadline,
+}
+
+/// The frame period is each frame's deadline: a pose later than it (end
+/// to end, capture to pose) is late.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Deadline {
+    /// The frame period, µs (0: no deadline, as for an unpaced source).
+    pub period_us: f64,
+    /// Poses whose end-to-end latency exceeded the period.
+    pub late_poses: u64,
 }
 
 impl Report {
@@ -203,6 +214,14 @@ impl Report {
                 o,
                 "{k:<22} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
                 q.p50, q.p90, q.p99, q.p999, q.max
+            );
+        }
+        if self.deadline.period_us > 0.0 {
+            let _ = writeln!(
+                o,
+                "deadline: {} poses later than the frame period ({:.1} ms, capture to pose)",
+                self.deadline.late_poses,
+                self.deadline.period_us / 1000.0
             );
         }
         if let Some(a) = &self.accuracy {

@@ -582,7 +582,8 @@ fn world_writable(prefix: &str) -> Vec<String> {
 /// computation before the distance map takes it), and neither
 /// memory nor descriptors grow from the middle of the run to its end.
 /// The observer's balance was seen failing with the skipped frames
-/// counted twice.
+/// counted twice, its count of late poses (all of them at 1000 fps) with
+/// the launcher not counting them.
 #[test]
 fn overload_drops_frames_counted_with_latency_bounded_and_memory_flat() {
     let dir = scratch_dir("pipeline-overload");
