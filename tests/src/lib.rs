@@ -495,6 +495,16 @@ fn record(
         std::thread::sleep(Duration::from_millis(2));
     }
     let tick = Duration::from_millis(50);
+    // The two recorder threads' nodes go one after the other: a node that
+    // goes cleans up what dead nodes of the prefix left, and two doing it
+    // at once can leave a half-removed node behind.
+    static NODES_GO_ONE_BY_ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let client = scopeguard(client, |c| {
+        let _one = NODES_GO_ONE_BY_ONE
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        drop(c);
+    });
     if poses {
         let mut stream = client.poses().expect("the pose topic");
         loop {
@@ -522,6 +532,28 @@ fn record(
             if stopping {
                 return;
             }
+        }
+    }
+}
+
+/// Runs `f` on `value` when the guard is dropped.
+fn scopeguard<T, F: FnOnce(T)>(value: T, f: F) -> Guard<T, F> {
+    Guard(Some((value, f)))
+}
+
+struct Guard<T, F: FnOnce(T)>(Option<(T, F)>);
+
+impl<T, F: FnOnce(T)> std::ops::Deref for Guard<T, F> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0.as_ref().expect("held until dropped").0
+    }
+}
+
+impl<T, F: FnOnce(T)> Drop for Guard<T, F> {
+    fn drop(&mut self) {
+        if let Some((v, f)) = self.0.take() {
+            f(v);
         }
     }
 }
