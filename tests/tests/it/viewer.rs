@@ -82,7 +82,18 @@ fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
     ])
     .arg(format!("--user-data-dir={}", profile.display()))
     .arg(format!("http://127.0.0.1:{port}/"));
-    let out = run_with_timeout(&mut cmd, Duration::from_secs(120));
+    // Headless Chromium now and then exits non-zero on a loaded machine
+    // before it loads anything (a crash of the browser, not of the page):
+    // one more try; the page's content is what the test checks.
+    let mut out = run_with_timeout(&mut cmd, Duration::from_secs(120));
+    if !out.status.success() {
+        eprintln!(
+            "chromium exited {} (trying once more): {}",
+            out.status,
+            stderr(&out)
+        );
+        out = run_with_timeout(&mut cmd, Duration::from_secs(120));
+    }
     assert!(out.status.success(), "chromium: {}", stderr(&out));
     let dom = String::from_utf8_lossy(&out.stdout);
     let shown = number_after(&dom, "id=\"shown\">").unwrap_or(0.0);
