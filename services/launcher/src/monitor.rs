@@ -136,11 +136,6 @@ impl Monitor {
         self
     }
 
-    /// Poses later than the deadline so far.
-    pub fn late_poses(&self) -> u64 {
-        self.late_poses
-    }
-
     /// Reads the processes' ledgers in `dir` (the launcher's, which
     /// creates them before it starts the processes).
     pub fn with_ledgers(mut self, dir: &std::path::Path) -> std::io::Result<Self> {
