@@ -60,6 +60,10 @@ pub struct Args {
     /// saying so and running at normal priority).
     #[arg(long)]
     require_realtime: bool,
+    /// Lock the stages' memory (`launcher.lock_memory`): mlockall, so
+    /// that nothing of theirs is paged out or faulted in on the hot path.
+    #[arg(long)]
+    lock_memory: bool,
     /// No status line.
     #[arg(long, short)]
     quiet: bool,
@@ -116,6 +120,7 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
         };
     }
     c.launcher.require_realtime |= args.require_realtime;
+    c.launcher.lock_memory |= args.lock_memory;
     Ok(c)
 }
 

@@ -89,6 +89,37 @@ fn deadline_ns(config: &PipelineConfig) -> u64 {
 /// the one line to say so is returned.
 pub fn realtime_or_normal(config: &mut PipelineConfig) -> Result<Option<String>> {
     use skelstream_runtime::config::Scheduling;
+    let memory = lock_or_not(config)?;
+    let policy = config.launcher.scheduling;
+    if policy == Scheduling::Normal {
+        return Ok(memory);
+    }
+    scheduling_or_normal(config).map(|s| match (memory, s) {
+        (Some(m), Some(s)) => Some(format!("{m}\n{s}")),
+        (m, s) => m.or(s),
+    })
+}
+
+/// `launcher.lock_memory` where it may be had; else an error if real
+/// time is required, or `lock_memory = false` and the line that says so.
+fn lock_or_not(config: &mut PipelineConfig) -> Result<Option<String>> {
+    use skelstream_runtime::process::{may_lock_memory, memlock_limit};
+    if !config.launcher.lock_memory || may_lock_memory() {
+        return Ok(None);
+    }
+    let why = format!(
+        "cannot lock the stages' memory (launcher.lock_memory): no CAP_IPC_LOCK and {}",
+        memlock_limit()
+    );
+    if config.launcher.require_realtime {
+        anyhow::bail!("{why} (required by --require-realtime)");
+    }
+    config.launcher.lock_memory = false;
+    Ok(Some(format!("{why}: running unlocked")))
+}
+
+fn scheduling_or_normal(config: &mut PipelineConfig) -> Result<Option<String>> {
+    use skelstream_runtime::config::Scheduling;
     let policy = config.launcher.scheduling;
     if policy == Scheduling::Normal {
         return Ok(None);

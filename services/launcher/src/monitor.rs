@@ -367,6 +367,7 @@ impl Monitor {
                             0.0
                         },
                     },
+                    page_faults: self.ledger(s).map_or(0, |l| l.faults),
                     cpu_percent: if m.wall_ns > 0 {
                         100.0 * m.cpu_ns as f64 / m.wall_ns as f64
                     } else {
@@ -408,6 +409,20 @@ impl Monitor {
         r.deadline = crate::report::Deadline {
             period_us: self.period_ns as f64 / 1000.0,
             late_poses: self.late_poses,
+            clock_jitter: self
+                .ledgers
+                .get(StageId::Source.index())
+                .and_then(|l| l.as_ref())
+                .map(|l| {
+                    let j = l.jitter();
+                    crate::report::ClockJitter {
+                        frames: j.frames,
+                        p50_us: j.p50_ns as f64 / 1000.0,
+                        p99_us: j.p99_ns as f64 / 1000.0,
+                        max_us: j.max_ns as f64 / 1000.0,
+                    }
+                })
+                .unwrap_or_default(),
         };
         r.accuracy = self.accuracy();
         r.tracking = Tracking {

@@ -97,6 +97,9 @@ pub struct StageReport {
     pub overflows: u64,
     pub late: u64,
     pub steady_state: SteadyState,
+    /// Page faults of its working thread once it was ready (ports open,
+    /// memory prefaulted), over every incarnation: faults on the hot path.
+    pub page_faults: u64,
     pub cpu_percent: f64,
     pub pid: u32,
 }
@@ -158,6 +161,19 @@ pub struct Deadline {
     pub period_us: f64,
     /// Poses whose end-to-end latency exceeded the period.
     pub late_poses: u64,
+    /// The source's clock: how late it made each frame after its planned
+    /// time (a paced source only).
+    pub clock_jitter: ClockJitter,
+}
+
+/// Actual − planned capture time of the source's frames, µs (quantiles to
+/// within 9 %, the width of a histogram bucket; the largest exact).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClockJitter {
+    pub frames: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
 }
 
 impl Report {
@@ -222,6 +238,14 @@ impl Report {
                 "deadline: {} poses later than the frame period ({:.1} ms, capture to pose)",
                 self.deadline.late_poses,
                 self.deadline.period_us / 1000.0
+            );
+        }
+        let j = &self.deadline.clock_jitter;
+        if j.frames > 0 {
+            let _ = writeln!(
+                o,
+                "source clock: frames made {:.1} µs after their time (p50), p99 {:.1} µs, max {:.1} µs",
+                j.p50_us, j.p99_us, j.max_us
             );
         }
         if let Some(a) = &self.accuracy {

@@ -127,6 +127,17 @@ pub struct Launcher {
     /// later), so that a runaway stage cannot freeze its core; the
     /// launcher then restarts it.
     pub realtime_limit_ms: u64,
+    /// Lock the stages' memory (`mlockall`, current and future pages), so
+    /// that no page of theirs is paged out or faulted in on the hot path.
+    /// Every stage prefaults its shared memory and stack at start anyway;
+    /// this also covers what it maps later. Needs `CAP_IPC_LOCK` or a
+    /// large enough `RLIMIT_MEMLOCK`; refused like the real-time policy
+    /// (one line and unlocked, or an error with `require_realtime`).
+    pub lock_memory: bool,
+    /// Prefault at start (the default): each stage touches its shared
+    /// memory, stack and scratch buffers once before the first frame.
+    /// `false` only to measure what that saves (`bench/`).
+    pub prefault: bool,
 }
 
 /// A scheduling policy (`sched(7)`).
@@ -180,6 +191,8 @@ impl Default for Launcher {
             scheduling: Scheduling::Normal,
             require_realtime: false,
             realtime_limit_ms: 500,
+            lock_memory: false,
+            prefault: true,
         }
     }
 }

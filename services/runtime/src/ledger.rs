@@ -21,7 +21,7 @@ pub const NONE: u64 = u64::MAX;
 
 /// The counts of one process over all its incarnations.
 #[repr(C)]
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Ledger {
     /// Outputs sent (the next output's `index`; the source's next `seq`).
     pub published: AtomicU64,
@@ -52,6 +52,42 @@ pub struct Ledger {
     pub publisher_hi: AtomicU64,
     /// Incarnations that started.
     pub incarnations: AtomicU64,
+    /// Page faults of the working thread once the stage was ready (its
+    /// ports open, its memory prefaulted): faults on the hot path.
+    pub faults: AtomicU64,
+    /// The source's clock: how late each frame was made after its
+    /// planned time (actual − planned capture time), as counts per
+    /// [`jitter_bucket`], and the largest, ns.
+    pub jitter: [AtomicU64; JITTER_BUCKETS],
+    pub jitter_max_ns: AtomicU64,
+}
+
+/// Buckets of the clock-jitter histogram: under 1 µs, then 8 per doubling
+/// from 1 µs (each at most 9 % wide) up to 55 ms, the last one open.
+pub const JITTER_BUCKETS: usize = 128;
+
+/// The bucket of a jitter of `ns`.
+pub fn jitter_bucket(ns: u64) -> usize {
+    if ns < 1000 {
+        return 0;
+    }
+    let octaves = (ns as f64 / 1000.0).log2();
+    (1 + (octaves * 8.0) as usize).min(JITTER_BUCKETS - 1)
+}
+
+/// The upper bound of bucket `b`, ns (exclusive).
+pub fn jitter_bucket_upper(b: usize) -> u64 {
+    (1000.0 * (b as f64 / 8.0).exp2()).ceil() as u64
+}
+
+/// The clock jitter's quantiles, from the histogram: each the upper bound
+/// of its bucket, at most the largest seen.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Jitter {
+    pub frames: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
 }
 
 /// The bytes of a ledger file.
@@ -80,6 +116,41 @@ impl Ledger {
         Self::set(&self.publisher_hi, (id >> 64) as u64);
     }
 
+    /// Records that a frame was made `ns` after its planned time.
+    pub fn record_jitter(&self, ns: u64) {
+        Self::add(&self.jitter[jitter_bucket(ns)], 1);
+        if ns > Self::get(&self.jitter_max_ns) {
+            Self::set(&self.jitter_max_ns, ns);
+        }
+    }
+
+    /// The clock jitter's quantiles so far.
+    pub fn jitter(&self) -> Jitter {
+        let counts: Vec<u64> = self.jitter.iter().map(Self::get).collect();
+        let frames: u64 = counts.iter().sum();
+        let max_ns = Self::get(&self.jitter_max_ns);
+        let at = |q: f64| {
+            let rank = ((q * frames as f64).ceil() as u64).max(1);
+            let mut seen = 0;
+            for (b, &c) in counts.iter().enumerate() {
+                seen += c;
+                if seen >= rank {
+                    return jitter_bucket_upper(b).min(max_ns);
+                }
+            }
+            max_ns
+        };
+        if frames == 0 {
+            return Jitter::default();
+        }
+        Jitter {
+            frames,
+            p50_ns: at(0.5),
+            p99_ns: at(0.99),
+            max_ns,
+        }
+    }
+
     /// A copy of every count, for reports.
     pub fn counts(&self) -> Counts {
         Counts {
@@ -92,6 +163,7 @@ impl Ledger {
             pending: Self::get(&self.pending),
             foreign: Self::get(&self.foreign),
             incarnations: Self::get(&self.incarnations),
+            faults: Self::get(&self.faults),
         }
     }
 }
@@ -108,6 +180,7 @@ pub struct Counts {
     pub pending: u64,
     pub foreign: u64,
     pub incarnations: u64,
+    pub faults: u64,
 }
 
 /// A ledger mapped from its file (shared with the other processes that
@@ -193,6 +266,31 @@ impl Drop for LedgerMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every value falls in a bucket whose bounds hold it, and the
+    /// quantiles come out within a bucket of the exact ones, never above
+    /// the largest. Seen failing with the bucket's bound one bucket low
+    /// and with the quantile not capped at the largest.
+    #[test]
+    fn jitter_quantiles_are_within_a_bucket() {
+        for ns in [0, 999, 1000, 1001, 1500, 16_667, 1_000_000, 54_000_000] {
+            let b = jitter_bucket(ns);
+            assert!(ns < jitter_bucket_upper(b), "{ns} in bucket {b}");
+            if b > 0 {
+                assert!(ns >= jitter_bucket_upper(b - 1), "{ns} above bucket {b}");
+            }
+        }
+        let l = LedgerMap::private();
+        assert_eq!(l.jitter(), Jitter::default());
+        // 1..=1000 µs: p50 500 µs, p99 990 µs, max 1000 µs.
+        for us in 1..=1000u64 {
+            l.record_jitter(us * 1000);
+        }
+        let j = l.jitter();
+        assert_eq!((j.frames, j.max_ns), (1000, 1_000_000));
+        assert!((500_000..=500_000 * 109 / 100).contains(&j.p50_ns), "{j:?}");
+        assert!((990_000..=1_000_000).contains(&j.p99_ns), "{j:?}");
+    }
 
     /// Two mappings of one file see each other's counts, and a fresh
     /// file starts with no input taken. Seen failing with MAP_PRIVATE.

@@ -55,6 +55,9 @@ pub struct StageStats {
     allocations_at_warm_up: u64,
     allocations_at_last: u64,
     snapshot: u64,
+    /// The working thread's page faults when the stage was ready (None
+    /// before), and as last added to the ledger.
+    faults_counted: Option<u64>,
     /// Whether anything changed since the last snapshot.
     pub dirty: bool,
 }
@@ -95,6 +98,7 @@ impl StageStats {
             allocations_at_warm_up: 0,
             allocations_at_last: 0,
             snapshot: 0,
+            faults_counted: None,
             dirty: true,
         }
     }
@@ -227,8 +231,53 @@ impl StageStats {
         self.dirty = true;
     }
 
+    /// From now on, the calling (working) thread's page faults are the
+    /// hot path's, counted in the ledger's `faults` at each snapshot.
+    pub fn count_faults_from_here(&mut self) {
+        self.faults_counted = Some(crate::process::thread_faults());
+    }
+
+    /// The working thread's page faults now, if they are being counted.
+    pub fn faults_now(&self) -> Option<u64> {
+        self.faults_counted.map(|_| crate::process::thread_faults())
+    }
+
+    /// Counts the faults up to `since` (a [`StageStats::faults_now`]),
+    /// runs `f` (mapping and prefaulting new shared memory), and counts
+    /// again from after it: those deliberate faults are not the hot
+    /// path's.
+    pub fn uncounted_since(&mut self, since: Option<u64>, f: impl FnOnce()) {
+        let (Some(since), Some(last)) = (since, self.faults_counted) else {
+            return f();
+        };
+        Ledger::add(&self.ledger.faults, since.saturating_sub(last));
+        f();
+        self.count_faults_from_here();
+    }
+
+    /// Adds the working thread's page faults since the last count to the
+    /// ledger (a system call; once per snapshot, not per frame).
+    fn count_faults(&mut self) {
+        if let Some(last) = self.faults_counted {
+            let now = crate::process::thread_faults();
+            Ledger::add(&self.ledger.faults, now.saturating_sub(last));
+            self.faults_counted = Some(now);
+        }
+    }
+
+    /// Records that the source made a frame `ns` after its planned time.
+    pub fn record_jitter(&self, ns: u64) {
+        self.ledger.record_jitter(ns);
+    }
+
+    /// Page faults on the hot path, over every incarnation.
+    pub fn faults(&self) -> u64 {
+        Ledger::get(&self.ledger.faults)
+    }
+
     /// The cumulative state, as the `metrics` message.
     pub fn snapshot(&mut self, out: &mut StageMetrics) {
+        self.count_faults();
         self.snapshot += 1;
         self.dirty = false;
         *out = StageMetrics {

@@ -332,6 +332,10 @@ impl<C: Channel> Taken<C> {
 pub struct Input<C: Channel> {
     subscriber: Subscriber<Sv, C::Payload, C::Header>,
     pub listener: Listener<Sv>,
+    /// The publisher of the last sample taken, and whether it was one not
+    /// seen just before: its shared memory was mapped just now.
+    origin: std::cell::Cell<u128>,
+    new_origin: std::cell::Cell<bool>,
 }
 
 impl<C: Channel> Input<C> {
@@ -346,6 +350,8 @@ impl<C: Channel> Input<C> {
         Ok(Input {
             subscriber,
             listener: ipc.listener(C::TOPIC)?,
+            origin: std::cell::Cell::new(0),
+            new_origin: std::cell::Cell::new(false),
         })
     }
 
@@ -392,10 +398,21 @@ impl<C: Channel> Input<C> {
         Ok(None)
     }
 
+    /// Whether a sample taken since the last call came from a publisher
+    /// other than the one before it (so from shared memory the subscriber
+    /// mapped when it connected, after the stage was ready).
+    pub fn take_new_origin(&self) -> bool {
+        self.new_origin.replace(false)
+    }
+
     fn taken(&self, sample: SampleOf<C>, stats: &mut StageStats) -> Option<Taken<C>> {
         let received_ns = now_ns();
+        let origin = sample.origin().value();
+        if self.origin.replace(origin) != origin {
+            self.new_origin.set(true);
+        }
         stats
-            .input(sample.origin().value(), C::head(&sample).index)
+            .input(origin, C::head(&sample).index)
             .then_some(Taken {
                 sample,
                 received_ns,

@@ -154,3 +154,127 @@ unsafe impl GlobalAlloc for CountingAlloc {
 pub fn allocations() -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed)
 }
+
+/// Locks every page of the process in memory, those mapped now and those
+/// mapped later (`mlockall(MCL_CURRENT | MCL_FUTURE)`): locking faults
+/// them in, and no page of it is ever paged out. Needs `CAP_IPC_LOCK` or
+/// an `RLIMIT_MEMLOCK` (`ulimit -l`) above the process's size.
+pub fn lock_memory() -> std::io::Result<()> {
+    // SAFETY: mlockall has no memory effects on the program's data.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Whether [`lock_memory`] may lock a process of any size here: it has
+/// `CAP_IPC_LOCK` (bit 14 of `CapEff`), or no RLIMIT_MEMLOCK.
+pub fn may_lock_memory() -> bool {
+    let cap = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            let hex = s.lines().find_map(|l| l.strip_prefix("CapEff:"))?.trim();
+            u64::from_str_radix(hex, 16).ok()
+        })
+        .is_some_and(|caps| caps & (1 << 14) != 0);
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given.
+    unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) };
+    cap || r.rlim_cur == libc::RLIM_INFINITY
+}
+
+/// The soft RLIMIT_MEMLOCK, in words for a one-line message.
+pub fn memlock_limit() -> String {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given.
+    unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) };
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let limit = if r.rlim_cur == libc::RLIM_INFINITY {
+        "unlimited".to_string()
+    } else {
+        format!("{} KiB", r.rlim_cur / 1024)
+    };
+    format!(
+        "RLIMIT_MEMLOCK is {limit} (`ulimit -l`){}",
+        if root {
+            ""
+        } else {
+            ", not root; raise the limit, or grant CAP_IPC_LOCK"
+        }
+    )
+}
+
+/// Faults in every page of the process's shared-memory mappings (the
+/// iceoryx2 samples of its publishers and of the publishers its
+/// subscribers are connected to, in `/dev/shm`), so that the first
+/// frames through them do not fault: `MADV_POPULATE_WRITE` where the
+/// mapping is writable, `MADV_POPULATE_READ` where it is not (Linux
+/// 5.14). Returns the bytes populated.
+pub fn prefault_shared_memory() -> std::io::Result<usize> {
+    let maps = std::fs::read_to_string("/proc/self/maps")?;
+    let mut bytes = 0;
+    for line in maps.lines() {
+        // "start-end perms offset dev inode path"
+        let mut f = line.split_whitespace();
+        let (Some(range), Some(perms)) = (f.next(), f.next()) else {
+            continue;
+        };
+        let Some(path) = f.nth(3) else { continue };
+        if !path.starts_with("/dev/shm/") || !perms.starts_with('r') {
+            continue;
+        }
+        let Some((a, b)) = range.split_once('-') else {
+            continue;
+        };
+        let (Ok(a), Ok(b)) = (usize::from_str_radix(a, 16), usize::from_str_radix(b, 16)) else {
+            continue;
+        };
+        let advice = if perms.as_bytes().get(1) == Some(&b'w') {
+            libc::MADV_POPULATE_WRITE
+        } else {
+            libc::MADV_POPULATE_READ
+        };
+        // SAFETY: [a, b) is a mapping of this process (from its own maps);
+        // populating changes no byte of it.
+        if unsafe { libc::madvise(a as *mut libc::c_void, b - a, advice) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        bytes += b - a;
+    }
+    Ok(bytes)
+}
+
+/// Touches `bytes` of the calling thread's stack below the current frame,
+/// so that a deep call on the hot path finds its pages there.
+#[inline(never)]
+pub fn prefault_stack(bytes: usize) {
+    const CHUNK: usize = 16 * 1024;
+    fn touch(left: usize) {
+        let mut buf = [0u8; CHUNK];
+        // The write must happen: black_box keeps it.
+        std::hint::black_box(&mut buf);
+        if left > CHUNK {
+            touch(left - CHUNK);
+        }
+        std::hint::black_box(&buf);
+    }
+    touch(bytes);
+}
+
+/// Page faults (minor and major) of the calling thread so far.
+pub fn thread_faults() -> u64 {
+    // SAFETY: a zeroed rusage is a valid out-parameter.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage writes the struct it is given.
+    // RUSAGE_THREAD (1 on Linux; the libc crate has it for uclibc only).
+    const RUSAGE_THREAD: libc::c_int = 1;
+    unsafe { libc::getrusage(RUSAGE_THREAD, &mut u) };
+    (u.ru_minflt + u.ru_majflt) as u64
+}

@@ -143,6 +143,8 @@ pub enum StartError {
         priority: i32,
         why: String,
     },
+    #[error("cannot lock the stage's memory (launcher.lock_memory): {0}")]
+    LockMemory(String),
     #[error("ledger {path}: {why}")]
     Ledger { path: String, why: String },
 }
@@ -207,6 +209,39 @@ fn set_realtime(stage: StageId, config: &PipelineConfig) -> Result<(), StartErro
             Ok(())
         }
     }
+}
+
+/// Locks the stage's memory, current and future, when the config asks
+/// (before its ports are opened: their mappings are locked as they come).
+/// The launcher has checked that it may be had; a refusal here is an
+/// error if real time is required, else one line and unlocked memory.
+fn lock_memory(stage: StageId, config: &PipelineConfig) -> Result<(), StartError> {
+    if !config.launcher.lock_memory {
+        return Ok(());
+    }
+    match crate::process::lock_memory() {
+        Ok(()) => Ok(()),
+        Err(e) => {
+            let why = format!("{e}; {}", crate::process::memlock_limit());
+            if config.launcher.require_realtime {
+                return Err(StartError::LockMemory(why));
+            }
+            eprintln!(
+                "skelstream-{}: cannot lock memory: {why} (running unlocked)",
+                stage.name()
+            );
+            Ok(())
+        }
+    }
+}
+
+/// Faults in every page of the process's shared memory and 256 KiB of
+/// the calling thread's stack.
+fn prefault(name: &str) {
+    if let Err(e) = crate::process::prefault_shared_memory() {
+        eprintln!("skelstream-{name}: cannot prefault shared memory: {e}");
+    }
+    crate::process::prefault_stack(256 * 1024);
 }
 
 /// The stage's counters on its ledger in `dir` (and its upstream's), or
@@ -281,6 +316,7 @@ impl Stage {
             eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
         }
         set_realtime(stage, &config)?;
+        lock_memory(stage, &config)?;
         let mut ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
         ipc.consumers = config.pipeline.consumers as usize;
         let metrics = ipc.publisher(&ipc.metrics()?)?;
@@ -354,8 +390,20 @@ impl Stage {
 
     /// The newest sample of `input` (see [`Input::newest`]); a receive
     /// error is counted and logged as a refused input.
+    ///
+    /// The first sample of a new upstream publisher (the first frame, or
+    /// one after the upstream restarted) comes from shared memory mapped
+    /// as it was received: it is prefaulted then, and the faults of the
+    /// mapping and the prefault are not counted as the hot path's (one
+    /// `getrusage` per call tells them apart).
     pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
-        match input.newest(&mut self.stats) {
+        let before = self.stats.faults_now();
+        let taken = input.newest(&mut self.stats);
+        if input.take_new_origin() && self.config.launcher.prefault {
+            let name = self.name();
+            self.stats.uncounted_since(before, || prefault(name));
+        }
+        match taken {
             Ok(t) => t,
             Err(e) => {
                 self.refuse(format_args!("{e}"));
@@ -371,14 +419,28 @@ impl Stage {
         self.stats.set_publisher(output.id());
     }
 
+    /// Makes the stage ready for frames, once its ports are open and its
+    /// scratch buffers sized: faults in every page of its shared memory
+    /// and 256 KiB of its stack (so the first frames do not fault; unless
+    /// `launcher.prefault = false`), starts counting its working thread's
+    /// page faults (the report's `page_faults`), and publishes the first
+    /// snapshot, which says the ports are up (the launcher starts the
+    /// source only when every worker has said so). Call it on the working
+    /// thread.
+    pub fn ready(&mut self) {
+        if self.config.launcher.prefault {
+            prefault(self.name());
+        }
+        self.stats.count_faults_from_here();
+        self.publish_metrics();
+    }
+
     /// The worker loop: waits on `input` and calls `on_input` at each
     /// wake-up (after draining the listener) until a stop signal; metrics
     /// go out while it runs and once more at the end, after what is left
     /// in the input's buffer is counted as pending.
     pub fn serve<C: Channel>(&mut self, input: &Input<C>, mut on_input: impl FnMut(&mut Stage)) {
-        // The first snapshot says the ports are up: the launcher starts the
-        // source only when every worker has said so.
-        self.publish_metrics();
+        self.ready();
         while !stop_requested() {
             if wait(&[&input.listener], self.until_metrics_due()) != 0 {
                 input.drain();

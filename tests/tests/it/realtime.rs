@@ -167,3 +167,47 @@ fn a_spinning_real_time_stage_is_stopped_by_the_kernel_and_restarted() {
     assert!(err.contains("stage distmap exited"), "{err}");
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
+
+/// The real-time settings together (`--scheduling fifo --lock-memory
+/// --require-realtime`, 150 synthetic frames at 60 fps): the observer's
+/// counts agree with the report (poses, drops, late poses), the source's
+/// clock recorded its lateness once per frame it made, and no stage's
+/// working thread took a page fault once it was ready (its shared memory
+/// and stack prefaulted, everything it maps later locked in as it comes).
+/// Seen failing with `mlockall` left out (the tracker's and the source's
+/// first frames fault) and with the jitter recorded twice per frame.
+#[test]
+fn with_the_real_time_settings_every_frame_is_counted_and_nothing_faults() {
+    if !may_run_realtime() {
+        eprintln!("SCHED_FIFO is not permitted here: the settings cannot be exercised");
+        return;
+    }
+    let (name, prefix) = names("rtlock");
+    let dir = scratch_dir("rtlock");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--scheduling",
+            "fifo",
+            "--lock-memory",
+            "--require-realtime",
+            "--frames",
+            "150",
+            "--fps",
+            "60",
+        ]
+        .map(String::from),
+    );
+    let observer = Recorder::start(&name, &prefix);
+    run_ok(&args);
+    let r = read_report(&report);
+    observer.finish().assert_observed(&r);
+    let jitter = r.deadline.clock_jitter;
+    assert_eq!(jitter.frames, r.frames.published, "{:?}", r.deadline);
+    assert!(jitter.p50_us <= jitter.p99_us && jitter.p99_us <= jitter.max_us);
+    for (stage, s) in &r.stages {
+        assert_eq!(s.page_faults, 0, "{stage} faulted on its hot path: {s:?}");
+    }
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}

@@ -25,6 +25,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut output = Output::<Distmaps>::open_slice(&stage.ipc, StageId::Distmap, max_pixels)?;
     stage.adopt(&mut output);
     let mut scratch = Scratch::new();
+    if stage.config.launcher.prefault {
+        warm_up(stage, method, &mut output, &mut scratch)?;
+    }
     let mut failure = None;
     stage.serve(&input, |stage| {
         // Latest frame wins: older ones still queued count as dropped.
@@ -75,4 +78,28 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         Some(f) => anyhow::bail!(f),
         None => Ok(()),
     }
+}
+
+/// Computes one map of the largest frame (a rectangle one pixel inside
+/// it) into a sample that is not sent, before the first frame: the
+/// scratch buffers grow to their full size, and their pages and the
+/// sample's are touched, here rather than on the first frames.
+fn warm_up(
+    stage: &Stage,
+    method: Method,
+    output: &mut Output<Distmaps>,
+    scratch: &mut Scratch,
+) -> anyhow::Result<()> {
+    let (w, h) = (
+        stage.config.pipeline.max_width as usize,
+        stage.config.pipeline.max_height as usize,
+    );
+    let mut mask = vec![0u8; w * h];
+    for y in 1..h.saturating_sub(1) {
+        mask[y * w + 1..(y + 1) * w - 1].fill(1);
+    }
+    let mask = Mask::new(&mask, w, h, w)?;
+    let mut sample = output.loan_slice(w * h)?;
+    distance_map(method, &mask, Spacing::UNIT, sample.payload_mut(), scratch)?;
+    Ok(())
 }

@@ -29,6 +29,14 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     stage.adopt(&mut output);
     let (mut mask, mut pixels) = (vec![0u8; max_pixels], vec![0u8; max_pixels]);
     let (mut graph, mut scratch) = (Graph::default(), Scratch::new());
+    if stage.config.launcher.prefault {
+        warm_up(
+            stage,
+            &params,
+            (&mut mask, &mut pixels),
+            (&mut graph, &mut scratch),
+        )?;
+    }
     let mut failure = None;
     stage.serve(&input, |stage| {
         let Some(dist) = stage.newest(&input) else {
@@ -72,4 +80,27 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         Some(f) => anyhow::bail!(f),
         None => Ok(()),
     }
+}
+
+/// One skeleton of the largest frame (the distance map of a rectangle
+/// filling it), before the first frame: the buffers grow to their full
+/// size and their pages are touched here rather than on the first frames.
+fn warm_up(
+    stage: &Stage,
+    params: &skelstream_skeleton::Params,
+    (mask, pixels): (&mut [u8], &mut [u8]),
+    (graph, scratch): (&mut Graph, &mut Scratch),
+) -> anyhow::Result<()> {
+    let (w, ht) = (
+        stage.config.pipeline.max_width as usize,
+        stage.config.pipeline.max_height as usize,
+    );
+    let rect: Vec<f32> = (0..w * ht)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            (x + 1).min(y + 1).min(w - x).min(ht - y) as f32 - 1.0
+        })
+        .collect();
+    skeletonize_distmap(&rect, (w, ht), params, mask, pixels, graph, scratch)?;
+    Ok(())
 }

@@ -110,6 +110,7 @@ impl Pacer {
             return None;
         }
         let now = now_ns();
+        stage.stats.record_jitter(now.saturating_sub(due));
         if now > due + self.period_ns {
             stage.stats.late += 1;
             (self.anchor_ns, self.anchor_frame) = (now, t);
@@ -134,8 +135,11 @@ fn run(stage: &mut Stage) -> Result<()> {
         cfg.pipeline.frames
     };
     let period_ns = (1e9 / cfg.pipeline.fps) as u64;
-    // Up: the first snapshot (a y4m source may wait long for its input).
-    stage.publish_metrics();
+    // Up: the first snapshot (a y4m source may wait long for its input);
+    // the synthetic source says so once its own buffers are made.
+    if cfg.source.kind != SourceKind::Synthetic {
+        stage.ready();
+    }
     match cfg.source.kind {
         SourceKind::Synthetic => synthetic(stage, &mut out, limit, period_ns)?,
         SourceKind::Images => images(stage, &mut out, limit, period_ns)?,
@@ -167,7 +171,14 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let (w, h) = (cfg.pipeline.width as usize, cfg.pipeline.height as usize);
     let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
     let mut frames = vec![Frame::default(); dof];
-    let mut scratch = Vec::with_capacity(w * h);
+    // Written once, so that its pages are there before the first frame.
+    let mut scratch = if cfg.launcher.prefault {
+        vec![1u8; w * h]
+    } else {
+        Vec::with_capacity(w * h)
+    };
+    scratch.clear();
+    stage.ready();
     let first = out.seq();
     let mut pacer = Pacer::new(period_ns, first);
     for t in first..limit {
