@@ -1,5 +1,6 @@
 //! Skeleton extraction + pruning + graph (each method) and the Reeb graph
-//! on the stick-figure silhouette at 640×480, 1280×720 and 1920×1080.
+//! on every mask of the corpus (`skelstream_bench::MASKS`) at 640×480,
+//! 1280×720 and 1920×1080. Ids are `<method>/<mask>-<WxH>`.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use skelstream_distmap::{
@@ -10,36 +11,41 @@ use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("skeleton");
-    group.sample_size(20);
+    group.sample_size(10);
+    group.warm_up_time(std::time::Duration::from_millis(500));
+    group.measurement_time(std::time::Duration::from_secs(2));
     for (w, h) in skelstream_bench::RESOLUTIONS {
-        let px = skelstream_bench::stick_figure(w, h);
-        let mask = Mask::packed(&px, w, h).unwrap();
-        let mut dist = vec![0f32; w * h];
-        distance_map(
-            DistMethod::Edt,
-            &mask,
-            Spacing::UNIT,
-            &mut dist,
-            &mut DistScratch::new(),
-        )
-        .unwrap();
-        let size = format!("{w}x{h}");
-        let (mut out, mut graph, mut scratch) =
-            (vec![0u8; w * h], Graph::default(), Scratch::new());
-        for method in Method::ALL {
-            let params = Params {
-                method,
-                ..Params::default()
-            };
-            group.bench_function(BenchmarkId::new(method.name(), &size), |b| {
-                b.iter(|| {
-                    skeletonize(&mask, &dist, &params, &mut out, &mut graph, &mut scratch).unwrap()
-                })
+        for name in skelstream_bench::MASKS {
+            let px = skelstream_bench::mask(name, w, h).unwrap();
+            let mask = Mask::packed(&px, w, h).unwrap();
+            let mut dist = vec![0f32; w * h];
+            distance_map(
+                DistMethod::Edt,
+                &mask,
+                Spacing::UNIT,
+                &mut dist,
+                &mut DistScratch::new(),
+            )
+            .unwrap();
+            let size = format!("{name}-{w}x{h}");
+            let (mut out, mut graph, mut scratch) =
+                (vec![0u8; w * h], Graph::default(), Scratch::new());
+            for method in Method::ALL {
+                let params = Params {
+                    method,
+                    ..Params::default()
+                };
+                group.bench_function(BenchmarkId::new(method.name(), &size), |b| {
+                    b.iter(|| {
+                        skeletonize(&mask, &dist, &params, &mut out, &mut graph, &mut scratch)
+                            .unwrap()
+                    })
+                });
+            }
+            group.bench_function(BenchmarkId::new("reeb", &size), |b| {
+                b.iter(|| black_box(skelstream_skeleton::reeb::reeb_graph(&px, w, h).unwrap()))
             });
         }
-        group.bench_function(BenchmarkId::new("reeb", &size), |b| {
-            b.iter(|| black_box(skelstream_skeleton::reeb::reeb_graph(&px, w, h).unwrap()))
-        });
     }
     group.finish();
 }

@@ -9,6 +9,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import tempfile
 import time
@@ -39,6 +40,26 @@ def skelstream(exe, mask_path, method, runs, out_npy):
     return json.loads(line)["median_us"], np.load(out_npy)
 
 
+def corpus(folder, sizes=""):
+    """(mask, WxH, path) of every corpus PNG `<mask>-<W>x<H>.png` in `folder`
+    (written by the `masks` binary), by size then mask."""
+    keep = set(s for s in sizes.split(",") if s)
+    found = []
+    for name in os.listdir(folder):
+        m = re.fullmatch(r"(.+)-(\d+)x(\d+)\.png", name)
+        if m and (not keep or f"{m[2]}x{m[3]}" in keep):
+            found.append((int(m[2]) * int(m[3]), m[1], f"{m[2]}x{m[3]}", os.path.join(folder, name)))
+    return [(mask, res, path) for _, mask, res, path in sorted(found)]
+
+
+def group(rows):
+    """Rows by (method, peer), in first-seen order."""
+    out = {}
+    for r in rows:
+        out.setdefault((r["method"], r["peer"]), []).append(r)
+    return out
+
+
 def cpu_model():
     try:
         with open("/proc/cpuinfo") as f:
@@ -56,17 +77,15 @@ def main():
     ap.add_argument("--masks", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--sizes", default="", help="only these sizes, e.g. 640x480,1280x720")
+    ap.add_argument("--methods", default="", help="only these methods, e.g. edt,cityblock")
     args = ap.parse_args()
 
     rows = []
     tmp = tempfile.mkdtemp()
-    for name in sorted(os.listdir(args.masks), key=lambda n: os.path.getsize(os.path.join(args.masks, n))):
-        if not (name.startswith("figure-") and name.endswith(".png")):
-            continue
-        path = os.path.join(args.masks, name)
+    for mask_name, res, path in corpus(args.masks, args.sizes):
         m = (cv2.imread(path, cv2.IMREAD_GRAYSCALE) != 0).astype(np.uint8)
         h, w = m.shape
-        res = f"{w}x{h}"
         out = os.path.join(tmp, "d.npy")
         src = np.ones((h, w), np.float32)
         dst = np.empty_like(src)
@@ -92,6 +111,8 @@ def main():
             ],
         }
         for method, contenders in peers.items():
+            if args.methods and method not in args.methods.split(","):
+                continue
             ours_us, ours = skelstream(args.skelstream, path, method, args.runs, out)
             for peer, fn, tol in contenders:
                 if fn is None:
@@ -103,6 +124,7 @@ def main():
                     err = float(np.max(np.abs(theirs - ours)))
                     agree = err <= tol * max(1.0, float(theirs.max()))
                 rows.append({
+                    "mask": mask_name, "foreground": float(m.mean()),
                     "resolution": res, "method": method, "peer": peer,
                     "skelstream_us": ours_us, "peer_us": peer_us,
                     "speedup": peer_us / ours_us, "agree": agree,
@@ -125,12 +147,25 @@ def main():
         f"{report['machine']['cpu']}, {report['machine']['cores']} cores; OpenCV {cv2.__version__}, SciPy {scipy.__version__}; "
         f"single-threaded; median of {args.runs} runs each, one run on a possibly shared machine: read the ratios.",
         "",
-        "| resolution | skelstream method | peer | skelstream µs | peer µs | peer / skelstream | results agree | skelstream / memcpy of output |",
+        "## Worst and best mask of the corpus, per method and peer",
+        "",
+        "| skelstream method | peer | worst: mask | peer / skelstream | skelstream / memcpy | best: mask | peer / skelstream | skelstream / memcpy |",
         "|---|---|---|---|---|---|---|---|",
+    ]
+    for (method, peer), rs in group(rows).items():
+        lo, hi = min(rs, key=lambda r: r["speedup"]), max(rs, key=lambda r: r["speedup"])
+        lines.append(f"| {method} | {peer} | {lo['mask']} {lo['resolution']} | {lo['speedup']:.2f}× | {lo['vs_memcpy']:.1f}× | "
+                     f"{hi['mask']} {hi['resolution']} | {hi['speedup']:.2f}× | {hi['vs_memcpy']:.1f}× |")
+    lines += [
+        "",
+        "## Every mask",
+        "",
+        "| mask | foreground | resolution | skelstream method | peer | skelstream µs | peer µs | peer / skelstream | results agree | skelstream / memcpy of output |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         agree = {None: "not comparable", True: "yes", False: "**NO**"}[r["agree"]]
-        lines.append(f"| {r['resolution']} | {r['method']} | {r['peer']} | {r['skelstream_us']:.0f} | {r['peer_us']:.0f} | "
+        lines.append(f"| {r['mask']} | {100 * r['foreground']:.0f} % | {r['resolution']} | {r['method']} | {r['peer']} | {r['skelstream_us']:.0f} | {r['peer_us']:.0f} | "
                      f"{r['speedup']:.2f}× | {agree} | {r['vs_memcpy']:.1f}× |")
     with open(args.out + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
