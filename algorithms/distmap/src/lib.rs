@@ -20,6 +20,7 @@
 
 pub mod brute;
 pub mod chamfer;
+pub mod cityblock;
 pub mod danielsson;
 pub mod edt;
 mod runs;
@@ -144,7 +145,7 @@ pub enum Method {
     BruteForceCityblock,
     /// Exact chessboard (L∞), every background pixel tried.
     BruteForceChessboard,
-    /// City-block by two half-mask passes (Rosenfeld–Pfaltz).
+    /// City-block by separable passes (columns, then rows; `cityblock.rs`).
     Cityblock,
     /// Chessboard by two half-mask passes.
     Chessboard,
@@ -342,7 +343,7 @@ pub fn distance_map(
         Method::BruteForceEuclidean => brute::euclidean(mask, spacing, out, scratch),
         Method::BruteForceCityblock => brute::cityblock(mask, out, scratch),
         Method::BruteForceChessboard => brute::chessboard(mask, out, scratch),
-        Method::Cityblock => chamfer::distance(mask, &ChamferMask::cityblock(), out, scratch),
+        Method::Cityblock => cityblock::distance(mask, out, scratch),
         Method::Chessboard => chamfer::distance(mask, &ChamferMask::chessboard(), out, scratch),
         Method::Chamfer34 => chamfer::distance(mask, &ChamferMask::chamfer_3_4(), out, scratch),
         Method::Chamfer5711 => {
