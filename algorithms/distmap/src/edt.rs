@@ -24,9 +24,10 @@
 //! The whole transform is compiled twice, for the baseline CPU and for AVX2,
 //! chosen at run time.
 //!
-//! At 640×480 on a person's silhouette this runs in 4.3× the time of a
-//! plain copy of its output, 11.5× faster than OpenCV's exact transform
-//! (`bench/README.md`).
+//! At 640×480 on a sparse silhouette this runs in 4.3× the time of a
+//! plain copy of its output, 11.5× faster than OpenCV's exact transform;
+//! on textured masks, whose rows hold many short runs, it is only 0.9–2.4×
+//! faster (`bench/README.md`, the corpus).
 //!
 //! For unit spacing every squared distance is an integer computed exactly in
 //! f64 (a parabola crossing is only used to choose between two candidates
