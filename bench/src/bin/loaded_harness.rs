@@ -15,6 +15,10 @@
 //! logged with the steal time of the 100 ms before it. Writes
 //! `loaded.json` and `loaded.md` into the output directory.
 //!
+//! The last loaded run places the stages on both cores (source and tracker
+//! on CPU 0, distance map and skeleton on CPU 1) instead of all on the
+//! last CPU.
+//!
 //! `cargo build --release -p skelstream -p skelstream-stages -p skelstream-bench && target/release/loaded_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
 
 use std::path::PathBuf;
@@ -337,7 +341,16 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&o.out)?;
     let mut md = first_frames(&o)?;
     let run_seconds = o.frames as f64 / o.fps;
-    let configs: [(&str, bool, &[&str]); 5] = [
+    // The split placement of bench/README's placement table: source and
+    // tracker on CPU 0, distance map and skeleton on CPU 1.
+    let split = std::env::temp_dir().join(format!("loaded-{}-split.toml", std::process::id()));
+    std::fs::write(
+        &split,
+        "[launcher.stage.source]\ncpu = 0\n[launcher.stage.distmap]\ncpu = 1\n\
+         [launcher.stage.skeleton]\ncpu = 1\n[launcher.stage.tracker]\ncpu = 0\n",
+    )?;
+    let split = split.display().to_string();
+    let configs: [(&str, bool, &[&str]); 6] = [
         ("quiet", false, &[]),
         ("loaded", true, &[]),
         ("loaded, lock_memory", true, &["--lock-memory"]),
@@ -354,6 +367,18 @@ fn main() -> Result<()> {
                 "fifo",
                 "--lock-memory",
                 "--require-realtime",
+            ],
+        ),
+        (
+            "loaded, fifo + lock_memory, two cores [0, 1, 1, 0]",
+            true,
+            &[
+                "--scheduling",
+                "fifo",
+                "--lock-memory",
+                "--require-realtime",
+                "--config",
+                &split,
             ],
         ),
     ];

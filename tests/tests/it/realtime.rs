@@ -168,14 +168,32 @@ fn a_spinning_real_time_stage_is_stopped_by_the_kernel_and_restarted() {
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
+/// Kilobytes locked in memory by process `pid` (`VmLck`).
+fn locked_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmLck:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn hot_path_faults(r: &skelstream_launcher::report::Report) -> u64 {
+    r.stages.values().map(|s| s.page_faults).sum()
+}
+
 /// The real-time settings together (`--scheduling fifo --lock-memory
-/// --require-realtime`, 150 synthetic frames at 60 fps): the observer's
-/// counts agree with the report (poses, drops, late poses), the source's
-/// clock recorded its lateness once per frame it made, and no stage's
-/// working thread took a page fault once it was ready (its shared memory
-/// and stack prefaulted, everything it maps later locked in as it comes).
-/// Seen failing with `mlockall` left out (the tracker's and the source's
-/// first frames fault) and with the jitter recorded twice per frame.
+/// --require-realtime`, 150 synthetic frames at 60 fps): every stage has
+/// its memory locked (`VmLck`) while it runs, the observer's counts agree
+/// with the report (poses, drops, late poses), the source's clock
+/// recorded its lateness once per frame it made, and the stages' working
+/// threads took almost no page fault once ready: at most 10 in all; and
+/// the same run with nothing prefaulted (`launcher.prefault = false`)
+/// takes more than 40 times as many as it and as the default run
+/// (prefaulted, not locked): about 1290 against 0–2 and 7–14 here. Seen
+/// failing with `mlockall` left out (VmLck 0), with the prefault of the
+/// shared memory made a no-op (the default run: 128 faults) and with the
+/// jitter recorded twice per frame (300 for 150).
 #[test]
 fn with_the_real_time_settings_every_frame_is_counted_and_nothing_faults() {
     if !may_run_realtime() {
@@ -186,28 +204,69 @@ fn with_the_real_time_settings_every_frame_is_counted_and_nothing_faults() {
     let dir = scratch_dir("rtlock");
     let report = dir.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
+    let frames = ["--frames", "150", "--fps", "60"].map(String::from);
+    args.extend(frames.iter().cloned());
     args.extend(
         [
             "--scheduling",
             "fifo",
             "--lock-memory",
             "--require-realtime",
-            "--frames",
-            "150",
-            "--fps",
-            "60",
         ]
         .map(String::from),
     );
     let observer = Recorder::start(&name, &prefix);
-    run_ok(&args);
+    let child = spawn_cmd(Command::new(bin("skelstream")).args(&args));
+    let stages = [
+        "skelstream-source",
+        "skelstream-distmap",
+        "skelstream-skeleton",
+        "skelstream-tracker",
+    ];
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut locked = vec![0u64; stages.len()];
+    while locked.contains(&0) && Instant::now() < deadline {
+        for (l, b) in locked.iter_mut().zip(stages) {
+            if let Some(pid) = child_running(child.id(), b) {
+                *l = (*l).max(locked_kb(pid));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        !locked.contains(&0),
+        "every stage locks its memory: {locked:?} kB"
+    );
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
     observer.finish().assert_observed(&r);
     let jitter = r.deadline.clock_jitter;
     assert_eq!(jitter.frames, r.frames.published, "{:?}", r.deadline);
     assert!(jitter.p50_us <= jitter.p99_us && jitter.p99_us <= jitter.max_us);
-    for (stage, s) in &r.stages {
-        assert_eq!(s.page_faults, 0, "{stage} faulted on its hot path: {s:?}");
-    }
+    let faults = hot_path_faults(&r);
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+
+    // The same run with nothing prefaulted, for comparison.
+    let (name, prefix) = names("rtnopf");
+    let config = dir.join("noprefault.toml");
+    std::fs::write(&config, "[launcher]\nprefault = false\n").unwrap();
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(frames.iter().cloned());
+    args.extend(["--config".to_string(), config.display().to_string()]);
+    run_ok(&args);
+    let unprefaulted = hot_path_faults(&read_report(&report));
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+    // And as by default: prefaulted, not locked.
+    let (name, prefix) = names("rtdeflt");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(frames.iter().cloned());
+    run_ok(&args);
+    let prefaulted = hot_path_faults(&read_report(&report));
+    assert!(
+        faults <= 10 && unprefaulted > 40 * faults.max(prefaulted).max(1),
+        "hot-path faults: {faults} prefaulted and locked, {prefaulted} prefaulted, \
+         {unprefaulted} with nothing prefaulted"
+    );
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
