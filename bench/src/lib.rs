@@ -194,6 +194,54 @@ pub fn mask(name: &str, width: usize, height: usize) -> Result<Vec<u8>, String> 
     }
 }
 
+/// The options of the pipeline harnesses: `--frames N --fps F --sizes
+/// WxH,... --out DIR`, with the binaries beside the running one.
+#[derive(Clone, Debug)]
+pub struct HarnessOpts {
+    pub frames: u64,
+    pub fps: f64,
+    pub sizes: Vec<(u32, u32)>,
+    pub out: std::path::PathBuf,
+    pub bin: std::path::PathBuf,
+}
+
+impl HarnessOpts {
+    /// The command line's options over the defaults `frames` and `sizes`
+    /// (60 fps, `bench/out`).
+    pub fn parse(frames: u64, sizes: &[(u32, u32)]) -> Result<HarnessOpts, String> {
+        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+        let mut o = HarnessOpts {
+            frames,
+            fps: 60.0,
+            sizes: sizes.to_vec(),
+            out: "bench/out".into(),
+            bin: exe.parent().ok_or("no binary directory")?.to_path_buf(),
+        };
+        let bad = |k: &str, v: &str| format!("{k} {v}: not a valid value");
+        let mut it = std::env::args().skip(1);
+        while let Some(k) = it.next() {
+            let v = it.next().ok_or_else(|| format!("{k} needs a value"))?;
+            match k.as_str() {
+                "--frames" => o.frames = v.parse().map_err(|_| bad(&k, &v))?,
+                "--fps" => o.fps = v.parse().map_err(|_| bad(&k, &v))?,
+                "--out" => o.out = v.into(),
+                "--sizes" => {
+                    o.sizes = v
+                        .split(',')
+                        .map(|s| {
+                            let (w, h) = s.split_once('x')?;
+                            Some((w.parse().ok()?, h.parse().ok()?))
+                        })
+                        .collect::<Option<_>>()
+                        .ok_or_else(|| bad(&k, &v))?
+                }
+                _ => return Err(format!("unknown argument {k}")),
+            }
+        }
+        Ok(o)
+    }
+}
+
 /// The resolutions every image benchmark runs at.
 pub const RESOLUTIONS: [(usize, usize); 3] = [(640, 480), (1280, 720), (1920, 1080)];
 

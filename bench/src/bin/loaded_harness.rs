@@ -21,7 +21,6 @@
 //!
 //! `cargo build --release -p skelstream -p skelstream-stages -p skelstream-bench && target/release/loaded_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
 
-use std::path::PathBuf;
 use std::process::{Child, Command};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -32,43 +31,10 @@ use serde_json::{Value, json};
 use skelstream_protocol::StageId;
 use skelstream_runtime::process::now_ns;
 
-struct Opts {
-    frames: u64,
-    fps: f64,
-    sizes: Vec<(u32, u32)>,
-    out: PathBuf,
-    bin: PathBuf,
-}
+type Opts = skelstream_bench::HarnessOpts;
 
 fn opts() -> Result<Opts> {
-    let exe = std::env::current_exe()?;
-    let mut o = Opts {
-        frames: 3000,
-        fps: 60.0,
-        sizes: vec![(640, 480), (1280, 720)],
-        out: PathBuf::from("bench/out"),
-        bin: exe.parent().context("binary directory")?.to_path_buf(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(k) = it.next() {
-        let v = it.next().with_context(|| format!("{k} needs a value"))?;
-        match k.as_str() {
-            "--frames" => o.frames = v.parse()?,
-            "--fps" => o.fps = v.parse()?,
-            "--out" => o.out = v.into(),
-            "--sizes" => {
-                o.sizes = v
-                    .split(',')
-                    .map(|s| {
-                        let (w, h) = s.split_once('x').context("WxH")?;
-                        Ok((w.parse()?, h.parse()?))
-                    })
-                    .collect::<Result<_>>()?
-            }
-            _ => bail!("unknown argument {k}"),
-        }
-    }
-    Ok(o)
+    Opts::parse(3000, &[(640, 480), (1280, 720)]).map_err(anyhow::Error::msg)
 }
 
 /// A hog: spins (`cpu`) or streams memory (`memory`) until `seconds`
@@ -288,10 +254,7 @@ fn first_frames(o: &Opts) -> Result<String> {
     ];
     let o = Opts {
         frames: 100,
-        fps: o.fps,
-        sizes: o.sizes.clone(),
-        out: o.out.clone(),
-        bin: o.bin.clone(),
+        ..o.clone()
     };
     let mut md = String::from(
         "# The first 100 frames\n\nFive fresh pipelines of each kind, alternating, on the quiet machine; the median of each run's figure.\n\n| size | memory | e2e p50 µs | p99 µs | max µs | page faults |\n|---|---|---|---|---|---|\n",

@@ -9,49 +9,16 @@
 //!
 //! `cargo build --release --workspace --bins && target/release/pipeline_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
-struct Opts {
-    frames: u64,
-    fps: f64,
-    sizes: Vec<(u32, u32)>,
-    out: PathBuf,
-    bin: PathBuf,
-}
+type Opts = skelstream_bench::HarnessOpts;
 
 fn opts() -> Result<Opts> {
-    let exe = std::env::current_exe()?;
-    let mut o = Opts {
-        frames: 2000,
-        fps: 60.0,
-        sizes: vec![(640, 480), (1280, 720), (1920, 1080), (3840, 2160)],
-        out: PathBuf::from("bench/out"),
-        bin: exe.parent().context("binary directory")?.to_path_buf(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(k) = it.next() {
-        let v = it.next().with_context(|| format!("{k} needs a value"))?;
-        match k.as_str() {
-            "--frames" => o.frames = v.parse()?,
-            "--fps" => o.fps = v.parse()?,
-            "--out" => o.out = v.into(),
-            "--sizes" => {
-                o.sizes = v
-                    .split(',')
-                    .map(|s| {
-                        let (w, h) = s.split_once('x').context("WxH")?;
-                        Ok((w.parse()?, h.parse()?))
-                    })
-                    .collect::<Result<_>>()?
-            }
-            _ => bail!("unknown argument {k}"),
-        }
-    }
-    Ok(o)
+    Opts::parse(2000, &[(640, 480), (1280, 720), (1920, 1080), (3840, 2160)])
+        .map_err(anyhow::Error::msg)
 }
 
 fn run_json(cmd: &mut Command) -> Result<Value> {
