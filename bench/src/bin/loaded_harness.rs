@@ -11,7 +11,8 @@
 //! from the report, frames dropped and poses late (end to end longer than
 //! the frame period), and the machine's steal time (`/proc/stat`: time a
 //! virtual CPU was ready but its host ran something else, which no
-//! scheduling policy inside the guest can win back). Every late pose is
+//! scheduling policy inside the guest can win back). Every late pose, and
+//! every gap in the poses' seq (frames dropped or refused on the way), is
 //! logged with the steal time of the 100 ms before it. Writes
 //! `loaded.json` and `loaded.md` into the output directory.
 //!
@@ -130,10 +131,13 @@ impl Steal {
 }
 
 /// A pose later than the frame period.
+/// A pose later than the frame period, or (`missing` > 0) the first pose
+/// after frames that made none: dropped or refused on the way.
 struct Late {
     seq: u64,
     capture_ns: u64,
     latency_us: f64,
+    missing: u64,
 }
 
 /// One run of the pipeline with `flags`, under `load` or not: its report,
@@ -191,6 +195,7 @@ fn run(
             )?;
             let mut poses = client.poses()?;
             let mut late = Vec::new();
+            let mut next_seq = 0;
             while !done.load(Ordering::Relaxed) {
                 let Some(p) = poses.next(Duration::from_millis(200))? else {
                     continue;
@@ -199,11 +204,14 @@ fn run(
                 let e2e = t.stages[StageId::Tracker.index()]
                     .published_ns
                     .saturating_sub(t.capture_ns);
-                if e2e > period_ns {
+                let missing = p.head.seq.saturating_sub(next_seq);
+                next_seq = next_seq.max(p.head.seq + 1);
+                if e2e > period_ns || missing > 0 {
                     late.push(Late {
                         seq: p.head.seq,
                         capture_ns: t.capture_ns,
                         latency_us: e2e as f64 / 1000.0,
+                        missing,
                     });
                 }
             }
@@ -375,9 +383,12 @@ fn main() -> Result<()> {
                 f(&e["max"]),
             ));
             for l in &late {
+                let what = match l.missing {
+                    0 => format!("pose {} late", l.seq),
+                    n => format!("{n} frame(s) before {} made no pose", l.seq),
+                };
                 log.push_str(&format!(
-                    "{w}x{h} {label}: pose {} late, {:.0} µs end to end; steal {:.0} ms in the 100 ms before\n",
-                    l.seq,
+                    "{w}x{h} {label}: {what}, {:.0} µs end to end; steal {:.0} ms in the 100 ms before\n",
                     l.latency_us,
                     steal.before(l.capture_ns + (l.latency_us * 1000.0) as u64, 100_000_000)
                 ));
@@ -394,7 +405,8 @@ fn main() -> Result<()> {
                 "published": published,
                 "dropped": drops,
                 "late_poses": late_n,
-                "late_seen": late.len(),
+                "late_seen": late.iter().filter(|l| l.latency_us * 1000.0 > 1e9 / o.fps).count(),
+                "missing_seen": late.iter().map(|l| l.missing).sum::<u64>(),
                 "steal_ms_per_s": steal_rate,
                 "clock_jitter": r["deadline"]["clock_jitter"],
                 "page_faults": r["stages"].as_object().map(|s| s.iter().map(|(k, v)| (k.clone(), v["page_faults"].clone())).collect::<serde_json::Map<_, _>>()),
@@ -402,7 +414,7 @@ fn main() -> Result<()> {
         }
     }
     if !log.is_empty() {
-        md.push_str("\n## Late poses\n\n```\n");
+        md.push_str("\n## Late poses and frames without a pose\n\n```\n");
         md.push_str(&log);
         md.push_str("```\n");
     }
