@@ -270,11 +270,6 @@ impl StageStats {
         self.ledger.record_jitter(ns);
     }
 
-    /// Page faults on the hot path, over every incarnation.
-    pub fn faults(&self) -> u64 {
-        Ledger::get(&self.ledger.faults)
-    }
-
     /// The cumulative state, as the `metrics` message.
     pub fn snapshot(&mut self, out: &mut StageMetrics) {
         self.count_faults();

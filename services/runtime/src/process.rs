@@ -67,20 +67,30 @@ pub fn set_scheduling(policy: crate::config::Scheduling, priority: i32) -> std::
     Ok(())
 }
 
-/// Why a real-time policy may be refused here: the soft RLIMIT_RTPRIO
-/// (and whether the process is root), in words for a one-line message.
-pub fn realtime_limits() -> String {
+/// The soft limit of `resource` (`getrlimit`).
+fn soft_limit(resource: libc::__rlimit_resource_t) -> libc::rlim_t {
     let mut r = libc::rlimit {
         rlim_cur: 0,
         rlim_max: 0,
     };
     // SAFETY: getrlimit writes the struct it is given.
-    unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut r) };
+    unsafe { libc::getrlimit(resource, &mut r) };
+    r.rlim_cur
+}
+
+fn is_root() -> bool {
     // SAFETY: geteuid has no preconditions.
-    let root = unsafe { libc::geteuid() } == 0;
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// Why a real-time policy may be refused here: the soft RLIMIT_RTPRIO
+/// (and whether the process is root), in words for a one-line message.
+pub fn realtime_limits() -> String {
+    let r = soft_limit(libc::RLIMIT_RTPRIO);
+    let root = is_root();
     format!(
         "RLIMIT_RTPRIO is {} (`ulimit -r`){}",
-        r.rlim_cur,
+        r,
         if root {
             ""
         } else {
@@ -177,29 +187,17 @@ pub fn may_lock_memory() -> bool {
             u64::from_str_radix(hex, 16).ok()
         })
         .is_some_and(|caps| caps & (1 << 14) != 0);
-    let mut r = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: getrlimit writes the struct it is given.
-    unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) };
-    cap || r.rlim_cur == libc::RLIM_INFINITY
+    cap || soft_limit(libc::RLIMIT_MEMLOCK) == libc::RLIM_INFINITY
 }
 
 /// The soft RLIMIT_MEMLOCK, in words for a one-line message.
 pub fn memlock_limit() -> String {
-    let mut r = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: getrlimit writes the struct it is given.
-    unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) };
-    // SAFETY: geteuid has no preconditions.
-    let root = unsafe { libc::geteuid() } == 0;
-    let limit = if r.rlim_cur == libc::RLIM_INFINITY {
+    let r = soft_limit(libc::RLIMIT_MEMLOCK);
+    let root = is_root();
+    let limit = if r == libc::RLIM_INFINITY {
         "unlimited".to_string()
     } else {
-        format!("{} KiB", r.rlim_cur / 1024)
+        format!("{} KiB", r / 1024)
     };
     format!(
         "RLIMIT_MEMLOCK is {limit} (`ulimit -l`){}",

@@ -395,7 +395,8 @@ impl Stage {
     /// one after the upstream restarted) comes from shared memory mapped
     /// as it was received: it is prefaulted then, and the faults of the
     /// mapping and the prefault are not counted as the hot path's (one
-    /// `getrusage` per call tells them apart).
+    /// `getrusage` per call tells them apart: with `lock_memory`, mapping
+    /// the segment populates it, and that counts as ~300 faults).
     pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
         let before = self.stats.faults_now();
         let taken = input.newest(&mut self.stats);
