@@ -342,6 +342,40 @@ pub const DEFAULT_PREFIX: &str = "iox2_";
 /// deployment): a node of the prefix that is being created at this very
 /// moment would find its counter gone and make a new one.
 /// `me`: a node of the caller's that is about to go (not counted).
+/// Removes the node files of `prefix` that iceoryx2 no longer sees as a
+/// node: a `.node_monitor_context` or `.node_monitor_owner_lock` whose
+/// `.node_monitor` is gone, older than a second. A process killed while
+/// it cleaned up a dead node (iceoryx2 does that whenever a node is
+/// created) or while it created its own leaves them: seen in the chaos
+/// test, where restarted stages are killed at random moments. Only called
+/// when no other node of the prefix is alive.
+fn remove_half_removed_nodes(config: &Config, prefix: &str) {
+    let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    let monitor = ".node_monitor";
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(stem) = [
+            format!("{monitor}_context"),
+            format!("{monitor}_owner_lock"),
+        ]
+        .iter()
+        .find_map(|suffix| name.strip_prefix(prefix)?.strip_suffix(suffix.as_str()))
+        .map(|id| format!("{prefix}{id}")) else {
+            continue;
+        };
+        let old = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t.elapsed().is_ok_and(|a| a.as_secs() >= 1));
+        if old && !dir.join(format!("{stem}{monitor}")).exists() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 pub fn remove_counter_if_unused(prefix: &str, me: Option<&Node<Sv>>) -> Result<bool, IpcError> {
     let config = iceoryx2_config(prefix)?;
     let mine = me.map(|n| n.id().value());
@@ -363,10 +397,56 @@ pub fn remove_counter_if_unused(prefix: &str, me: Option<&Node<Sv>>) -> Result<b
     if others > 0 {
         return Ok(false);
     }
+    remove_half_removed_nodes(&config, prefix);
     // SAFETY: no process of this prefix is running (just checked; see the
     // caveat above): the segment is iceoryx2's counter of node ids.
     ctx!(
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Sv>(&config) },
         "remove the node counter of prefix {prefix}"
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_removed_nodes_go_and_whole_ones_stay() {
+        let prefix = format!("halfrm{}_", std::process::id());
+        let config = iceoryx2_config(&prefix).unwrap();
+        let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+        std::fs::create_dir_all(&dir).unwrap();
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(5);
+        let touch = |name: &str, when: std::time::SystemTime| {
+            let f = std::fs::File::create(dir.join(name)).unwrap();
+            f.set_modified(when).unwrap();
+        };
+        // Half removed: no `.node_monitor`.
+        touch(&format!("{prefix}11.node_monitor_context"), old);
+        touch(&format!("{prefix}11.node_monitor_owner_lock"), old);
+        // Whole: all three.
+        for s in ["", "_context", "_owner_lock"] {
+            touch(&format!("{prefix}22.node_monitor{s}"), old);
+        }
+        // Being made right now: too young to touch.
+        touch(
+            &format!("{prefix}33.node_monitor_context"),
+            std::time::SystemTime::now(),
+        );
+        // Another prefix's.
+        touch(&format!("other{prefix}44.node_monitor_context"), old);
+        remove_half_removed_nodes(&config, &prefix);
+        let left = |name: String| dir.join(name).exists();
+        assert!(!left(format!("{prefix}11.node_monitor_context")));
+        assert!(!left(format!("{prefix}11.node_monitor_owner_lock")));
+        assert!(left(format!("{prefix}22.node_monitor_context")));
+        assert!(left(format!("{prefix}22.node_monitor_owner_lock")));
+        assert!(left(format!("{prefix}33.node_monitor_context")));
+        assert!(left(format!("other{prefix}44.node_monitor_context")));
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            if e.file_name().to_string_lossy().contains(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
