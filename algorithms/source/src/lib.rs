@@ -9,11 +9,21 @@
 //! - [`images`]: the files of an image sequence, in name order.
 //! - [`y4m`]: YUV4MPEG2 streams (luma plane).
 //! - [`silhouette`]: gray to binary, by a fixed threshold or Otsu's.
+//! - [`background`]: a per-pixel background model for a fixed camera.
+//! - [`cleanup`]: opening, closing, holes filled, small components
+//!   removed, an ignore mask.
+//! - [`segment`]: one frame size's segmentation, the method then the
+//!   clean-up, into the caller's mask.
+//! - [`appearance`]: the synthetic figure as a camera sees it.
 
+pub mod appearance;
+pub mod background;
+pub mod cleanup;
 pub mod images;
 pub mod params;
+pub mod segment;
 pub mod silhouette;
 pub mod synthetic;
 pub mod y4m;
 
-pub use params::{Params, SourceKind, Threshold};
+pub use params::{Appearance, CleanupParams, Params, Silhouette, SourceKind, Threshold};

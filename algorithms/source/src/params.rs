@@ -17,13 +17,79 @@ pub enum SourceKind {
     Y4m,
 }
 
-/// A gray level, or "otsu".
+/// How gray frames become silhouettes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Silhouette {
+    /// Foreground above the fixed `threshold` (below it with `invert`).
+    Threshold,
+    /// Otsu's level of each frame, then as `threshold`.
+    #[default]
+    Otsu,
+    /// The per-pixel background model of a fixed camera
+    /// (`[source.background]`).
+    Background,
+}
+
+/// How synthetic frames look.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Appearance {
+    /// The silhouette itself (a MASK8 frame, no segmentation).
+    #[default]
+    Mask,
+    /// A camera's view: the figure textured over a background, with
+    /// sensor noise, an illumination drift and a soft shadow, segmented
+    /// by the configured `silhouette` method.
+    Gray,
+}
+
+/// The fixed threshold: a gray level. (A string is read only to refuse
+/// the older `threshold = "otsu"` with a pointer to `silhouette`.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Threshold {
     Level(u8),
     Named(String),
 }
+
+/// The clean-up of gray sources' silhouettes (`[source.cleanup]`); an
+/// absent key takes the method's default: nothing for `threshold` and
+/// `otsu` (the mask as thresholded), [`CleanupParams::BACKGROUND`] for
+/// `background`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CleanupParams {
+    pub open_radius: Option<u32>,
+    pub close_radius: Option<u32>,
+    pub max_hole_area: Option<u32>,
+    pub min_area: Option<u32>,
+    pub keep: Option<crate::cleanup::Keep>,
+    /// An image of pixels to ignore (nonzero: never foreground), for a
+    /// fixed camera; resized to the frame if its size differs.
+    pub ignore: String,
+}
+
+impl CleanupParams {
+    /// The background method's clean-up: gaps of up to 5 px closed, then
+    /// specks, hairs and lumps thinner than 5 px opened away, holes up
+    /// to 400 px filled, components under 200 px removed. (An opening of
+    /// radius 1 left lumps on the outline that the skeleton followed:
+    /// arm3 over a texture with noise σ 8 went from 11.8° to 1.2° joint
+    /// RMSE with radius 2.)
+    pub const BACKGROUND: Cleanup = Cleanup {
+        open_radius: 2,
+        close_radius: 2,
+        max_hole_area: 400,
+        min_area: 200,
+        keep: crate::cleanup::Keep::All,
+    };
+}
+
+use crate::background::BackgroundParams;
+use crate::cleanup::Cleanup;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -41,10 +107,30 @@ pub struct Params {
     pub path: String,
     /// Images: start again after the last file.
     pub looped: bool,
-    /// Gray frames to silhouette: foreground is brighter than the
-    /// threshold (a level 0–255, or "otsu"), or darker with `invert`.
+    /// Gray frames to silhouettes: by a fixed `threshold`, Otsu's, or
+    /// the background model; foreground is brighter than the level, or
+    /// darker with `invert` (threshold and otsu).
+    pub silhouette: Silhouette,
     pub threshold: Threshold,
     pub invert: bool,
+    /// The background model (`silhouette = "background"`).
+    pub background: BackgroundParams,
+    /// The clean-up of gray sources' silhouettes.
+    pub cleanup: CleanupParams,
+    /// Synthetic: the silhouette itself, or a camera's gray view of it.
+    pub appearance: Appearance,
+    /// Synthetic gray: the background image (empty: a texture drawn from
+    /// the seed), resized to the frame.
+    pub backdrop: String,
+    /// Synthetic gray: Gaussian sensor noise (gray levels), the relative
+    /// amplitude of a slow global illumination drift, the darkening of the
+    /// soft shadow under the figure (0: none).
+    pub noise_sigma: f64,
+    pub illumination_drift: f64,
+    pub shadow: f64,
+    /// Synthetic gray: frames of the empty scene before the figure
+    /// enters (the trajectory starts after them).
+    pub empty_frames: u32,
     /// y4m: hold the input to `pipeline.fps` instead of its own rate.
     pub pace: bool,
     /// y4m: the stream's header line, when the launcher has read it from
@@ -65,8 +151,17 @@ impl Default for Params {
             boundary_noise: style.boundary_noise,
             path: String::new(),
             looped: false,
-            threshold: Threshold::Named("otsu".into()),
+            silhouette: Silhouette::Otsu,
+            threshold: Threshold::Level(128),
             invert: false,
+            background: BackgroundParams::default(),
+            cleanup: CleanupParams::default(),
+            appearance: Appearance::Mask,
+            backdrop: String::new(),
+            noise_sigma: 4.0,
+            illumination_drift: 0.1,
+            shadow: 0.35,
+            empty_frames: 0,
             pace: false,
             stream_header: String::new(),
         }
@@ -82,12 +177,33 @@ pub struct InvalidParam {
 }
 
 impl Params {
-    /// The fixed threshold, or None for Otsu.
-    pub fn level(&self) -> Option<u8> {
+    /// The fixed threshold (valid params hold a level).
+    pub fn level(&self) -> u8 {
         match self.threshold {
-            Threshold::Level(l) => Some(l),
-            Threshold::Named(_) => None,
+            Threshold::Level(l) => l,
+            Threshold::Named(_) => 128,
         }
+    }
+
+    /// The clean-up, absent keys taken from the method's default.
+    pub fn cleanup(&self) -> Cleanup {
+        let d = match self.silhouette {
+            Silhouette::Background => CleanupParams::BACKGROUND,
+            _ => Cleanup::default(),
+        };
+        let c = &self.cleanup;
+        Cleanup {
+            open_radius: c.open_radius.unwrap_or(d.open_radius),
+            close_radius: c.close_radius.unwrap_or(d.close_radius),
+            max_hole_area: c.max_hole_area.unwrap_or(d.max_hole_area),
+            min_area: c.min_area.unwrap_or(d.min_area),
+            keep: c.keep.unwrap_or(d.keep),
+        }
+    }
+
+    /// Whether frames reach the pipeline as gray images to segment.
+    pub fn is_gray(&self) -> bool {
+        self.kind != SourceKind::Synthetic || self.appearance == Appearance::Gray
     }
 
     /// The synthetic figure's drawing style.
@@ -112,13 +228,51 @@ impl Params {
                 return bad(field, format!("{v} must be finite and in [{lo}, {hi}]"));
             }
         }
-        if let Threshold::Named(n) = &self.threshold
-            && n != "otsu"
-        {
-            return bad(
-                "threshold",
-                format!("{n:?}: expected a level 0-255 or \"otsu\""),
-            );
+        for (field, v, lo, hi) in [
+            ("noise_sigma", self.noise_sigma, 0.0, 64.0),
+            ("illumination_drift", self.illumination_drift, 0.0, 0.5),
+            ("shadow", self.shadow, 0.0, 0.9),
+        ] {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return bad(field, format!("{v} must be finite and in [{lo}, {hi}]"));
+            }
+        }
+        match &self.threshold {
+            Threshold::Named(n) if n == "otsu" => {
+                return bad(
+                    "threshold",
+                    "\"otsu\" is now a method: write `silhouette = \"otsu\"` (threshold is a level 0-255, used by `silhouette = \"threshold\"`)".into(),
+                );
+            }
+            Threshold::Named(n) => {
+                return bad("threshold", format!("{n:?}: expected a level 0-255"));
+            }
+            Threshold::Level(_) => {}
+        }
+        if let Err((field, why)) = self.background.check() {
+            return Err(InvalidParam { field, why });
+        }
+        let c = self.cleanup();
+        for (field, v, hi) in [
+            ("cleanup.open_radius", c.open_radius, 16),
+            ("cleanup.close_radius", c.close_radius, 16),
+        ] {
+            if v > hi {
+                return bad(field, format!("{v} must be at most {hi}"));
+            }
+        }
+        for (field, path) in [
+            ("cleanup.ignore", &self.cleanup.ignore),
+            ("backdrop", &self.backdrop),
+        ] {
+            if !path.is_empty()
+                && let Err(e) = image::ImageReader::open(path)
+                    .and_then(|r| r.with_guessed_format())
+                    .map_err(|e| e.to_string())
+                    .and_then(|r| r.into_dimensions().map_err(|e| e.to_string()))
+            {
+                return bad(field, format!("{path}: {e}"));
+            }
         }
         if !self.stream_header.is_empty()
             && let Err(e) = crate::y4m::parse_header(self.stream_header.as_bytes())
@@ -161,6 +315,35 @@ mod tests {
             ..Params::default()
         };
         assert_eq!(p.validate().unwrap_err().field, "threshold");
+        let p = Params {
+            threshold: Threshold::Named("otsu".into()),
+            ..Params::default()
+        };
+        let e = p.validate().unwrap_err();
+        assert!(e.why.contains("silhouette = \"otsu\""), "{e}");
+        let p = Params {
+            background: BackgroundParams {
+                learning_rate: 2.0,
+                ..BackgroundParams::default()
+            },
+            ..Params::default()
+        };
+        assert_eq!(p.validate().unwrap_err().field, "background.learning_rate");
+        let p = Params {
+            cleanup: CleanupParams {
+                ignore: "/nonexistent/ignore.png".into(),
+                ..CleanupParams::default()
+            },
+            ..Params::default()
+        };
+        let e = p.validate().unwrap_err();
+        assert_eq!(e.field, "cleanup.ignore");
+        assert!(e.why.contains("/nonexistent/ignore.png"), "{e}");
+        let p = Params {
+            noise_sigma: -1.0,
+            ..Params::default()
+        };
+        assert_eq!(p.validate().unwrap_err().field, "noise_sigma");
         Params::default().validate().unwrap();
     }
 }

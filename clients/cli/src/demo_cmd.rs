@@ -11,7 +11,10 @@ use skelstream_distmap::{
 };
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
+use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_source::{Appearance, Silhouette};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -31,6 +34,18 @@ pub struct Args {
     /// Seed of the trajectory and the limb widths.
     #[arg(long, default_value_t = 42)]
     seed: u64,
+    /// How the frames look: the silhouette itself, or a camera's gray
+    /// view (the figure over a background, with noise, an illumination
+    /// drift and a shadow) segmented by the background model after
+    /// `[source.background] bootstrap_frames` frames of the empty scene.
+    #[arg(long, value_enum, default_value = "mask")]
+    appearance: Appearance,
+    /// Gray: the background image (default: a texture from the seed).
+    #[arg(long)]
+    backdrop: Option<String>,
+    /// Gray: the sensor noise's standard deviation, in gray levels.
+    #[arg(long, default_value_t = 4.0)]
+    noise_sigma: f64,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -68,13 +83,56 @@ pub fn run(args: Args) -> Result<()> {
         vec![Frame::default(); n],
         vec![Frame::default(); n],
     );
+    // A camera's view: the scene, its gray frame, the segmentation.
+    let mut camera = match args.appearance {
+        Appearance::Mask => None,
+        Appearance::Gray => {
+            let params = skelstream_source::Params {
+                silhouette: Silhouette::Background,
+                noise_sigma: args.noise_sigma,
+                ..Default::default()
+            };
+            params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+            let backdrop = match &args.backdrop {
+                Some(p) => Some(read_backdrop(p, w, h).map_err(anyhow::Error::msg)?),
+                None => None,
+            };
+            let look = Look {
+                noise_sigma: params.noise_sigma,
+                illumination_drift: params.illumination_drift,
+                shadow: params.shadow,
+                radius: style.radius,
+            };
+            let mut scene = Scene::new(w, h, look, args.seed, backdrop);
+            let mut seg = Segmenter::new(&params, w, h).map_err(anyhow::Error::msg)?;
+            let mut gray = vec![0u8; w * h];
+            // The empty scene, learned.
+            let empty = params.background.bootstrap_frames as usize;
+            for t in 0..empty {
+                scene.draw(None, t, &mut gray);
+                seg.segment(&gray, w, &mut mask);
+            }
+            Some((scene, seg, gray, vec![0u8; w * h], empty))
+        }
+    };
     let mut times: [Vec<f64>; 5] = Default::default();
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
     for t in 0..args.frames {
         let t0 = Instant::now();
         tr.params(t, &mut truth);
         radii(&model, &style, args.seed, t, &mut r);
-        render(&model, &truth, &r, &mut fr, &mut mask, w, h);
+        match &mut camera {
+            None => render(&model, &truth, &r, &mut fr, &mut mask, w, h),
+            Some((scene, seg, gray, figure, empty)) => {
+                render(&model, &truth, &r, &mut fr, figure, w, h);
+                scene.draw(Some(figure), t + *empty, gray);
+                if let Segmented::Relearn { foreground, .. } = seg.segment(gray, w, &mut mask) {
+                    bail!(
+                        "frame {t}: {foreground} px of foreground: the background model refused it"
+                    );
+                }
+            }
+        }
         let t1 = Instant::now();
         let m = Mask::packed(&mask, w, h)?;
         distance_map(DistMethod::Edt, &m, Spacing::UNIT, &mut dist, &mut ds)?;

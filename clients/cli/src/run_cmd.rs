@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use skelstream_launcher::input::Sized;
 use skelstream_runtime::config::PipelineConfig;
-use skelstream_source::SourceKind;
+use skelstream_source::{Appearance, Silhouette, SourceKind};
 
 #[derive(clap::Args, Default)]
 pub struct Args {
@@ -23,6 +23,15 @@ pub struct Args {
     /// The images source's directory or file pattern.
     #[arg(long)]
     path: Option<String>,
+    /// How gray frames become silhouettes (`source.silhouette`): a fixed
+    /// `threshold`, Otsu's, or the fixed camera's background model.
+    #[arg(long, value_enum)]
+    silhouette: Option<Silhouette>,
+    /// How the synthetic source's frames look (`source.appearance`): the
+    /// silhouette itself, or a camera's gray view of the figure over a
+    /// background, segmented by --silhouette.
+    #[arg(long, value_enum)]
+    appearance: Option<Appearance>,
     /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
     #[arg(long)]
     model: Option<String>,
@@ -104,6 +113,12 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     }
     if let Some(v) = &args.path {
         c.source.path = v.clone();
+    }
+    if let Some(v) = args.silhouette {
+        c.source.silhouette = v;
+    }
+    if let Some(v) = args.appearance {
+        c.source.appearance = v;
     }
     if let Some(v) = args.seed {
         c.source.seed = v;

@@ -368,6 +368,7 @@ impl Monitor {
                         },
                     },
                     page_faults: self.ledger(s).map_or(0, |l| l.faults),
+                    learned: self.ledger(s).map_or(0, |l| l.learned),
                     cpu_percent: if m.wall_ns > 0 {
                         100.0 * m.cpu_ns as f64 / m.wall_ns as f64
                     } else {

@@ -100,6 +100,10 @@ pub struct StageReport {
     /// Page faults of its working thread once it was ready (ports open,
     /// memory prefaulted), over every incarnation: faults on the hot path.
     pub page_faults: u64,
+    /// Source: gray frames its background model learned (its bootstrap,
+    /// and again after a refused frame); not published.
+    #[serde(default)]
+    pub learned: u64,
     pub cpu_percent: f64,
     pub pid: u32,
 }

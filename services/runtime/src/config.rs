@@ -502,13 +502,39 @@ mod tests {
     }
 
     #[test]
-    fn threshold_reads_a_level_or_otsu() {
+    fn threshold_is_a_level_and_otsu_a_silhouette_method() {
         let c = PipelineConfig::from_toml("[source]\nthreshold = 100").unwrap();
         // The method names are the algorithms' own.
         let c2 = PipelineConfig::from_toml("[distmap]\nmethod = \"chamfer-5-7-11\"").unwrap();
         assert_eq!(c2.distmap.method, skelstream_distmap::Method::Chamfer5711);
-        assert_eq!(c.source.level(), Some(100));
-        let c = PipelineConfig::from_toml("[source]\nthreshold = \"otsu\"").unwrap();
-        assert_eq!(c.source.level(), None);
+        assert_eq!(c.source.level(), 100);
+        // The older spelling is refused, pointing to the new one.
+        let e = err("[source]\nthreshold = \"otsu\"");
+        assert!(
+            e.contains("source.threshold") && e.contains("silhouette = \"otsu\""),
+            "{e}"
+        );
+        let c = PipelineConfig::from_toml(
+            "[source]\nsilhouette = \"background\"\n[source.background]\nbootstrap_frames = 12\n[source.cleanup]\nmin_area = 50\n",
+        )
+        .unwrap();
+        assert_eq!(
+            c.source.silhouette,
+            skelstream_source::Silhouette::Background
+        );
+        assert_eq!(c.source.background.bootstrap_frames, 12);
+        // Given keys win, absent ones take the method's defaults.
+        let clean = c.source.cleanup();
+        assert_eq!(clean.min_area, 50);
+        assert_eq!(
+            clean.close_radius,
+            skelstream_source::CleanupParams::BACKGROUND.close_radius
+        );
+        assert!(
+            err("[source.background]\nlearning_rate = 0")
+                .contains("source.background.learning_rate")
+        );
+        assert!(err("[source.background]\nbogus = 1").contains("bogus"));
+        assert!(err("[source]\nsilhouette = \"mog\"").contains("mog"));
     }
 }

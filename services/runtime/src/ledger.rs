@@ -55,6 +55,9 @@ pub struct Ledger {
     /// Page faults of the working thread once the stage was ready (its
     /// ports open, its memory prefaulted): faults on the hot path.
     pub faults: AtomicU64,
+    /// The source's gray frames learned by its background model (not
+    /// published: the model's bootstrap).
+    pub learned: AtomicU64,
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
     /// [`jitter_bucket`], and the largest, ns.
@@ -164,6 +167,7 @@ impl Ledger {
             foreign: Self::get(&self.foreign),
             incarnations: Self::get(&self.incarnations),
             faults: Self::get(&self.faults),
+            learned: Self::get(&self.learned),
         }
     }
 }
@@ -181,6 +185,7 @@ pub struct Counts {
     pub foreign: u64,
     pub incarnations: u64,
     pub faults: u64,
+    pub learned: u64,
 }
 
 /// A ledger mapped from its file (shared with the other processes that

@@ -265,6 +265,16 @@ impl StageStats {
         }
     }
 
+    /// Counts a gray frame the source's background model learned.
+    pub fn learned(&self) {
+        Ledger::add(&self.ledger.learned, 1);
+    }
+
+    /// Frames learned, over every incarnation.
+    pub fn learned_count(&self) -> u64 {
+        Ledger::get(&self.ledger.learned)
+    }
+
     /// Records that the source made a frame `ns` after its planned time.
     pub fn record_jitter(&self, ns: u64) {
         self.ledger.record_jitter(ns);

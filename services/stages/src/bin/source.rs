@@ -17,9 +17,11 @@ use skelstream_runtime::ipc::notify;
 use skelstream_runtime::port::{Frames, Output};
 use skelstream_runtime::process::{CountingAlloc, now_ns};
 use skelstream_runtime::stage::stop_requested;
-use skelstream_source::SourceKind;
-use skelstream_source::silhouette::{binarize, histogram, otsu};
+use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::cleanup::Cleaned;
+use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
+use skelstream_source::{Appearance, SourceKind};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -40,14 +42,15 @@ impl Out {
         self.frames.sent()
     }
 
-    /// Loans a `w × h` mask sample, lets `fill` write it (returning false
-    /// to refuse the frame) and publishes it with its trace.
+    /// Loans a `w × h` mask sample, lets `fill` write it and publishes
+    /// it with its trace, unless `fill` made no mask (a frame the
+    /// background model learned, counted; or refused, counted).
     fn publish(
         &mut self,
         stage: &mut Stage,
         (w, h): (usize, usize),
         capture_ns: u64,
-        fill: impl FnOnce(&mut [u8]) -> bool,
+        fill: impl FnOnce(&mut [u8]) -> Segmented,
     ) -> Result<()> {
         if w == 0 || h == 0 || w * h > self.max_pixels {
             stage.refuse(format_args!(
@@ -58,8 +61,29 @@ impl Out {
         }
         let received_ns = now_ns();
         let mut sample = self.frames.loan_slice(w * h)?;
-        if !fill(sample.payload_mut()) {
-            return Ok(());
+        match fill(sample.payload_mut()) {
+            Segmented::Mask(_) => {}
+            Segmented::Learning { left } => {
+                stage.stats.learned();
+                if left == 0 {
+                    eprintln!(
+                        "skelstream-source: the background model is made from {} frames; segmenting",
+                        stage.config.source.background.bootstrap_frames
+                    );
+                }
+                return Ok(());
+            }
+            Segmented::Relearn { foreground, pixels } => {
+                let (learn, max) = (
+                    stage.config.source.background.bootstrap_frames,
+                    stage.config.source.background.max_foreground,
+                );
+                stage.refuse(format_args!(
+                    "frame of {w}x{h}: {:.0} % foreground, above background.max_foreground = {max}: the scene changed (lights, camera moved, lens covered); the background model learns again from the next {learn} frames",
+                    100.0 * foreground as f64 / pixels as f64,
+                ));
+                return Ok(());
+            }
         }
         let head = Head {
             seq: self.seq(),
@@ -79,6 +103,30 @@ impl Out {
         self.frames
             .send_counted(sample, head, received_ns, &mut stage.stats)?;
         Ok(())
+    }
+}
+
+/// The segmentation of gray frames, made again when their size changes
+/// (an image sequence of mixed sizes; the y4m header).
+struct Gray {
+    segmenter: Option<Segmenter>,
+}
+
+impl Gray {
+    /// The segmenter for `w × h` frames; None (refused, counted) when
+    /// its ignore mask cannot be read.
+    fn at(&mut self, stage: &mut Stage, w: usize, h: usize) -> Option<&mut Segmenter> {
+        if self.segmenter.as_ref().is_none_or(|s| s.size() != (w, h)) {
+            match Segmenter::new(&stage.config.source, w, h) {
+                Ok(s) => self.segmenter = Some(s),
+                Err(why) => {
+                    stage.refuse(format_args!("{why}"));
+                    self.segmenter = None;
+                    return None;
+                }
+            }
+        }
+        self.segmenter.as_mut()
     }
 }
 
@@ -172,71 +220,116 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
     let mut frames = vec![Frame::default(); dof];
     // Written once, so that its pages are there before the first frame.
-    let mut scratch = if cfg.launcher.prefault {
-        vec![1u8; w * h]
-    } else {
-        Vec::with_capacity(w * h)
+    let fill = |n: usize| {
+        let mut v = if cfg.launcher.prefault {
+            vec![1u8; n]
+        } else {
+            Vec::with_capacity(n)
+        };
+        v.clear();
+        v
     };
-    scratch.clear();
+    let mut scratch = fill(w * h);
+    // A camera's view: the figure drawn into `figure`, seen in `gray`,
+    // segmented into the sample.
+    let mut camera = match cfg.source.appearance {
+        Appearance::Mask => None,
+        Appearance::Gray => {
+            let backdrop = match cfg.source.backdrop.as_str() {
+                "" => None,
+                path => Some(read_backdrop(path, w, h).map_err(anyhow::Error::msg)?),
+            };
+            let look = Look {
+                noise_sigma: cfg.source.noise_sigma,
+                illumination_drift: cfg.source.illumination_drift,
+                shadow: cfg.source.shadow,
+                radius: style.radius,
+            };
+            let scene = Scene::new(w, h, look, seed, backdrop);
+            let segmenter = Segmenter::new(&cfg.source, w, h).map_err(anyhow::Error::msg)?;
+            Some((scene, segmenter, vec![0u8; w * h], vec![0u8; w * h]))
+        }
+    };
+    let empty = match camera {
+        Some(_) => cfg.source.empty_frames as u64,
+        None => 0,
+    };
     stage.ready();
-    let first = out.seq();
+    // Frames made so far (a restarted source goes on from there; its
+    // background model learns again).
+    let first = out.seq() + stage.stats.errors() + stage.stats.learned_count();
     let mut pacer = Pacer::new(period_ns, first);
     for t in first..limit {
         let Some(capture_ns) = pacer.wait(t, stage) else {
             break;
         };
-        trajectory.params(t as usize, &mut q);
-        radii(&model, &style, seed, t as usize, &mut r);
-        let mut gt = GroundTruth {
-            seq: out.seq(),
-            capture_ns,
-            dof: dof as u32,
-            effector_count: ne as u32,
-            params: [0.0; MAX_DOF],
-            effectors: [[0.0; 2]; MAX_EFFECTORS],
-        };
-        gt.params[..dof].copy_from_slice(&q);
+        // The figure's frame; None: the empty scene.
+        let pose = t.checked_sub(empty).map(|p| p as usize);
+        if let Some(p) = pose {
+            trajectory.params(p, &mut q);
+            radii(&model, &style, seed, p, &mut r);
+        }
+        let seq = out.seq();
         // The truth goes first: a consumer pairing poses with their truth
         // must have it when the pose comes (on one core, the frame's
-        // notification may run the whole pipeline before the source goes on).
-        forward(&model, &q, &mut frames);
-        for e in 0..ne {
-            let p = point(&model, &frames, Point::Effector(e)).0;
-            gt.effectors[e] = [p.x, p.y];
-        }
-        if truth.send_copy(gt).is_ok() {
-            notify(&truth_notifier);
-        }
-        out.publish(stage, (w, h), capture_ns, |mask| {
-            render(&model, &q, &r, &mut frames, mask, w, h);
-            boundary_noise(
-                mask,
-                w,
-                h,
-                style.boundary_noise,
-                seed,
-                t as usize,
-                &mut scratch,
-            );
-            true
+        // notification may run the whole pipeline before the source
+        // goes on). None is sent for a frame without the figure or
+        // without a mask.
+        let send_truth = |frames: &mut [Frame]| {
+            let Some(_) = pose else { return };
+            let mut gt = GroundTruth {
+                seq,
+                capture_ns,
+                dof: dof as u32,
+                effector_count: ne as u32,
+                params: [0.0; MAX_DOF],
+                effectors: [[0.0; 2]; MAX_EFFECTORS],
+            };
+            gt.params[..dof].copy_from_slice(&q);
+            forward(&model, &q, frames);
+            for e in 0..ne {
+                let p = point(&model, frames, Point::Effector(e)).0;
+                gt.effectors[e] = [p.x, p.y];
+            }
+            if truth.send_copy(gt).is_ok() {
+                notify(&truth_notifier);
+            }
+        };
+        let draw = |mask: &mut [u8], frames: &mut [Frame], scratch: &mut Vec<u8>| {
+            render(&model, &q, &r, frames, mask, w, h);
+            boundary_noise(mask, w, h, style.boundary_noise, seed, t as usize, scratch);
+        };
+        out.publish(stage, (w, h), capture_ns, |mask| match &mut camera {
+            None => {
+                send_truth(&mut frames);
+                draw(mask, &mut frames, &mut scratch);
+                Segmented::Mask(Cleaned::default())
+            }
+            Some((scene, segmenter, figure, gray)) => {
+                if pose.is_some() {
+                    draw(figure, &mut frames, &mut scratch);
+                    scene.draw(Some(figure), t as usize, gray);
+                } else {
+                    scene.draw(None, t as usize, gray);
+                }
+                let outcome = segmenter.segment(gray, w, mask);
+                if let Segmented::Mask(_) = outcome {
+                    send_truth(&mut frames);
+                }
+                outcome
+            }
         })?;
         stage.tick();
     }
     Ok(())
 }
 
-/// Thresholds a gray frame into a mask, by the configured level or Otsu's.
-fn silhouette(level: Option<u8>, invert: bool, gray: &[u8], w: usize, h: usize, mask: &mut [u8]) {
-    let level = level.unwrap_or_else(|| otsu(&histogram(gray, w, h, w)));
-    binarize(gray, w, h, w, level, invert, mask);
-}
-
 fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
     let files =
         skelstream_source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
     // A restarted source goes on with the file after the last one an
-    // earlier incarnation tried (published or refused).
-    let first = stage.stats.published() + stage.stats.errors();
+    // earlier incarnation tried (published, refused or learned).
+    let first = stage.stats.published() + stage.stats.errors() + stage.stats.learned_count();
     let n = files.len() as u64;
     let end = if stage.config.source.looped {
         limit
@@ -244,6 +337,7 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
         limit.min(n)
     };
     let mut pacer = Pacer::new(period_ns, first);
+    let mut segmenter = Gray { segmenter: None };
     for t in first..end {
         if pacer.wait(t, stage).is_none() {
             break;
@@ -259,10 +353,11 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
             }
         };
         let (w, h) = (gray.width() as usize, gray.height() as usize);
-        let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+        let Some(seg) = segmenter.at(stage, w, h) else {
+            continue;
+        };
         out.publish(stage, (w, h), now_ns(), |mask| {
-            silhouette(level, invert, gray.as_raw(), w, h, mask);
-            true
+            seg.segment(gray.as_raw(), w, mask)
         })?;
         stage.tick();
     }
@@ -331,7 +426,7 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     let header = stage.config.source.stream_header.clone();
     std::thread::spawn(move || y4m_reader(header, events_tx, buffers_rx));
     let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
-    let (level, invert) = (stage.config.source.level(), stage.config.source.invert);
+    let mut segmenter = Gray { segmenter: None };
     // (A restarted y4m source reads on from where stdin is.)
     let (mut size, mut t) = (None, out.seq());
     let mut pacer = Pacer::new(period_ns, t);
@@ -362,10 +457,9 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
                     break;
                 }
                 t += 1;
-                out.publish(stage, (w, h), now_ns(), |mask| {
-                    silhouette(level, invert, &gray, w, h, mask);
-                    true
-                })?;
+                if let Some(seg) = segmenter.at(stage, w, h) {
+                    out.publish(stage, (w, h), now_ns(), |mask| seg.segment(&gray, w, mask))?;
+                }
                 let _ = buffers.send(gray);
                 stage.tick();
             }
