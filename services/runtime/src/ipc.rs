@@ -416,6 +416,18 @@ mod tests {
         let config = iceoryx2_config(&prefix).unwrap();
         let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
         std::fs::create_dir_all(&dir).unwrap();
+        // The test's files go, whatever it finds.
+        struct Cleanup(std::path::PathBuf, String);
+        impl Drop for Cleanup {
+            fn drop(&mut self) {
+                for e in std::fs::read_dir(&self.0).into_iter().flatten().flatten() {
+                    if e.file_name().to_string_lossy().contains(&self.1) {
+                        let _ = std::fs::remove_file(e.path());
+                    }
+                }
+            }
+        }
+        let _cleanup = Cleanup(dir.clone(), prefix.clone());
         let old = std::time::SystemTime::now() - std::time::Duration::from_secs(5);
         let touch = |name: &str, when: std::time::SystemTime| {
             let f = std::fs::File::create(dir.join(name)).unwrap();
@@ -443,10 +455,5 @@ mod tests {
         assert!(left(format!("{prefix}22.node_monitor_owner_lock")));
         assert!(left(format!("{prefix}33.node_monitor_context")));
         assert!(left(format!("other{prefix}44.node_monitor_context")));
-        for e in std::fs::read_dir(&dir).unwrap().flatten() {
-            if e.file_name().to_string_lossy().contains(&prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
     }
 }
