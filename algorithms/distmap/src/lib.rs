@@ -169,6 +169,9 @@ pub enum Method {
 #[serde(deny_unknown_fields, default)]
 pub struct Params {
     pub method: Method,
+    /// The stage's time per frame, µs (received → published): a frame
+    /// over it counts in the stage's `over_budget` (0: no budget).
+    pub budget_us: u64,
 }
 
 impl Method {

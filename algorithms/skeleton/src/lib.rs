@@ -102,6 +102,9 @@ pub struct Params {
     pub prune_relative: f32,
     /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels.
     pub tolerance: f32,
+    /// The stage's time per frame, µs (received → published): a frame
+    /// over it counts in the stage's `over_budget` (0: no budget).
+    pub budget_us: u64,
 }
 
 impl Default for Params {
@@ -113,6 +116,7 @@ impl Default for Params {
             prune_min_length: 3.0,
             prune_relative: 1.5,
             tolerance: 1.0,
+            budget_us: 0,
         }
     }
 }

@@ -131,6 +131,9 @@ pub struct Params {
     /// Synthetic gray: frames of the empty scene before the figure
     /// enters (the trajectory starts after them).
     pub empty_frames: u32,
+    /// The stage's time per frame, µs (received → published): a frame
+    /// over it counts in the stage's `over_budget` (0: no budget).
+    pub budget_us: u64,
     /// y4m: hold the input to `pipeline.fps` instead of its own rate.
     pub pace: bool,
     /// y4m: the stream's header line, when the launcher has read it from
@@ -162,6 +165,7 @@ impl Default for Params {
             illumination_drift: 0.1,
             shadow: 0.35,
             empty_frames: 0,
+            budget_us: 0,
             pace: false,
             stream_header: String::new(),
         }

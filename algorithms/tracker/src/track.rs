@@ -98,6 +98,9 @@ pub struct TrackConfig {
     /// from the initial pose; the new fit is taken if it matches as many
     /// effectors and its residual is below this.
     pub suspect_px: f64,
+    /// The stage's time per frame, µs (received → published): a frame
+    /// over it counts in the stage's `over_budget` (0: no budget).
+    pub budget_us: u64,
 }
 
 impl Default for TrackConfig {
@@ -114,6 +117,7 @@ impl Default for TrackConfig {
             outlier_px: 8.0,
             curve_gate_px: 12.0,
             suspect_px: 4.0,
+            budget_us: 0,
         }
     }
 }

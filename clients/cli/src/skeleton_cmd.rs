@@ -58,6 +58,7 @@ pub fn run(args: Args) -> Result<()> {
         prune_min_length: args.prune.unwrap_or(d.prune_min_length),
         prune_relative: args.prune_relative.unwrap_or(d.prune_relative),
         tolerance: args.tolerance.unwrap_or(d.tolerance),
+        ..d
     };
     params.validate()?;
     if args.output.is_none()

@@ -55,7 +55,11 @@ impl Outcome {
             .filter(|&(_, n)| n > 0)
             .map(|(s, n)| format!("{s} refused {n}"))
             .collect();
+        let learned = r.stage(StageId::Source).learned;
         let what = match r.frames.published {
+            0 if learned > 0 => format!(
+                "the source published no frame: its background model learned all {learned} (the input is shorter than `source.background.bootstrap_frames`)"
+            ),
             0 => "the source published no frame".to_string(),
             n => format!("{n} frames published, none reached the tracker"),
         };
@@ -453,6 +457,7 @@ fn run(
         watch,
         monitor: Monitor::new(revolute)
             .with_deadline(deadline_ns(config))
+            .with_budgets(std::array::from_fn(|i| config.budget_us(StageId::ALL[i])))
             .with_ledgers(config_path.parent().unwrap_or(Path::new(".")))
             .context("create the stages' ledgers")?,
         sup: Supervisor::new(Policy::from_config(&config.launcher), &processes),

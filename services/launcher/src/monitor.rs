@@ -110,6 +110,8 @@ pub struct Monitor {
     /// Each frame's deadline (its period), ns; 0 for none.
     period_ns: u64,
     late_poses: u64,
+    /// Each stage's budget per frame, µs (0: none), for the report.
+    budgets_us: [u64; PROCESSES],
 }
 
 /// How many ground truths are kept to pair with poses: a slow consumer
@@ -127,7 +129,15 @@ impl Monitor {
             latencies: Latencies::new(),
             period_ns: 0,
             late_poses: 0,
+            budgets_us: [0; PROCESSES],
         }
+    }
+
+    /// The stages' budgets per frame (µs by `StageId::index`), reported
+    /// beside their `over_budget` counts.
+    pub fn with_budgets(mut self, budgets_us: [u64; PROCESSES]) -> Self {
+        self.budgets_us = budgets_us;
+        self
     }
 
     /// Counts the poses later than `period_ns` after their capture.
@@ -369,6 +379,8 @@ impl Monitor {
                     },
                     page_faults: self.ledger(s).map_or(0, |l| l.faults),
                     learned: self.ledger(s).map_or(0, |l| l.learned),
+                    over_budget: self.ledger(s).map_or(0, |l| l.over_budget),
+                    budget_us: self.budgets_us[s.index()],
                     cpu_percent: if m.wall_ns > 0 {
                         100.0 * m.cpu_ns as f64 / m.wall_ns as f64
                     } else {
@@ -461,6 +473,11 @@ impl Monitor {
         counter("restarts", "restarts by the launcher", &|s| {
             restarts(s) as u64
         });
+        counter(
+            "over_budget",
+            "outputs over the stage's budget_us (received to published)",
+            &|s| self.ledger(s).map_or(0, |l| l.over_budget),
+        );
         let _ = writeln!(
             o,
             "# HELP skelstream_latency_seconds latency quantiles: compute per stage, hop between stages, end to end"

@@ -104,6 +104,12 @@ pub struct StageReport {
     /// and again after a refused frame); not published.
     #[serde(default)]
     pub learned: u64,
+    /// Outputs over the stage's `budget_us` (received → published), and
+    /// that budget (0: none).
+    #[serde(default)]
+    pub over_budget: u64,
+    #[serde(default)]
+    pub budget_us: u64,
     pub cpu_percent: f64,
     pub pid: u32,
 }

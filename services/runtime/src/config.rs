@@ -18,6 +18,9 @@ pub enum ConfigError {
     Field { field: String, why: String },
 }
 
+/// The largest `budget_us`: 10 s.
+pub const MAX_BUDGET_US: u64 = 10_000_000;
+
 fn bad(field: impl Into<String>, why: impl Into<String>) -> ConfigError {
     ConfigError::Field {
         field: field.into(),
@@ -246,6 +249,18 @@ impl PipelineConfig {
         })
     }
 
+    /// Stage `s`'s time budget per frame, µs (`[<stage>] budget_us`; 0:
+    /// none).
+    pub fn budget_us(&self, s: StageId) -> u64 {
+        match s {
+            StageId::Source => self.source.budget_us,
+            StageId::Distmap => self.distmap.budget_us,
+            StageId::Skeleton => self.skeleton.budget_us,
+            StageId::Tracker => self.tracker.budget_us,
+            _ => 0,
+        }
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a config always serialises")
     }
@@ -327,6 +342,15 @@ impl PipelineConfig {
         self.tracker
             .validate()
             .map_err(|e| bad(format!("tracker.{}", e.field), e.why))?;
+        for s in StageId::STAGES {
+            let b = self.budget_us(s);
+            if b > MAX_BUDGET_US {
+                return Err(bad(
+                    format!("{}.budget_us", s.name()),
+                    format!("{b} µs is more than {MAX_BUDGET_US} (10 s): 0 for no budget"),
+                ));
+            }
+        }
         let cores = crate::process::cpu_count() as i32;
         for (name, launch) in &self.launcher.stage {
             let field = |f| format!("launcher.stage.{name}.{f}");
@@ -499,6 +523,13 @@ mod tests {
         assert!(err("[launcher.stage.tracker]\ncpu = 4096").contains("launcher.stage.tracker.cpu"));
         assert!(err("[launcher.stage.tracer]\ncpu = 0").contains("launcher.stage.tracer"));
         assert!(err("[bogus]\n").contains("bogus"));
+        assert!(err("[skeleton]\nbudget_us = 20000000").contains("skeleton.budget_us"));
+        let c =
+            PipelineConfig::from_toml("[distmap]\nbudget_us = 3000\n[tracker]\nbudget_us = 4000")
+                .unwrap();
+        assert_eq!(c.budget_us(StageId::Distmap), 3000);
+        assert_eq!(c.budget_us(StageId::Tracker), 4000);
+        assert_eq!(c.budget_us(StageId::Source), 0);
     }
 
     #[test]

@@ -58,6 +58,9 @@ pub struct Ledger {
     /// The source's gray frames learned by its background model (not
     /// published: the model's bootstrap).
     pub learned: AtomicU64,
+    /// Outputs that took longer than the stage's `budget_us` (received →
+    /// published).
+    pub over_budget: AtomicU64,
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
     /// [`jitter_bucket`], and the largest, ns.
@@ -168,6 +171,7 @@ impl Ledger {
             incarnations: Self::get(&self.incarnations),
             faults: Self::get(&self.faults),
             learned: Self::get(&self.learned),
+            over_budget: Self::get(&self.over_budget),
         }
     }
 }
@@ -186,6 +190,7 @@ pub struct Counts {
     pub incarnations: u64,
     pub faults: u64,
     pub learned: u64,
+    pub over_budget: u64,
 }
 
 /// A ledger mapped from its file (shared with the other processes that

@@ -60,6 +60,8 @@ pub struct StageStats {
     faults_counted: Option<u64>,
     /// Whether anything changed since the last snapshot.
     pub dirty: bool,
+    /// The stage's budget per output, ns (0: none).
+    pub budget_ns: u64,
 }
 
 impl StageStats {
@@ -100,6 +102,7 @@ impl StageStats {
             snapshot: 0,
             faults_counted: None,
             dirty: true,
+            budget_ns: 0,
         }
     }
 
@@ -213,9 +216,11 @@ impl StageStats {
     /// its compute time, hop and age in the histograms.
     pub fn record_output(&mut self, trace: &Trace, received_ns: u64, published_ns: u64) {
         self.outputs += 1;
-        let _ = self
-            .compute
-            .record(published_ns.saturating_sub(received_ns).max(1));
+        let compute = published_ns.saturating_sub(received_ns).max(1);
+        let _ = self.compute.record(compute);
+        if self.budget_ns > 0 && compute > self.budget_ns {
+            Ledger::add(&self.ledger.over_budget, 1);
+        }
         if let Some(up) = self.stage.upstream() {
             let up = trace.stages[up.index()].published_ns;
             let _ = self.hop.record(received_ns.saturating_sub(up).max(1));

@@ -321,10 +321,12 @@ impl Stage {
         ipc.consumers = config.pipeline.consumers as usize;
         let metrics = ipc.publisher(&ipc.metrics()?)?;
         let metrics_notifier = ipc.notifier(Topic::Metrics)?;
+        let mut stats = open_stats(stage, restarts, ledgers.as_deref())?;
+        stats.budget_ns = config.budget_us(stage) * 1000;
         Ok(Stage {
             interval_ns: config.metrics.interval_ms * 1_000_000,
             config,
-            stats: open_stats(stage, restarts, ledgers.as_deref())?,
+            stats,
             metrics,
             metrics_notifier,
             ipc,

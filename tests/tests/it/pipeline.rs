@@ -237,7 +237,16 @@ fn y4m(frames: &[Vec<u8>], w: usize, h: usize) -> Vec<u8> {
 /// `y4m_run` to a successful end: the report (checked against an
 /// observer) and stderr.
 fn run_y4m(test: &str, stream: Vec<u8>) -> (skelstream_launcher::report::Report, String) {
-    let (out, report, observed) = y4m_run(test, stream);
+    run_y4m_with(test, stream, &[])
+}
+
+/// `run_y4m` with more flags.
+fn run_y4m_with(
+    test: &str,
+    stream: Vec<u8>,
+    extra: &[&str],
+) -> (skelstream_launcher::report::Report, String) {
+    let (out, report, observed) = y4m_run_with(test, stream, extra);
     assert!(out.status.success(), "{}", stderr(&out));
     let r = read_report(&report);
     observed.assert_observed(&r);
@@ -247,11 +256,21 @@ fn run_y4m(test: &str, stream: Vec<u8>) -> (skelstream_launcher::report::Report,
 /// `skelstream run --source y4m` fed `stream` on stdin, to its end: its
 /// output, where its report is, and what an observer saw of its poses.
 fn y4m_run(test: &str, stream: Vec<u8>) -> (std::process::Output, std::path::PathBuf, Recorded) {
+    y4m_run_with(test, stream, &[])
+}
+
+/// `y4m_run` with more flags.
+fn y4m_run_with(
+    test: &str,
+    stream: Vec<u8>,
+    extra: &[&str],
+) -> (std::process::Output, std::path::PathBuf, Recorded) {
     let dir = scratch_dir(test);
     let (name, prefix) = names(test);
     let report = dir.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--source", "y4m", "--model", "arm2"].map(String::from));
+    args.extend(extra.iter().map(|s| s.to_string()));
     let observer = Recorder::poses_only(&name, &prefix);
     let mut child = spawn_cmd(
         Command::new(bin("skelstream"))
@@ -304,6 +323,29 @@ fn a_run_that_processes_nothing_exits_non_zero_saying_why() {
     );
     let r = read_report(&report);
     assert_eq!(r.frames.published, 0, "{r:?}");
+}
+
+/// A camera's video through the background model: the empty scene's 30
+/// frames are learned (counted, not published), the 30 that follow are
+/// segmented and tracked; a stream shorter than the bootstrap publishes
+/// nothing and exits 1 saying so. Seen failing with the learned frames
+/// published as empty masks (60 published).
+#[test]
+fn a_y4m_stream_is_segmented_by_the_background_model() {
+    let (w, h) = (640, 480);
+    let mut frames = vec![vec![40u8; w * h]; 30];
+    frames.extend(gray_frames(30, w, h));
+    let bg = ["--silhouette", "background"];
+    let (r, _) = run_y4m_with("y4mbg", y4m(&frames, w, h), &bg);
+    assert_eq!(r.stages["source"].learned, 30, "{r:?}");
+    assert_eq!(r.frames.published, 30, "{r:?}");
+    assert!(r.tracking.tracked_fraction >= 0.9, "{r:?}");
+
+    let (out, _, _) = y4m_run_with("y4mshort", y4m(&frames[..10], w, h), &bg);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let last = err.trim().lines().last().unwrap_or("");
+    assert!(last.contains("learned all 10"), "{err}");
 }
 
 #[test]
@@ -385,6 +427,43 @@ fn gray_frames_over_a_photograph_are_segmented_and_tracked() {
     }
 }
 
+/// `[<stage>] budget_us`: every output over its stage's budget is counted
+/// in `over_budget`, in the report beside the budget. A budget of 1 µs
+/// no frame meets, one of 10 s every frame meets, none: nothing counted.
+/// Seen failing with the comparison turned (`compute < budget`: the
+/// tracker's 60 counted, the distance map's none).
+#[test]
+fn frames_over_a_stage_budget_are_counted() {
+    let dir = scratch_dir("pipeline-budget");
+    let (name, prefix) = names("budget");
+    let config = dir.join("budget.toml");
+    std::fs::write(
+        &config,
+        "[distmap]\nbudget_us = 1\n[tracker]\nbudget_us = 10000000\n",
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "60", "--fps", "100", "--config"].map(String::from));
+    args.push(config.display().to_string());
+    run_ok(&args);
+    let r = read_report(&report);
+    let (d, t, k) = (
+        &r.stages["distmap"],
+        &r.stages["tracker"],
+        &r.stages["skeleton"],
+    );
+    assert_eq!(
+        (d.budget_us, t.budget_us, k.budget_us),
+        (1, 10_000_000, 0),
+        "{r:?}"
+    );
+    assert_eq!(d.over_budget, d.published, "every map over 1 µs: {r:?}");
+    assert!(d.published > 0, "{r:?}");
+    assert_eq!(t.over_budget, 0, "{r:?}");
+    assert_eq!(k.over_budget, 0, "no budget, nothing counted: {r:?}");
+}
+
 #[test]
 fn bad_configs_are_refused_with_the_field_named() {
     let dir = scratch_dir("pipeline-badconfig");
@@ -409,6 +488,7 @@ fn bad_configs_are_refused_with_the_field_named() {
             "launcher.stage.tracer",
         ),
         ("[tracker]\ngate_px = -1.0\n", "tracker.gate_px"),
+        ("[distmap]\nbudget_us = 99999999999\n", "distmap.budget_us"),
         ("[source]\nthreshold = \"otsu\"\n", "silhouette = \"otsu\""),
         (
             "[source.background]\nlearning_rate = 0.0\n",

@@ -15,6 +15,7 @@ fn run(px: &[u8], w: usize, h: usize, method: Method, prune: Prune) -> (Vec<u8>,
         prune_min_length: prune.min_length,
         prune_relative: prune.relative,
         tolerance: 1.0,
+        ..Params::default()
     };
     skeletonize(
         &Mask::packed(px, w, h).unwrap(),
