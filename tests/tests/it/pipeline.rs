@@ -404,10 +404,7 @@ fn gray_frames_over_a_photograph_are_segmented_and_tracked() {
             .map(String::from),
         );
         args.push(config.display().to_string());
-        // (Poses only: the observer's ground-truth thread saw none of this
-        // run's truths though the launcher paired every pose with one;
-        // not yet understood.)
-        let observer = Recorder::poses_only(&name, &prefix);
+        let observer = Recorder::start(&name, &prefix);
         run_ok(&args);
         let r = read_report(&report);
         observer.finish().assert_observed(&r);
