@@ -97,8 +97,8 @@ impl Scene {
             seed,
             backdrop,
             noise,
-            sums: vec![0; width * height],
-            cover: vec![0.0; width * height],
+            sums: vec![1; width * height],
+            cover: vec![1.0; width * height],
             column: vec![0; width],
             prefix: vec![0; width + 1],
         }

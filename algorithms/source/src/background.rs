@@ -148,13 +148,16 @@ fn bin_ratio(b: usize) -> f32 {
 impl Background {
     pub fn new(params: &BackgroundParams, width: usize, height: usize) -> Self {
         let n = width * height;
+        // Filled with non-zero values, so that their pages are there now
+        // (zeroed memory would come lazily, faulting on the hot path);
+        // the bootstrap overwrites them.
         Background {
             params: params.clone(),
             width,
             height,
-            mean: vec![0.0; n],
-            var: vec![0.0; n],
-            window: vec![0; params.bootstrap_frames as usize * n],
+            mean: vec![1.0; n],
+            var: vec![1.0; n],
+            window: vec![1; params.bootstrap_frames as usize * n],
             learned: 0,
             values: vec![0; params.bootstrap_frames as usize * BLOCK],
             ratios: Box::new([0; RATIO_BINS]),

@@ -127,17 +127,28 @@ impl Cleaner {
         } else {
             0
         };
+        // Every buffer written once now, so that its pages are there
+        // before the first frame (not faulted in on the hot path).
+        let touched = |len: usize| -> Vec<u32> {
+            let mut v = vec![1u32; len];
+            v.clear();
+            v
+        };
+        let mut run_buf = vec![Run { y: 1, x0: 1, x1: 1 }; runs];
+        run_buf.clear();
+        let mut border = vec![true; runs];
+        border.clear();
         Cleaner {
             cleanup,
             width,
             height,
             ignore,
-            tmp: vec![0; if morph { n } else { 0 }],
-            runs: Vec::with_capacity(runs),
-            parent: Vec::with_capacity(runs),
-            areas: Vec::with_capacity(runs),
-            border: Vec::with_capacity(runs),
-            row_start: Vec::with_capacity(if labelled { height + 1 } else { 0 }),
+            tmp: vec![1; if morph { n } else { 0 }],
+            runs: run_buf,
+            parent: touched(runs),
+            areas: touched(runs),
+            border,
+            row_start: touched(if labelled { height + 1 } else { 0 }),
         }
     }
 
