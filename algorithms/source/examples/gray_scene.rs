@@ -5,7 +5,7 @@
 use skelstream_model::Model;
 use skelstream_model::kinematics::Frame;
 use skelstream_source::Params;
-use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::appearance::Scene;
 use skelstream_source::segment::Segmenter;
 use skelstream_source::synthetic::{Trajectory, radii, render};
 
@@ -28,15 +28,7 @@ fn main() {
         ..Params::default()
     };
     let style = params.style();
-    let look = Look {
-        noise_sigma: params.noise_sigma,
-        illumination_drift: params.illumination_drift,
-        shadow: params.shadow,
-        radius: style.radius,
-    };
-    let backdrop =
-        (!params.backdrop.is_empty()).then(|| read_backdrop(&params.backdrop, w, h).unwrap());
-    let mut scene = Scene::new(w, h, look, params.seed, backdrop);
+    let mut scene = Scene::from_params(&params, w, h).unwrap();
     let mut seg = Segmenter::new(&params, w, h).unwrap();
     let traj = Trajectory::new(&model, &style, params.seed);
     let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);

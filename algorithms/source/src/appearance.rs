@@ -233,20 +233,29 @@ impl Scene {
 
 /// Reads a background image at `width × height` (resized if needed), gray.
 pub fn read_backdrop(path: &str, width: usize, height: usize) -> Result<Vec<u8>, String> {
-    let img = image::open(path)
-        .map_err(|e| format!("backdrop {path}: {e}"))?
-        .into_luma8();
-    let img = if (img.width() as usize, img.height() as usize) == (width, height) {
-        img
-    } else {
-        image::imageops::resize(
-            &img,
-            width as u32,
-            height as u32,
-            image::imageops::FilterType::Triangle,
-        )
-    };
-    Ok(img.into_raw())
+    crate::images::read_gray(path, "backdrop", width, height, true)
+}
+
+impl Scene {
+    /// The scene `params` describe (`[source]`'s gray appearance keys,
+    /// its backdrop read and resized), at `width × height`.
+    pub fn from_params(
+        params: &crate::Params,
+        width: usize,
+        height: usize,
+    ) -> Result<Self, String> {
+        let backdrop = match params.backdrop.as_str() {
+            "" => None,
+            path => Some(read_backdrop(path, width, height)?),
+        };
+        let look = Look {
+            noise_sigma: params.noise_sigma,
+            illumination_drift: params.illumination_drift,
+            shadow: params.shadow,
+            radius: params.radius,
+        };
+        Ok(Scene::new(width, height, look, params.seed, backdrop))
+    }
 }
 
 #[cfg(test)]

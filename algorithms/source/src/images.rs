@@ -65,6 +65,31 @@ pub fn list(spec: &str) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
+/// Reads the image at `path` as gray, at `width × height`: resized if its
+/// size differs (`smooth`: a triangle filter, else the nearest pixel).
+/// An error names it as `what` and says why.
+pub fn read_gray(
+    path: &str,
+    what: &str,
+    width: usize,
+    height: usize,
+    smooth: bool,
+) -> Result<Vec<u8>, String> {
+    use image::imageops::{FilterType, resize};
+    let img = image::open(path)
+        .map_err(|e| format!("{what} {path}: {e}"))?
+        .into_luma8();
+    if (img.width() as usize, img.height() as usize) == (width, height) {
+        return Ok(img.into_raw());
+    }
+    let filter = if smooth {
+        FilterType::Triangle
+    } else {
+        FilterType::Nearest
+    };
+    Ok(resize(&img, width as u32, height as u32, filter).into_raw())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -34,20 +34,7 @@ pub struct Segmenter {
 /// Reads an ignore mask (nonzero = ignored) at `width × height`: an image
 /// of another size is resized (nearest pixel).
 pub fn read_ignore_mask(path: &str, width: usize, height: usize) -> Result<Vec<u8>, String> {
-    let img = image::open(path)
-        .map_err(|e| format!("ignore mask {path}: {e}"))?
-        .into_luma8();
-    let img = if (img.width() as usize, img.height() as usize) == (width, height) {
-        img
-    } else {
-        image::imageops::resize(
-            &img,
-            width as u32,
-            height as u32,
-            image::imageops::FilterType::Nearest,
-        )
-    };
-    Ok(img.into_raw())
+    crate::images::read_gray(path, "ignore mask", width, height, false)
 }
 
 impl Segmenter {

@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use skelstream_model::Model;
 use skelstream_model::kinematics::Frame;
-use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Trajectory, radii, render};
 use skelstream_source::{Params, Silhouette};
@@ -64,17 +64,7 @@ fn main() -> Result<()> {
     };
     params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     let style = params.style();
-    let look = Look {
-        noise_sigma: params.noise_sigma,
-        illumination_drift: params.illumination_drift,
-        shadow: params.shadow,
-        radius: style.radius,
-    };
-    let photo = match backdrop.as_str() {
-        "" => None,
-        p => Some(read_backdrop(p, w, h).map_err(anyhow::Error::msg)?),
-    };
-    let mut scene = Scene::new(w, h, look, seed, photo);
+    let mut scene = Scene::from_params(&params, w, h).map_err(anyhow::Error::msg)?;
     let mut seg = Segmenter::new(&params, w, h).map_err(anyhow::Error::msg)?;
     let traj = Trajectory::new(&model, &style, seed);
     let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);

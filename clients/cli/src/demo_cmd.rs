@@ -11,7 +11,7 @@ use skelstream_distmap::{
 };
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
-use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_source::{Appearance, Silhouette};
@@ -90,20 +90,13 @@ pub fn run(args: Args) -> Result<()> {
             let params = skelstream_source::Params {
                 silhouette: Silhouette::Background,
                 noise_sigma: args.noise_sigma,
+                backdrop: args.backdrop.clone().unwrap_or_default(),
+                seed: args.seed,
+                radius: style.radius,
                 ..Default::default()
             };
             params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-            let backdrop = match &args.backdrop {
-                Some(p) => Some(read_backdrop(p, w, h).map_err(anyhow::Error::msg)?),
-                None => None,
-            };
-            let look = Look {
-                noise_sigma: params.noise_sigma,
-                illumination_drift: params.illumination_drift,
-                shadow: params.shadow,
-                radius: style.radius,
-            };
-            let mut scene = Scene::new(w, h, look, args.seed, backdrop);
+            let mut scene = Scene::from_params(&params, w, h).map_err(anyhow::Error::msg)?;
             let mut seg = Segmenter::new(&params, w, h).map_err(anyhow::Error::msg)?;
             let mut gray = vec![0u8; w * h];
             // The empty scene, learned.

@@ -17,7 +17,7 @@ use skelstream_runtime::ipc::notify;
 use skelstream_runtime::port::{Frames, Output};
 use skelstream_runtime::process::{CountingAlloc, now_ns};
 use skelstream_runtime::stage::stop_requested;
-use skelstream_source::appearance::{Look, Scene, read_backdrop};
+use skelstream_source::appearance::Scene;
 use skelstream_source::cleanup::Cleaned;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
@@ -235,17 +235,7 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let mut camera = match cfg.source.appearance {
         Appearance::Mask => None,
         Appearance::Gray => {
-            let backdrop = match cfg.source.backdrop.as_str() {
-                "" => None,
-                path => Some(read_backdrop(path, w, h).map_err(anyhow::Error::msg)?),
-            };
-            let look = Look {
-                noise_sigma: cfg.source.noise_sigma,
-                illumination_drift: cfg.source.illumination_drift,
-                shadow: cfg.source.shadow,
-                radius: style.radius,
-            };
-            let scene = Scene::new(w, h, look, seed, backdrop);
+            let scene = Scene::from_params(&cfg.source, w, h).map_err(anyhow::Error::msg)?;
             let segmenter = Segmenter::new(&cfg.source, w, h).map_err(anyhow::Error::msg)?;
             Some((scene, segmenter, vec![0u8; w * h], vec![0u8; w * h]))
         }
