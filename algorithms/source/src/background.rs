@@ -394,9 +394,6 @@ mod tests {
             assert!((g - gain).abs() < 0.05, "frame {t}: gain {g} for {gain}");
             assert!((95..=110).contains(&foreground), "frame {t}: {foreground}");
         }
-        // Without the gain, the same dimming is foreground or shadow; the
-        // gain is what keeps the count right (checked by the mutation of
-        // `illumination` in the next test).
     }
 
     #[test]

@@ -3,6 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::background::BackgroundParams;
+use crate::cleanup::Cleanup;
+
 /// Where frames come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
@@ -87,9 +90,6 @@ impl CleanupParams {
         keep: crate::cleanup::Keep::All,
     };
 }
-
-use crate::background::BackgroundParams;
-use crate::cleanup::Cleanup;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

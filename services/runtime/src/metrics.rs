@@ -271,12 +271,12 @@ impl StageStats {
     }
 
     /// Counts a gray frame the source's background model learned.
-    pub fn learned(&self) {
+    pub fn learned_frame(&self) {
         Ledger::add(&self.ledger.learned, 1);
     }
 
     /// Frames learned, over every incarnation.
-    pub fn learned_count(&self) -> u64 {
+    pub fn learned(&self) -> u64 {
         Ledger::get(&self.ledger.learned)
     }
 

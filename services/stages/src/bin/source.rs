@@ -64,7 +64,7 @@ impl Out {
         match fill(sample.payload_mut()) {
             Segmented::Mask(_) => {}
             Segmented::Learning { left } => {
-                stage.stats.learned();
+                stage.stats.learned_frame();
                 if left == 0 {
                     eprintln!(
                         "skelstream-source: the background model is made from {} frames; segmenting",
@@ -106,28 +106,20 @@ impl Out {
     }
 }
 
-/// The segmentation of gray frames, made again when their size changes
-/// (an image sequence of mixed sizes; the y4m header).
-struct Gray {
-    segmenter: Option<Segmenter>,
-}
-
-impl Gray {
-    /// The segmenter for `w × h` frames; None (refused, counted) when
-    /// its ignore mask cannot be read.
-    fn at(&mut self, stage: &mut Stage, w: usize, h: usize) -> Option<&mut Segmenter> {
-        if self.segmenter.as_ref().is_none_or(|s| s.size() != (w, h)) {
-            match Segmenter::new(&stage.config.source, w, h) {
-                Ok(s) => self.segmenter = Some(s),
-                Err(why) => {
-                    stage.refuse(format_args!("{why}"));
-                    self.segmenter = None;
-                    return None;
-                }
-            }
-        }
-        self.segmenter.as_mut()
+/// The segmenter for `w × h` gray frames: the one in `slot`, made again
+/// when the size changes (an image sequence of mixed sizes; the y4m
+/// header). None (refused, counted) when its ignore mask cannot be read.
+fn segmenter_for<'a>(
+    slot: &'a mut Option<Segmenter>,
+    stage: &mut Stage,
+    (w, h): (usize, usize),
+) -> Option<&'a mut Segmenter> {
+    if slot.as_ref().is_none_or(|s| s.size() != (w, h)) {
+        *slot = Segmenter::new(&stage.config.source, w, h)
+            .map_err(|why| stage.refuse(format_args!("{why}")))
+            .ok();
     }
+    slot.as_mut()
 }
 
 /// Frame times at a fixed rate, like a camera's clock. A frame that
@@ -220,16 +212,12 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     let (mut q, mut r) = (vec![0.0; dof], vec![0.0; dof]);
     let mut frames = vec![Frame::default(); dof];
     // Written once, so that its pages are there before the first frame.
-    let fill = |n: usize| {
-        let mut v = if cfg.launcher.prefault {
-            vec![1u8; n]
-        } else {
-            Vec::with_capacity(n)
-        };
-        v.clear();
-        v
+    let mut scratch = if cfg.launcher.prefault {
+        vec![1u8; w * h]
+    } else {
+        Vec::with_capacity(w * h)
     };
-    let mut scratch = fill(w * h);
+    scratch.clear();
     // A camera's view: the figure drawn into `figure`, seen in `gray`,
     // segmented into the sample.
     let mut camera = match cfg.source.appearance {
@@ -247,7 +235,7 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     stage.ready();
     // Frames made so far (a restarted source goes on from there; its
     // background model learns again).
-    let first = out.seq() + stage.stats.errors() + stage.stats.learned_count();
+    let first = out.seq() + stage.stats.errors() + stage.stats.learned();
     let mut pacer = Pacer::new(period_ns, first);
     for t in first..limit {
         let Some(capture_ns) = pacer.wait(t, stage) else {
@@ -319,7 +307,7 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
         skelstream_source::images::list(&stage.config.source.path).map_err(anyhow::Error::msg)?;
     // A restarted source goes on with the file after the last one an
     // earlier incarnation tried (published, refused or learned).
-    let first = stage.stats.published() + stage.stats.errors() + stage.stats.learned_count();
+    let first = stage.stats.published() + stage.stats.errors() + stage.stats.learned();
     let n = files.len() as u64;
     let end = if stage.config.source.looped {
         limit
@@ -327,7 +315,7 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
         limit.min(n)
     };
     let mut pacer = Pacer::new(period_ns, first);
-    let mut segmenter = Gray { segmenter: None };
+    let mut segmenter = None;
     for t in first..end {
         if pacer.wait(t, stage).is_none() {
             break;
@@ -343,7 +331,7 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
             }
         };
         let (w, h) = (gray.width() as usize, gray.height() as usize);
-        let Some(seg) = segmenter.at(stage, w, h) else {
+        let Some(seg) = segmenter_for(&mut segmenter, stage, (w, h)) else {
             continue;
         };
         out.publish(stage, (w, h), now_ns(), |mask| {
@@ -416,7 +404,7 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     let header = stage.config.source.stream_header.clone();
     std::thread::spawn(move || y4m_reader(header, events_tx, buffers_rx));
     let tick = std::time::Duration::from_millis(stage.config.metrics.interval_ms);
-    let mut segmenter = Gray { segmenter: None };
+    let mut segmenter = None;
     // (A restarted y4m source reads on from where stdin is.)
     let (mut size, mut t) = (None, out.seq());
     let mut pacer = Pacer::new(period_ns, t);
@@ -447,7 +435,7 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
                     break;
                 }
                 t += 1;
-                if let Some(seg) = segmenter.at(stage, w, h) {
+                if let Some(seg) = segmenter_for(&mut segmenter, stage, (w, h)) {
                     out.publish(stage, (w, h), now_ns(), |mask| seg.segment(&gray, w, mask))?;
                 }
                 let _ = buffers.send(gray);
