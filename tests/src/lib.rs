@@ -515,6 +515,11 @@ fn record(
                     status: p.status,
                     trace: p.head.trace,
                 });
+                // A stop while the pipeline still sends: the outer loop
+                // takes what is queued and returns.
+                if !stopping && stop.load(SeqCst) {
+                    break;
+                }
             }
             if stopping {
                 return;
@@ -527,6 +532,11 @@ fn record(
             while let Ok(Some(t)) = stream.next(if stopping { Duration::ZERO } else { tick }) {
                 if let Some(truths) = seen.lock().unwrap().truths.as_mut() {
                     truths.push(t.seq);
+                }
+                // A stop while the pipeline still sends: the outer loop
+                // takes what is queued and returns.
+                if !stopping && stop.load(SeqCst) {
+                    break;
                 }
             }
             if stopping {

@@ -166,6 +166,7 @@ pub fn main<E: std::fmt::Display>(
     };
     let result = run(&mut s);
     s.publish_metrics();
+    s.leave();
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -337,6 +338,21 @@ impl Stage {
 
     pub fn name(&self) -> &'static str {
         self.stats.stage.name()
+    }
+
+    /// Ends the stage's node. The last node out of a private prefix
+    /// removes iceoryx2's node counter; a stage may be that node when its
+    /// launcher was killed (SIGKILL: the stages follow it and the launcher
+    /// cleans nothing up). Each stage checks after its own node is gone,
+    /// so of stages that go at one moment the last one sees no other.
+    /// The dead launcher's node goes first.
+    fn leave(self) {
+        let prefix = self.config.pipeline.ipc_prefix.clone();
+        self.ipc.node.try_cleanup_dead_nodes();
+        drop(self);
+        if prefix != crate::ipc::DEFAULT_PREFIX {
+            let _ = crate::ipc::remove_counter_if_unused(&prefix, None);
+        }
     }
 
     /// Publishes the metrics now.

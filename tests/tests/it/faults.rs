@@ -117,7 +117,8 @@ fn a_killed_source_is_restarted() {
 /// A launcher killed with SIGKILL: its stages follow it, the next start
 /// of the same pipeline cleans up what it left, and a run with a private
 /// prefix leaves no file at all, iceoryx2's node counter included. Seen
-/// failing with the launcher's removal of the counter switched off.
+/// failing with the launcher's removal of the counter switched off, and
+/// with the stages' (the `*.global_mgmt` counter left after the kill).
 #[test]
 fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     let dir = scratch_dir("launcher-kill");
@@ -129,18 +130,19 @@ fn a_killed_launcher_takes_its_stages_with_it_and_the_next_start_cleans_up() {
     observer.wait_for_poses(20);
     let stages = children(child.id());
     assert_eq!(stages.len(), 4, "{stages:?}");
+    // The observer's node goes first, while the pipeline runs (so that it
+    // leaves the node counter): only the pipeline's processes are left to
+    // clean up after the launcher.
+    drop(observer);
     child.kill().unwrap();
     child.wait().unwrap();
-    // The observer's own node goes too, so that only the pipeline's files
-    // are looked for.
-    drop(observer);
     let deadline = Instant::now() + Duration::from_secs(20);
     while stages.iter().any(|&p| alive(p)) {
         assert!(Instant::now() < deadline, "stages outlived their launcher");
         std::thread::sleep(Duration::from_millis(20));
     }
     // The launcher's own node was left behind by the SIGKILL; the stages,
-    // exiting, removed it (iceoryx2 cleans dead nodes up when a node goes).
+    // exiting, removed it, and the last of them the node counter.
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
     // And the same pipeline starts again.
     let mut args = run_args(&name, &prefix, &report);
