@@ -12,12 +12,16 @@
 //! Euclidean distance; their results are reported divided by the unit weight.
 //! Masks are data: [`ChamferMask::new`] takes any forward half-mask.
 //!
-//! Background pixels are 0 and stay 0, so both passes visit only the
-//! foreground runs of each row (found 32 bytes at a time): on a silhouette,
-//! most of the image is skipped. The image is padded by the mask radius with
-//! +inf (outside the image is not background), so the inner loops have no
-//! bounds tests, and the common masks (2, 4 and 8 steps) get loops unrolled
-//! at compile time.
+//! The 3×3 masks (chessboard, chamfer-3-4), when their distances fit 16
+//! bits (on x86_64), take no notice of runs: per row, a pass is a vector
+//! minimum over the finished row before it and a 1-D min-plus scan along
+//! the row in SSE2 blocks, the same cost on every mask. The others: since
+//! background pixels are 0 and stay 0, both passes visit only the
+//! foreground runs of each row (found 32 bytes at a time), fast on a
+//! silhouette, slow on a textured mask of many short runs. The image is
+//! padded by the mask radius with +inf (outside the image is not
+//! background), so the inner loops have no bounds tests, and the common
+//! masks (2, 4 and 8 steps) get loops unrolled at compile time.
 
 use std::borrow::Cow;
 
@@ -170,17 +174,8 @@ pub fn distance(
     scratch: &mut Scratch,
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
-    let w = mask.width();
-    let inv = 1.0 / cmask.unit as f32;
-    two_pass(mask, cmask, scratch, |y, row| {
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(row) {
-            *o = if v >= INF {
-                f32::INFINITY
-            } else {
-                v as f32 * inv
-            };
-        }
-    })
+    let (w, inv) = (mask.width(), 1.0 / cmask.unit as f32);
+    two_pass(mask, cmask, scratch, &mut Scaled { out, w, inv })
 }
 
 /// Integer chamfer distance (in weight units, not divided by the unit), with
@@ -193,18 +188,75 @@ pub fn distance_raw(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    two_pass(mask, cmask, scratch, |y, row| {
-        for (o, &v) in out[y * w..][..w].iter_mut().zip(row) {
+    two_pass(mask, cmask, scratch, &mut Raw { out, w })
+}
+
+/// Where the passes hand their finished rows.
+trait Rows {
+    /// A row of the 32-bit passes, [`INF`] where unreachable.
+    fn wide(&mut self, y: usize, row: &[u32]);
+    /// Columns `x0..` of a row of the 16-bit passes,
+    /// [`crate::scan16::INF16`] where unreachable.
+    #[cfg(target_arch = "x86_64")]
+    fn narrow(&mut self, y: usize, x0: usize, row: &[i16]);
+    /// Background (distance 0) at `xs` of row `y`.
+    fn background(&mut self, y: usize, xs: std::ops::Range<usize>);
+}
+
+/// Rows divided by the unit weight, +inf where unreachable.
+struct Scaled<'a> {
+    out: &'a mut [f32],
+    w: usize,
+    inv: f32,
+}
+
+impl Rows for Scaled<'_> {
+    fn wide(&mut self, y: usize, row: &[u32]) {
+        for (o, &v) in self.out[y * self.w..][..self.w].iter_mut().zip(row) {
+            *o = if v >= INF {
+                f32::INFINITY
+            } else {
+                v as f32 * self.inv
+            };
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    fn narrow(&mut self, y: usize, x0: usize, row: &[i16]) {
+        let out = &mut self.out[y * self.w + x0..][..row.len()];
+        crate::scan16::sse2::to_f32(row, self.inv, out);
+    }
+    fn background(&mut self, y: usize, xs: std::ops::Range<usize>) {
+        self.out[y * self.w..][xs].fill(0.0);
+    }
+}
+
+/// Rows in weight units, [`UNREACHABLE`] where unreachable.
+struct Raw<'a> {
+    out: &'a mut [u32],
+    w: usize,
+}
+
+impl Rows for Raw<'_> {
+    fn wide(&mut self, y: usize, row: &[u32]) {
+        for (o, &v) in self.out[y * self.w..][..self.w].iter_mut().zip(row) {
             *o = if v >= INF { UNREACHABLE } else { v };
         }
-    })
+    }
+    #[cfg(target_arch = "x86_64")]
+    fn narrow(&mut self, y: usize, x0: usize, row: &[i16]) {
+        let out = &mut self.out[y * self.w + x0..][..row.len()];
+        crate::scan16::sse2::widen(row, UNREACHABLE, out);
+    }
+    fn background(&mut self, y: usize, xs: std::ops::Range<usize>) {
+        self.out[y * self.w..][xs].fill(0);
+    }
 }
 
 /// The most steps a half-mask of radius [`MAX_RADIUS`] can have.
 const MAX_STEPS: usize = ((2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)) / 2;
 
 /// Runs both passes in the padded scratch buffer and hands each finished
-/// row to `emit(y, row)`, bottom to top.
+/// row to `rows`, bottom to top.
 ///
 /// Row y is initialised (0 on background, INF elsewhere) just before its
 /// forward pass, and emitted just after its backward pass, while it is in
@@ -213,7 +265,7 @@ fn two_pass(
     mask: &Mask,
     cmask: &ChamferMask,
     scratch: &mut Scratch,
-    emit: impl FnMut(usize, &[u32]),
+    rows: &mut impl Rows,
 ) -> Result<(), DistMapError> {
     let (w, h, r) = (mask.width(), mask.height(), cmask.radius);
     // Path sums stay below INF + MAX_WEIGHT as long as the longest path does.
@@ -229,6 +281,12 @@ fn two_pass(
         return Ok(());
     }
     let pw = w + 2 * r;
+    #[cfg(target_arch = "x86_64")]
+    if let Some(k) = kernel_3x3(cmask)
+        && two_pass_3x3_i16(mask, k, scratch, rows)
+    {
+        return Ok(());
+    }
     let buf = ensure(&mut scratch.u32_a, pw * (h + 2 * r), INF);
     // Padding: the first and last r rows, and r columns each side.
     buf[..r * pw].fill(INF);
@@ -239,6 +297,7 @@ fn two_pass(
         row[r + w..].fill(INF);
     }
     let grid = Grid { mask, pw, r };
+    let emit = |y, row: &[u32]| rows.wide(y, row);
     if let Some(k) = kernel_3x3(cmask) {
         grid.run(
             buf,
@@ -351,6 +410,67 @@ fn backward_steps(buf: &mut [u32], start: usize, row: &[u8], steps: &[(isize, u3
             buf[p] = unsafe { relax(buf, p, steps, buf[p]) };
         }
     });
+}
+
+/// A 3×3 mask whose distances fit 16 bits, without regard to runs: per
+/// row, each pass is a vector minimum over the row before it (after it,
+/// backward) and a 1-D min-plus scan along the row ([`crate::scan16`]).
+/// The same recurrences as [`forward_3x3`] and [`backward_3x3`], so the
+/// same values, but the same cost on every mask: on a textured one the
+/// per-run passes spend their time finding hundreds of short runs a row.
+/// Returns false (and does nothing) when the distances may not fit.
+#[cfg(target_arch = "x86_64")]
+fn two_pass_3x3_i16(mask: &Mask, k: [u32; 4], scratch: &mut Scratch, rows: &mut impl Rows) -> bool {
+    use crate::runs::bounding_box;
+    use crate::scan16::{INF16, bytemuck_i16, sse2};
+    let (w, h) = (mask.width(), mask.height());
+    // Every path sum of the passes is at most the heaviest step times the
+    // steps of a path, fewer than w + h + 2; the scan needs 8 steps.
+    let heaviest = k.iter().filter(|&&v| v != INF).max().copied().unwrap_or(1) as usize;
+    if heaviest * (w + h + 2) >= INF16 as usize || 8 * k[3] as usize > INF16 as usize {
+        return false;
+    }
+    let [ul, u, ur] = [k[0], k[1], k[2]].map(|v| if v == INF { INF16 } else { v as i16 });
+    let scan = sse2::K::new(k[3] as i16);
+    // The passes cover the foreground's bounding box and a ring of one
+    // pixel round it (background, where the box is not at the image's
+    // edge): a path to any background outside crosses the ring, so the
+    // distances inside are those of the whole image, and the rest is 0.
+    let Some((x0, x1, y0, y1)) = bounding_box(mask, ensure(&mut scratch.u8_a, w, 0)) else {
+        (0..h).for_each(|y| rows.background(y, 0..w));
+        return true;
+    };
+    let (x0, x1, y0, y1) = (
+        x0.saturating_sub(1),
+        (x1 + 1).min(w),
+        y0.saturating_sub(1),
+        (y1 + 1).min(h),
+    );
+    let (rw, rh) = (x1 - x0, y1 - y0);
+    // Rows -1 and rh, and columns -1 and rw, are padding: never nearest.
+    let pw = rw + 2;
+    let buf = bytemuck_i16(ensure(&mut scratch.u16_a, pw * (rh + 2), 0));
+    buf[..pw].fill(INF16);
+    buf[(rh + 1) * pw..].fill(INF16);
+    for y in 0..rh {
+        let (before, rest) = buf.split_at_mut((y + 1) * pw);
+        let (up, cur) = (&before[y * pw..], &mut rest[..pw]);
+        cur[0] = INF16;
+        cur[rw + 1] = INF16;
+        let m = &mask.row(y0 + y)[x0..x1];
+        sse2::forward_3x3(&scan, up, [ul, u, ur], m, &mut cur[1..=rw]);
+    }
+    (y1..h).rev().for_each(|y| rows.background(y, 0..w));
+    for y in (0..rh).rev() {
+        let (rest, after) = buf.split_at_mut((y + 2) * pw);
+        let (cur, down) = (&mut rest[(y + 1) * pw..], &after[..pw]);
+        sse2::backward_3x3(&scan, down, [ur, u, ul], &mut cur[1..=rw]);
+        rows.background(y0 + y, 0..x0);
+        rows.narrow(y0 + y, x0, &cur[1..=rw]);
+        rows.background(y0 + y, x1..w);
+    }
+    (0..y0).rev().for_each(|y| rows.background(y, 0..w));
+    true
 }
 
 /// The weights of a mask of radius 1 whose only same-row step is (0, -1):
@@ -487,5 +607,26 @@ mod tests {
         assert!(ChamferMask::new(vec![step(-9, 0, 1)], 1).is_err());
         assert!(ChamferMask::new(vec![step(-1, 0, 1), step(-1, 0, 2)], 1).is_err());
         assert!(ChamferMask::new(vec![step(-1, 0, 2), step(0, -1, 2), step(-3, 2, 7)], 2).is_ok());
+    }
+
+    /// Distances past 16 bits take the 32-bit passes: a row of 12 000
+    /// pixels whose only background pixel is its first, in 3-4 units
+    /// (35 997 at the far end, beyond i16).
+    #[test]
+    fn distances_beyond_16_bits_are_exact() {
+        let w = 12_000;
+        let mut px = vec![1u8; w];
+        px[0] = 0;
+        let mask = Mask::packed(&px, w, 1).unwrap();
+        let mut out = vec![0u32; w];
+        distance_raw(
+            &mask,
+            &ChamferMask::chamfer_3_4(),
+            &mut out,
+            &mut Scratch::new(),
+        )
+        .unwrap();
+        assert_eq!(out[w - 1], 3 * (w as u32 - 1));
+        assert_eq!(out[1], 3);
     }
 }

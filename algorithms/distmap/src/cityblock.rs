@@ -28,6 +28,11 @@
 //! once each way.
 
 use crate::chamfer::{self, ChamferMask};
+use crate::scan16::INF16;
+#[cfg(target_arch = "x86_64")]
+use crate::scan16::bytemuck_i16;
+#[cfg(target_arch = "x86_64")]
+use crate::scan16::sse2;
 use crate::{DistMapError, Mask, Scratch, check_output, ensure};
 
 /// `g` of a column without background above (or below), and any distance
@@ -84,7 +89,7 @@ pub fn distance(mask: &Mask, out: &mut [f32], scratch: &mut Scratch) -> Result<(
     let x1 = (last + 2).min(w);
     let x1 = (x0 + (x1 - x0).div_ceil(8) * 8).min(w);
     #[cfg(target_arch = "x86_64")]
-    let k = sse2::K::new();
+    let k = sse2::K::new(1);
     // Columns backward, then the rows, four at a time from the bottom.
     let mut y = h;
     while y > 0 {
@@ -133,14 +138,6 @@ pub fn distance(mask: &Mask, out: &mut [f32], scratch: &mut Scratch) -> Result<(
     Ok(())
 }
 
-/// The same memory as `i16` (every value is at most `i16::MAX`).
-#[cfg(target_arch = "x86_64")]
-fn bytemuck_i16(v: &mut [u16]) -> &mut [i16] {
-    // SAFETY: u16 and i16 have the same size and alignment, and every bit
-    // pattern is valid for both; the borrow is carried over.
-    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut i16, v.len()) }
-}
-
 #[cfg(not(target_arch = "x86_64"))]
 fn to_f32(v: u32) -> f32 {
     if v >= INF { f32::INFINITY } else { v as f32 }
@@ -167,175 +164,6 @@ fn scan<const N: usize>(g: [&mut [u16]; N], out: [&mut [f32]; N]) {
         for i in 0..N {
             f[i] = out[i][x].to_bits().min(f[i] + 1);
             out[i][x] = to_f32(f[i]);
-        }
-    }
-}
-
-/// Largest `g`/distance of the SIMD scans (signed 16 bits): unreachable.
-const INF16: i16 = i16::MAX;
-
-#[cfg(target_arch = "x86_64")]
-mod sse2 {
-    use super::INF16;
-    use std::arch::x86_64::*;
-
-    /// The constants of both scans.
-    pub struct K {
-        f1: __m128i,
-        f2: __m128i,
-        f4: __m128i,
-        up: __m128i,
-        b1: __m128i,
-        b2: __m128i,
-        b4: __m128i,
-        down: __m128i,
-        one: __m128i,
-        two: __m128i,
-        four: __m128i,
-        inf: __m128i,
-        inf_f: __m128,
-    }
-
-    impl K {
-        pub fn new() -> K {
-            // SAFETY: SSE2 is part of x86_64.
-            unsafe {
-                K {
-                    f1: _mm_setr_epi16(INF16, 0, 0, 0, 0, 0, 0, 0),
-                    f2: _mm_setr_epi16(INF16, INF16, 0, 0, 0, 0, 0, 0),
-                    f4: _mm_setr_epi16(INF16, INF16, INF16, INF16, 0, 0, 0, 0),
-                    up: _mm_setr_epi16(1, 2, 3, 4, 5, 6, 7, 8),
-                    b1: _mm_setr_epi16(0, 0, 0, 0, 0, 0, 0, INF16),
-                    b2: _mm_setr_epi16(0, 0, 0, 0, 0, 0, INF16, INF16),
-                    b4: _mm_setr_epi16(0, 0, 0, 0, INF16, INF16, INF16, INF16),
-                    down: _mm_setr_epi16(8, 7, 6, 5, 4, 3, 2, 1),
-                    one: _mm_set1_epi16(1),
-                    two: _mm_set1_epi16(2),
-                    four: _mm_set1_epi16(4),
-                    inf: _mm_set1_epi16(INF16),
-                    inf_f: _mm_set1_ps(f32::INFINITY),
-                }
-            }
-        }
-    }
-
-    /// One block forward: the prefix minimum of `v` with +1 per lane, then
-    /// the carry of the block before; returns it and the next carry.
-    #[inline(always)]
-    unsafe fn fwd(k: &K, mut v: __m128i, carry: __m128i) -> (__m128i, __m128i) {
-        unsafe {
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_slli_si128(v, 2), k.f1), k.one),
-            );
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_slli_si128(v, 4), k.f2), k.two),
-            );
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_slli_si128(v, 8), k.f4), k.four),
-            );
-            v = _mm_min_epi16(v, _mm_adds_epi16(carry, k.up));
-            let t = _mm_shufflehi_epi16(v, 0xFF);
-            (v, _mm_unpackhi_epi64(t, t))
-        }
-    }
-
-    /// One block backward, mirrored.
-    #[inline(always)]
-    unsafe fn bwd(k: &K, mut v: __m128i, carry: __m128i) -> (__m128i, __m128i) {
-        unsafe {
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_srli_si128(v, 2), k.b1), k.one),
-            );
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_srli_si128(v, 4), k.b2), k.two),
-            );
-            v = _mm_min_epi16(
-                v,
-                _mm_adds_epi16(_mm_or_si128(_mm_srli_si128(v, 8), k.b4), k.four),
-            );
-            v = _mm_min_epi16(v, _mm_adds_epi16(carry, k.down));
-            let t = _mm_shufflelo_epi16(v, 0x00);
-            (v, _mm_unpacklo_epi64(t, t))
-        }
-    }
-
-    /// Writes the 8 distances of `v` at `o` as f32, INF16 as +inf.
-    #[inline(always)]
-    unsafe fn store_f32(k: &K, v: __m128i, o: *mut f32) {
-        unsafe {
-            let zero = _mm_setzero_si128();
-            let is_inf = _mm_cmpeq_epi16(v, k.inf);
-            let lo = _mm_cvtepi32_ps(_mm_unpacklo_epi16(v, zero));
-            let hi = _mm_cvtepi32_ps(_mm_unpackhi_epi16(v, zero));
-            let m_lo = _mm_castsi128_ps(_mm_unpacklo_epi16(is_inf, is_inf));
-            let m_hi = _mm_castsi128_ps(_mm_unpackhi_epi16(is_inf, is_inf));
-            _mm_storeu_ps(
-                o,
-                _mm_or_ps(_mm_andnot_ps(m_lo, lo), _mm_and_ps(m_lo, k.inf_f)),
-            );
-            _mm_storeu_ps(
-                o.add(4),
-                _mm_or_ps(_mm_andnot_ps(m_hi, hi), _mm_and_ps(m_hi, k.inf_f)),
-            );
-        }
-    }
-
-    /// The 1-D L1 transform of `R` rows at once (their block chains
-    /// interleaved, so that one row's carry latency hides behind the
-    /// other's work): `g` in place as scratch, the distances into `out`.
-    pub fn scan<const R: usize>(k: &K, g: [&mut [i16]; R], out: [&mut [f32]; R]) {
-        let w = g[0].len();
-        for r in 0..R {
-            assert!(g[r].len() == w && out[r].len() == w);
-        }
-        let blocks = w / 8;
-        let gp = g.map(|r| r.as_mut_ptr());
-        let op = out.map(|r| r.as_mut_ptr());
-        // SAFETY: SSE2 is part of x86_64; block b is elements 8b..8b + 8,
-        // inside every row (8 * blocks <= w), and the tails are indexed
-        // below w.
-        unsafe {
-            let mut carry = [k.inf; R];
-            for b in 0..blocks {
-                for r in 0..R {
-                    let p = gp[r].add(8 * b) as *mut __m128i;
-                    let (v, c) = fwd(k, _mm_loadu_si128(p), carry[r]);
-                    _mm_storeu_si128(p, v);
-                    carry[r] = c;
-                }
-            }
-            for r in 0..R {
-                // The tail, forward from the last block's last value, then
-                // backward from the end.
-                let mut f = if blocks > 0 {
-                    *gp[r].add(8 * blocks - 1)
-                } else {
-                    INF16
-                };
-                for x in 8 * blocks..w {
-                    f = (*gp[r].add(x)).min(f.saturating_add(1));
-                    *gp[r].add(x) = f;
-                }
-                let mut f = INF16;
-                for x in (8 * blocks..w).rev() {
-                    f = (*gp[r].add(x)).min(f.saturating_add(1));
-                    *op[r].add(x) = if f == INF16 { f32::INFINITY } else { f as f32 };
-                }
-                carry[r] = _mm_set1_epi16(f);
-            }
-            for b in (0..blocks).rev() {
-                for r in 0..R {
-                    let p = gp[r].add(8 * b) as *const __m128i;
-                    let (v, c) = bwd(k, _mm_loadu_si128(p), carry[r]);
-                    store_f32(k, v, op[r].add(8 * b));
-                    carry[r] = c;
-                }
-            }
         }
     }
 }

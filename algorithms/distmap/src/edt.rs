@@ -35,7 +35,7 @@
 //! candidates can only be confused when they tie), so [`squared`] returns the
 //! exact integer squared distances.
 
-use crate::runs::runs;
+use crate::runs::{bounding_box, runs};
 use crate::{DistMapError, Mask, Scratch, Spacing, check_output, ensure};
 
 /// `g` of a column without any background pixel (so images are limited to
@@ -291,6 +291,7 @@ fn transform_impl<S: Sink>(
     let v = ensure(usize_a, cw, 0);
     let arg = ensure(usize_b, cw, 0);
     let window = ensure(f32_a, window_len(cw), f32::INFINITY);
+    let (window, speculated) = window.split_at_mut(window_len(cw) - (cw + LANES));
 
     // Forward column pass: rows above.
     for (gx, &m) in g[..cw].iter_mut().zip(row(ry0)) {
@@ -347,7 +348,16 @@ fn transform_impl<S: Sink>(
         }
         sink.background_row(y);
         let gc: &[u16] = g_cur;
-        for (a, b) in runs(row(y)) {
+        let todo = if !S::FEATURES && unit {
+            // The whole row at once, as if every pixel were within
+            // `SPECULATE` columns of its nearest background pixel; the
+            // runs where a pixel is not are redone below, one at a time.
+            sink.run_f32(y, cx0, speculate(gc, window, speculated));
+            Todo::Unsettled(Unsettled::new(row(y), speculated))
+        } else {
+            Todo::All(runs(row(y)))
+        };
+        for (a, b) in todo {
             if !S::FEATURES
                 && unit
                 && let Some(d2) = run_window(gc, a, b, window)
@@ -374,23 +384,108 @@ fn transform_impl<S: Sink>(
     Ok(())
 }
 
-/// The bounding box `(x0, x1, y0, y1)` (ends exclusive) of the foreground,
-/// or `None` when there is none; `columns` (`width` bytes) is scratch.
+/// The reach of [`speculate`]'s window.
+const SPECULATE: usize = 2;
+
+/// Unit spacing: `D²(x) = min over |δ| <= SPECULATE of g(x + δ)² + δ²` over
+/// the whole row, vectorised, with no regard to runs (on textured masks a
+/// row holds hundreds of short ones, and their overheads dominate). A
+/// result `v` is exact when `v <= (SPECULATE + 1)²`: every column outside
+/// the window adds at least that much. The others (wide limbs, columns
+/// without background) are flagged by [`Unsettled`] and redone. Writes
+/// `out[..w]` and returns it; `window` is [`run_window`]'s.
 #[inline(always)]
-fn bounding_box(mask: &Mask, columns: &mut [u8]) -> Option<(usize, usize, usize, usize)> {
-    let h = mask.height();
-    let any = |y: usize| runs(mask.row(y)).next().is_some();
-    let y0 = (0..h).find(|&y| any(y))?;
-    let y1 = (y0..h).rev().find(|&y| any(y))? + 1;
-    columns.fill(0);
-    for y in y0..y1 {
-        for (c, &m) in columns.iter_mut().zip(mask.row(y)) {
-            *c |= m;
+fn speculate<'o>(g: &[u16], window: &mut [f32], out: &'o mut [f32]) -> &'o [f32] {
+    let w = g.len();
+    let (row, _) = window.split_at_mut(WINDOW_PAD + w + WINDOW_PAD);
+    row[..WINDOW_PAD].fill(f32::INFINITY);
+    row[WINDOW_PAD + w..].fill(f32::INFINITY);
+    for (o, &gx) in row[WINDOW_PAD..WINDOW_PAD + w].iter_mut().zip(g) {
+        *o = gx as f32 * gx as f32;
+    }
+    let n = w.div_ceil(LANES) * LANES;
+    for (c, o) in out[..n].chunks_exact_mut(LANES).enumerate() {
+        let base = WINDOW_PAD + c * LANES;
+        let mut m = [0f32; LANES];
+        m.copy_from_slice(&row[base..base + LANES]);
+        for delta in 1..=SPECULATE {
+            let dd = (delta * delta) as f32;
+            let l = &row[base - delta..][..LANES];
+            let r = &row[base + delta..][..LANES];
+            for i in 0..LANES {
+                let (cl, cr) = (l[i] + dd, r[i] + dd);
+                let c = if cl < cr { cl } else { cr };
+                m[i] = if c < m[i] { c } else { m[i] };
+            }
+        }
+        o.copy_from_slice(&m);
+    }
+    &out[..w]
+}
+
+/// The runs of a row that hold a pixel [`speculate`] could not settle.
+struct Unsettled<'a> {
+    mask: &'a [u8],
+    speculated: &'a [f32],
+    x: usize,
+}
+
+impl<'a> Unsettled<'a> {
+    fn new(mask: &'a [u8], speculated: &'a [f32]) -> Self {
+        Self {
+            mask,
+            speculated: &speculated[..mask.len()],
+            x: 0,
         }
     }
-    let x0 = columns.iter().position(|&c| c != 0)?;
-    let x1 = columns.iter().rposition(|&c| c != 0)? + 1;
-    Some((x0, x1, y0, y1))
+}
+
+impl Iterator for Unsettled<'_> {
+    type Item = (usize, usize);
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, usize)> {
+        const SETTLED: f32 = ((SPECULATE + 1) * (SPECULATE + 1)) as f32;
+        let (s, w) = (self.speculated, self.mask.len());
+        let mut x = self.x;
+        // A vector at a time: most of a textured row is settled.
+        while x + LANES <= w && s[x..x + LANES].iter().all(|&v| v <= SETTLED) {
+            x += LANES;
+        }
+        while x < w && s[x] <= SETTLED {
+            x += 1;
+        }
+        if x == w {
+            self.x = w;
+            return None;
+        }
+        // An unsettled pixel is foreground (background is 0): its run.
+        let mut a = x;
+        while a > 0 && self.mask[a - 1] != 0 {
+            a -= 1;
+        }
+        while x < w && self.mask[x] != 0 {
+            x += 1;
+        }
+        self.x = x;
+        Some((a, x))
+    }
+}
+
+/// The runs a row's pass works on: all of them, or the unsettled ones.
+enum Todo<'a> {
+    All(crate::runs::Runs<'a>),
+    Unsettled(Unsettled<'a>),
+}
+
+impl Iterator for Todo<'_> {
+    type Item = (usize, usize);
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, usize)> {
+        match self {
+            Todo::All(r) => r.next(),
+            Todo::Unsettled(r) => r.next(),
+        }
+    }
 }
 
 /// The widest window [`run_window`] takes on; past it the envelope is faster.
@@ -404,7 +499,7 @@ const LANES: usize = 8;
 
 /// Length of the scratch [`run_window`] needs for rows of `w` columns.
 fn window_len(w: usize) -> usize {
-    (WINDOW_PAD + w + WINDOW_PAD) + (w + LANES)
+    (WINDOW_PAD + w + WINDOW_PAD) + 2 * (w + LANES)
 }
 
 /// Unit spacing, short reach: `D²(x) = min over |δ| <= R of g(x + δ)² + δ²`

@@ -24,6 +24,7 @@ pub mod cityblock;
 pub mod danielsson;
 pub mod edt;
 mod runs;
+mod scan16;
 
 use std::fmt;
 use std::str::FromStr;

@@ -79,6 +79,28 @@ pub fn for_each_run_rev(row: &[u8], mut f: impl FnMut(usize, usize)) {
     }
 }
 
+/// The bounding box `(x0, x1, y0, y1)` (ends exclusive) of the foreground,
+/// or `None` when there is none; `columns` (`width` bytes) is scratch.
+#[inline(always)]
+pub fn bounding_box(
+    mask: &crate::Mask,
+    columns: &mut [u8],
+) -> Option<(usize, usize, usize, usize)> {
+    let h = mask.height();
+    let any = |y: usize| runs(mask.row(y)).next().is_some();
+    let y0 = (0..h).find(|&y| any(y))?;
+    let y1 = (y0..h).rev().find(|&y| any(y))? + 1;
+    columns.fill(0);
+    for y in y0..y1 {
+        for (c, &m) in columns.iter_mut().zip(mask.row(y)) {
+            *c |= m;
+        }
+    }
+    let x0 = columns.iter().position(|&c| c != 0)?;
+    let x1 = columns.iter().rposition(|&c| c != 0)? + 1;
+    Some((x0, x1, y0, y1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

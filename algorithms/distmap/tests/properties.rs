@@ -174,10 +174,26 @@ proptest! {
     fn chamfer_equals_shortest_paths((w, h, px) in masks()) {
         let m = Mask::packed(&px, w, h).unwrap();
         let mut s = Scratch::new();
-        for cm in [ChamferMask::chamfer_3_4(), ChamferMask::chamfer_5_7_11(), ChamferMask::cityblock(), ChamferMask::chessboard()] {
-            let mut out = vec![0u32; w * h];
+        // Two 3×3 masks that are not symmetric (each weight in its place)
+        // and one without its up-right step, beside the presets.
+        let st = |dy, dx, weight| ChamferStep { dy, dx, weight };
+        let lopsided = ChamferMask::new(vec![st(-1, -1, 5), st(-1, 0, 3), st(-1, 1, 7), st(0, -1, 2)], 2).unwrap();
+        let no_up_right = ChamferMask::new(vec![st(-1, -1, 4), st(-1, 0, 3), st(0, -1, 3)], 3).unwrap();
+        for cm in [ChamferMask::chamfer_3_4(), ChamferMask::chamfer_5_7_11(), ChamferMask::cityblock(), ChamferMask::chessboard(), lopsided, no_up_right] {
+            // Filled with what no transform writes, so that a pixel left
+            // unwritten shows.
+            let mut out = vec![7u32; w * h];
             chamfer::distance_raw(&m, &cm, &mut out, &mut s).unwrap();
             prop_assert_eq!(&out, &shortest_paths(&m, &cm), "mask {:?}", cm.forward());
+            // And in units: the same, times the reciprocal of the unit weight.
+            let mut f = vec![0.5f32; w * h];
+            chamfer::distance(&m, &cm, &mut f, &mut s).unwrap();
+            let inv = 1.0 / cm.unit() as f32;
+            let want: Vec<f32> = out
+                .iter()
+                .map(|&v| if v == chamfer::UNREACHABLE { f32::INFINITY } else { v as f32 * inv })
+                .collect();
+            prop_assert_eq!(f, want, "mask {:?}", cm.forward());
         }
     }
 
