@@ -15,19 +15,23 @@
 //!
 //! The backward column pass of row y is fused with the row pass of row y,
 //! into a row buffer, so the column buffer (u16) is written once and read
-//! once. Runs of short reach (unit spacing) take a vectorised brute force
-//! over a window that provably holds the answer ([`MAX_WINDOW`]); the others
-//! take the envelope, which leaves out every parabola whose apex is above
-//! the distance to the run's ends (inside a wide limb, nearly all of them).
+//! once. With unit spacing, a whole row first takes a vectorised brute
+//! force, eight columns at a time, over shifts that grow until no column
+//! can be nearer (a pixel costs about its distance, background nothing;
+//! runs are not looked for, which on textured masks of hundreds of short
+//! runs a row is most of the cost); pixels further than [`MAX_WINDOW`] go,
+//! with their runs, to the envelope, which leaves out every parabola whose
+//! apex is above the distance to the run's ends (inside a wide limb,
+//! nearly all of them).
 //! Both passes work only on the foreground's bounding box plus a one-pixel
 //! frame of background; the rest of the image is written as background.
 //! The whole transform is compiled twice, for the baseline CPU and for AVX2,
 //! chosen at run time.
 //!
-//! At 640×480 on a sparse silhouette this runs in 4.3× the time of a
-//! plain copy of its output, 11.5× faster than OpenCV's exact transform;
-//! on textured masks, whose rows hold many short runs, it is only 0.9–2.4×
-//! faster (`bench/README.md`, the corpus).
+//! Its speed against OpenCV's exact transform and a copy of its output, on
+//! every mask of the corpus: `bench/README.md`. The brute force makes a
+//! pixel's cost grow with its distance: at 1080p, inside wide limbs and
+//! blobs, that is what is left to win.
 //!
 //! For unit spacing every squared distance is an integer computed exactly in
 //! f64 (a parabola crossing is only used to choose between two candidates
@@ -350,7 +354,7 @@ fn transform_impl<S: Sink>(
         let gc: &[u16] = g_cur;
         let todo = if !S::FEATURES && unit {
             // The whole row at once, as if every pixel were within
-            // `SPECULATE` columns of its nearest background pixel; the
+            // `MAX_WINDOW` columns of its nearest background pixel; the
             // runs where a pixel is not are redone below, one at a time.
             sink.run_f32(y, cx0, speculate(gc, window, speculated));
             Todo::Unsettled(Unsettled::new(row(y), speculated))
@@ -358,13 +362,6 @@ fn transform_impl<S: Sink>(
             Todo::All(runs(row(y)))
         };
         for (a, b) in todo {
-            if !S::FEATURES
-                && unit
-                && let Some(d2) = run_window(gc, a, b, window)
-            {
-                sink.run_f32(y, cx0 + a, d2);
-                continue;
-            }
             run_envelope(gc, a, b, sr2, sc2, d2, arg, f, v, z);
             if S::FEATURES {
                 for x in a..b {
@@ -384,16 +381,15 @@ fn transform_impl<S: Sink>(
     Ok(())
 }
 
-/// The reach of [`speculate`]'s window.
-const SPECULATE: usize = 2;
-
-/// Unit spacing: `D²(x) = min over |δ| <= SPECULATE of g(x + δ)² + δ²` over
-/// the whole row, vectorised, with no regard to runs (on textured masks a
-/// row holds hundreds of short ones, and their overheads dominate). A
-/// result `v` is exact when `v <= (SPECULATE + 1)²`: every column outside
-/// the window adds at least that much. The others (wide limbs, columns
-/// without background) are flagged by [`Unsettled`] and redone. Writes
-/// `out[..w]` and returns it; `window` is [`run_window`]'s.
+/// Unit spacing: `D²(x) = min over |δ| of g(x + δ)² + δ²` over the whole
+/// row, by brute force a vector of [`LANES`] columns at a time, with no
+/// regard to runs (on textured masks a row holds hundreds of short ones,
+/// and their overheads dominate). A vector is done once every lane's
+/// minimum is at most `(δ + 1)²`, since every column further out adds at
+/// least that much: a pixel costs about its distance, background nothing.
+/// Lanes not done within [`MAX_WINDOW`] (wide limbs, columns without
+/// background) are left +inf, for [`Unsettled`] to find and the envelope to
+/// redo. Writes `out[..w]` and returns it; `window` holds the candidates.
 #[inline(always)]
 fn speculate<'o>(g: &[u16], window: &mut [f32], out: &'o mut [f32]) -> &'o [f32] {
     let w = g.len();
@@ -403,20 +399,64 @@ fn speculate<'o>(g: &[u16], window: &mut [f32], out: &'o mut [f32]) -> &'o [f32]
     for (o, &gx) in row[WINDOW_PAD..WINDOW_PAD + w].iter_mut().zip(g) {
         *o = gx as f32 * gx as f32;
     }
+    let row: &[f32] = row;
     let n = w.div_ceil(LANES) * LANES;
     for (c, o) in out[..n].chunks_exact_mut(LANES).enumerate() {
         let base = WINDOW_PAD + c * LANES;
         let mut m = [0f32; LANES];
         m.copy_from_slice(&row[base..base + LANES]);
-        for delta in 1..=SPECULATE {
-            let dd = (delta * delta) as f32;
-            let l = &row[base - delta..][..LANES];
-            let r = &row[base + delta..][..LANES];
+        // Four shifts at a time between tests (the minimum's dependency
+        // chain and the exit test are paid once for the four).
+        // The first shift alone: on noise, most pixels are done by it.
+        if m.iter().fold(false, |any, &v| any | (v > 1.0)) {
+            // SAFETY: as below, with d = 1.
+            let (l, r) = unsafe {
+                (
+                    row.get_unchecked(base - 1..base - 1 + LANES),
+                    row.get_unchecked(base + 1..base + 1 + LANES),
+                )
+            };
             for i in 0..LANES {
-                let (cl, cr) = (l[i] + dd, r[i] + dd);
-                let c = if cl < cr { cl } else { cr };
-                m[i] = if c < m[i] { c } else { m[i] };
+                let lr = if l[i] < r[i] { l[i] } else { r[i] } + 1.0;
+                m[i] = if lr < m[i] { lr } else { m[i] };
             }
+        }
+        let (mut delta, mut df) = (1, 1f32);
+        loop {
+            let next = (df + 1.0) * (df + 1.0);
+            if m.iter().fold(true, |all, &v| all & (v <= next)) {
+                break;
+            }
+            if delta == MAX_WINDOW {
+                for v in &mut m {
+                    if *v > next {
+                        *v = f32::INFINITY;
+                    }
+                }
+                break;
+            }
+            let mut c = [f32::INFINITY; LANES];
+            for k in 1..=4 {
+                let d = delta + k;
+                let dd = (df + k as f32) * (df + k as f32);
+                // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW = LANES, and
+                // base + d + LANES <= WINDOW_PAD + n + MAX_WINDOW, below
+                // the row's WINDOW_PAD + w + WINDOW_PAD (n < w + LANES).
+                let (l, r) = unsafe {
+                    (
+                        row.get_unchecked(base - d..base - d + LANES),
+                        row.get_unchecked(base + d..base + d + LANES),
+                    )
+                };
+                for i in 0..LANES {
+                    let lr = if l[i] < r[i] { l[i] } else { r[i] } + dd;
+                    c[i] = if lr < c[i] { lr } else { c[i] };
+                }
+            }
+            for i in 0..LANES {
+                m[i] = if c[i] < m[i] { c[i] } else { m[i] };
+            }
+            (delta, df) = (delta + 4, df + 4.0);
         }
         o.copy_from_slice(&m);
     }
@@ -444,14 +484,17 @@ impl Iterator for Unsettled<'_> {
     type Item = (usize, usize);
     #[inline(always)]
     fn next(&mut self) -> Option<(usize, usize)> {
-        const SETTLED: f32 = ((SPECULATE + 1) * (SPECULATE + 1)) as f32;
         let (s, w) = (self.speculated, self.mask.len());
         let mut x = self.x;
         // A vector at a time: most of a textured row is settled.
-        while x + LANES <= w && s[x..x + LANES].iter().all(|&v| v <= SETTLED) {
+        while x + LANES <= w
+            && s[x..x + LANES]
+                .iter()
+                .fold(true, |all, &v| all & (v < f32::INFINITY))
+        {
             x += LANES;
         }
-        while x < w && s[x] <= SETTLED {
+        while x < w && s[x] < f32::INFINITY {
             x += 1;
         }
         if x == w {
@@ -488,79 +531,20 @@ impl Iterator for Todo<'_> {
     }
 }
 
-/// The widest window [`run_window`] takes on; past it the envelope is faster.
-const MAX_WINDOW: usize = 24;
+/// The furthest shift [`speculate`] tries (1 plus a multiple of 4); pixels
+/// further from background than that go to the envelope.
+const MAX_WINDOW: usize = 513;
 
-/// Margin of [`run_window`]'s candidate row on each side: the widest window
+/// Margin of [`speculate`]'s candidate row on each side: the furthest shift
 /// plus one vector.
 const WINDOW_PAD: usize = MAX_WINDOW + LANES;
-/// The window's vector width (f32 lanes of AVX2); runs are padded to it.
+/// The vector width (f32 lanes of AVX2); rows are padded to it.
 const LANES: usize = 8;
 
-/// Length of the scratch [`run_window`] needs for rows of `w` columns.
+/// Length of the scratch [`speculate`] needs for rows of `w` columns: the
+/// padded candidate row, then the results.
 fn window_len(w: usize) -> usize {
-    (WINDOW_PAD + w + WINDOW_PAD) + 2 * (w + LANES)
-}
-
-/// Unit spacing, short reach: `D²(x) = min over |δ| <= R of g(x + δ)² + δ²`
-/// by brute force over a window, vectorised across the run (f32 lanes).
-///
-/// R is the largest, over the run, of `min(g(x), h(x))` where h(x) is the
-/// distance to the run's bounding background pixels: D(x) is at most both,
-/// so no column further than R can win. Exact: every candidate is an integer,
-/// those below 2²⁴ are exact in f32, and rounding, being monotonic, keeps the
-/// larger ones above them. Returns `None` (and does nothing) when R exceeds
-/// [`MAX_WINDOW`]; otherwise the squared distances of the run.
-///
-/// The candidates, `g²` over the run and its bounding background pixels,
-/// sit in a row padded with +inf on both sides, so that every shift is one
-/// loop over the same whole number of vectors, without bounds: runs are
-/// short (a limb's width), and per-shift loop overheads would dominate.
-#[inline(always)]
-fn run_window<'s>(g: &[u16], a: usize, b: usize, window: &'s mut [f32]) -> Option<&'s [f32]> {
-    let w = g.len();
-    let (lo, hi) = (a.saturating_sub(1), b.min(w - 1));
-    // Distance to the bounding background pixels, "far" where there is none.
-    let far = if a > 0 { 0 } else { usize::MAX / 2 };
-    let far_right = if b < w { 0 } else { usize::MAX / 2 };
-    let mut reach = 0;
-    for (i, &gx) in g[a..b].iter().enumerate() {
-        reach = reach.max((gx as usize).min(i + 1 + far).min(b - a - i + far_right));
-    }
-    if reach > MAX_WINDOW {
-        return None;
-    }
-    let (row, acc) = window.split_at_mut(WINDOW_PAD + w + WINDOW_PAD);
-    let n = (b - a).div_ceil(LANES) * LANES;
-    // row[WINDOW_PAD + x] holds column x; only [lo, hi] are candidates.
-    let at = |x: usize| WINDOW_PAD + x;
-    row[at(a) - reach - 1..at(lo)].fill(f32::INFINITY);
-    row[at(hi) + 1..at(a) + n + reach].fill(f32::INFINITY);
-    for (o, &gx) in row[at(lo)..=at(hi)].iter_mut().zip(&g[lo..=hi]) {
-        // G_INF (65535) is a column without background: its square, 4.3e9,
-        // is beyond any window (at most 2 * 24²) and never wins.
-        *o = gx as f32 * gx as f32;
-    }
-    // One vector of the run at a time, kept in registers over all shifts.
-    for (c, o) in acc[..n].chunks_exact_mut(LANES).enumerate() {
-        let base = at(a) + c * LANES;
-        let mut m = [0f32; LANES];
-        m.copy_from_slice(&row[base..base + LANES]);
-        for delta in 1..=reach {
-            let dd = (delta * delta) as f32;
-            let l = &row[base - delta..][..LANES];
-            let r = &row[base + delta..][..LANES];
-            for i in 0..LANES {
-                // A plain comparison, not f32::min (whose NaN rule costs
-                // extra instructions): there is no NaN here.
-                let (cl, cr) = (l[i] + dd, r[i] + dd);
-                let c = if cl < cr { cl } else { cr };
-                m[i] = if c < m[i] { c } else { m[i] };
-            }
-        }
-        o.copy_from_slice(&m);
-    }
-    Some(&acc[..b - a])
+    (WINDOW_PAD + w + WINDOW_PAD) + (w + LANES)
 }
 
 /// The lower envelope of the parabolas over the foreground run `a..b` and
@@ -713,5 +697,25 @@ mod tests {
         assert_eq!(feat[5], 0);
         assert_eq!(feat[9], 14);
         assert_eq!(d[9], 3.0);
+    }
+
+    /// Pixels further from background than [`speculate`] reaches (and
+    /// columns without background) are the envelope's: a wide strip with
+    /// a few background pixels, against the brute force.
+    #[test]
+    fn far_pixels_are_exact() {
+        let (w, h) = (2 * MAX_WINDOW + 100, 60);
+        let mut px = vec![1u8; w * h];
+        for (x, y) in [(5, 30), (9, 59), (w - 1, 0)] {
+            px[y * w + x] = 0;
+        }
+        let m = Mask::packed(&px, w, h).unwrap();
+        let mut out = vec![7u32; w * h];
+        squared(&m, &mut out, &mut Scratch::new()).unwrap();
+        let want = crate::brute::euclidean_squared(&m, Spacing::UNIT);
+        assert!(want.iter().any(|&d| d > (MAX_WINDOW * MAX_WINDOW) as f64));
+        for (i, (&o, &d)) in out.iter().zip(&want).enumerate() {
+            assert_eq!(o as f64, d, "pixel ({}, {})", i % w, i / w);
+        }
     }
 }
