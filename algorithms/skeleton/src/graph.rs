@@ -168,7 +168,6 @@ pub(crate) fn build(
         chain,
         keep,
         cluster,
-        local,
         loops,
         ..
     } = scratch;
@@ -235,7 +234,7 @@ pub(crate) fn build(
         // A hole inside a junction cluster (possible from four pixels on) is
         // a cycle of the skeleton: a self-loop of the node.
         if cluster.len() >= 4 {
-            for _ in 0..cluster_holes(cluster, pw, local) {
+            for _ in 0..cluster_holes(cluster, id, node_of, pw) {
                 chain.clear();
                 let at = graph.nodes.len() - 1;
                 loops.push(at as u32);
@@ -268,12 +267,11 @@ pub(crate) fn build(
             if node_of[q] != NO_NODE {
                 // Two nodes side by side: one edge per pair, from the lower pixel.
                 let b = node_of[q];
-                if b != a
-                    && p < q
-                    && !graph.edges.iter().any(|e| {
-                        e.pixels.is_empty() && ((e.a, e.b) == (a, b) || (e.a, e.b) == (b, a))
-                    })
-                {
+                // No pair is met twice: neighbouring junction pixels are
+                // one cluster, and an end pixel has one neighbour. (The
+                // search of the edges for a duplicate that stood here made
+                // the graph quadratic on noisy masks, and never found one.)
+                if b != a && p < q {
                     chain.clear();
                     push_edge(graph, a, b, step, chain, dist, w, h, tolerance, keep, stack);
                 }
@@ -385,23 +383,36 @@ pub(crate) fn build(
     }
 }
 
-/// Holes enclosed by a set of padded pixels (4-connected background
-/// components of its bounding box, grown by one, that do not reach the
-/// box's border).
-fn cluster_holes(cluster: &[u32], pw: usize, local: &mut Vec<u8>) -> usize {
-    let (mut y0, mut y1, mut x0, mut x1) = (usize::MAX, 0, usize::MAX, 0);
+/// Holes enclosed by a junction cluster (its pixels are those with
+/// `node_of == id`, padded indices): the 4-connected background components
+/// it encloses. It is one 8-connected component, so holes = 1 − Euler
+/// number, and the Euler number counts 2×2 quads (Gray's bit quads): (Q1 −
+/// Q3 − 2·QD) / 4, with Q1 the quads holding one cluster pixel, Q3 three,
+/// QD two on a diagonal. Only quads holding a cluster pixel count, each
+/// once (from its first cluster pixel): the cost is the cluster's size, not
+/// its bounding box's (a cluster on a noisy mask can span the frame).
+fn cluster_holes(cluster: &[u32], id: u32, node_of: &[u32], pw: usize) -> usize {
+    let inside = |q: usize| node_of[q] == id;
+    let (mut q1, mut q3, mut qd) = (0i64, 0i64, 0i64);
     for &p in cluster {
-        let (y, x) = (p as usize / pw, p as usize % pw);
-        (y0, y1, x0, x1) = (y0.min(y), y1.max(y), x0.min(x), x1.max(x));
+        let p = p as usize;
+        // The four quads holding p, by their top-left corners (the padding
+        // keeps every corner inside the buffer).
+        for tl in [p - pw - 1, p - pw, p - 1, p] {
+            let corners = [tl, tl + 1, tl + pw, tl + pw + 1];
+            let f = corners.map(inside);
+            if corners.iter().zip(f).find(|&(_, i)| i).map(|(&q, _)| q) != Some(p) {
+                continue;
+            }
+            match f.iter().filter(|&&i| i).count() {
+                1 => q1 += 1,
+                3 => q3 += 1,
+                2 if f[0] == f[3] => qd += 1,
+                _ => {}
+            }
+        }
     }
-    let (lw, lh) = (x1 - x0 + 3, y1 - y0 + 3);
-    local.clear();
-    local.resize(lw * lh, 0);
-    for &p in cluster {
-        let (y, x) = (p as usize / pw, p as usize % pw);
-        local[(y - y0 + 1) * lw + (x - x0 + 1)] = 1;
-    }
-    crate::topology::components_and_holes(local, lw, lh).1
+    (1 - (q1 - q3 - 2 * qd) / 4).max(0) as usize
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -80,7 +80,6 @@ pub struct Scratch {
     pub(crate) spurs: Vec<(f32, u32)>,
     pub(crate) budget: Vec<i64>,
     pub(crate) cluster: Vec<u32>,
-    pub(crate) local: Vec<u8>,
     pub(crate) loops: Vec<u32>,
 }
 
