@@ -3,7 +3,7 @@
 //! accuracy against the ground truth. It is the in-process lower bound of
 //! the pipeline (which puts each stage in its own process).
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
 use skelstream_distmap::{
@@ -46,6 +46,12 @@ pub struct Args {
     /// Gray: the sensor noise's standard deviation, in gray levels.
     #[arg(long, default_value_t = 4.0)]
     noise_sigma: f64,
+    /// Frames per second: each frame starts at its slot (`t / fps` after
+    /// the first), as `skelstream run --fps` paces the pipeline, so that
+    /// the stages meet the same idle gaps between frames (cold caches, a
+    /// sleeping core). Without it the frames run back to back.
+    #[arg(long)]
+    fps: Option<f64>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -65,6 +71,11 @@ pub fn run(args: Args) -> Result<()> {
         || args.height > 8192
     {
         bail!("--frames must be >= 1 and --width/--height within 16..=8192");
+    }
+    if let Some(fps) = args.fps
+        && !(fps > 0.0 && fps <= 10_000.0)
+    {
+        bail!("--fps {fps}: expected a rate in (0, 10000] frames per second");
     }
     let model = load_model(&args.model)?;
     let (w, h, n) = (args.width, args.height, model.dof());
@@ -110,7 +121,18 @@ pub fn run(args: Args) -> Result<()> {
     };
     let mut times: [Vec<f64>; 5] = Default::default();
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
+    // Paced: frames that could not start at their slot (the previous one
+    // ran past it), so that a rate too high for the machine shows.
+    let (start, mut late) = (Instant::now(), 0usize);
     for t in 0..args.frames {
+        if let Some(fps) = args.fps {
+            let slot = start + Duration::from_secs_f64(t as f64 / fps);
+            match slot.checked_duration_since(Instant::now()) {
+                Some(wait) => std::thread::sleep(wait),
+                None if t > 0 => late += 1,
+                None => {}
+            }
+        }
         let t0 = Instant::now();
         tr.params(t, &mut truth);
         radii(&model, &style, args.seed, t, &mut r);
@@ -171,6 +193,8 @@ pub fn run(args: Args) -> Result<()> {
         "frames": args.frames,
         "width": w,
         "height": h,
+        "fps": args.fps,
+        "late_frames": late,
         "latency_us": {
             "source": percentiles(&mut times[0]),
             "distmap": percentiles(&mut times[1]),
@@ -189,8 +213,12 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
     let l = &summary["latency_us"];
+    let pace = match args.fps {
+        Some(fps) => format!("paced at {fps} fps ({late} frames late)"),
+        None => "back to back".into(),
+    };
     println!(
-        "skelstream demo: {} on {}x{}, {} frames, stages in one thread (the pipeline's lower bound)",
+        "skelstream demo: {} on {}x{}, {} frames {pace}, stages in one thread (the pipeline's lower bound)",
         model.name, w, h, args.frames
     );
     println!(

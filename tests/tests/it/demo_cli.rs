@@ -31,3 +31,29 @@ fn demo_reports_latency_and_accuracy() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(stderr(&bad).contains("--frames"));
 }
+
+/// `--fps` paces the frames at their slots: 20 frames at 40 fps take at
+/// least 19 periods, and the report says the rate; without it they run
+/// back to back (the same 20 frames take a few milliseconds here).
+#[test]
+fn demo_paces_frames_at_fps() {
+    let t = std::time::Instant::now();
+    let out = skelstream(&[
+        "demo", "--model", "arm2", "--frames", "20", "--fps", "40", "--json",
+    ]);
+    let took = t.elapsed().as_secs_f64();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fps"], 40.0);
+    assert!(took >= 19.0 / 40.0, "20 frames at 40 fps in {took} s");
+    let free: serde_json::Value = serde_json::from_slice(
+        &skelstream(&["demo", "--model", "arm2", "--frames", "20", "--json"]).stdout,
+    )
+    .unwrap();
+    assert!(free["fps"].is_null(), "{free}");
+    for bad in ["0", "-5", "NaN", "1e9"] {
+        let out = skelstream(&["demo", "--frames", "5", "--fps", bad]);
+        assert_eq!(out.status.code(), Some(2), "--fps {bad}");
+        assert!(stderr(&out).contains("--fps"), "{}", stderr(&out));
+    }
+}
