@@ -21,9 +21,21 @@ fn profile_dir() -> PathBuf {
 }
 
 /// Path of the binary `name`, after making sure every binary of the
-/// workspace is built and current (`cargo build --bins`, once per process:
-/// a test run must never spawn a stale binary).
+/// workspace is built and current ([`build_binaries`]).
 pub fn bin(name: &str) -> PathBuf {
+    build_binaries();
+    let path = profile_dir().join(name);
+    assert!(path.exists(), "{} was not built", path.display());
+    path
+}
+
+/// Makes sure every binary of the workspace is built and current, once per
+/// process (a test run must never spawn a stale binary): `cargo build
+/// --bins --tests`, with `--tests` so that the dependencies' features are
+/// those `cargo test` resolves (the dev-dependencies add some): without it
+/// this rebuilt every dependency a second time, minutes, inside the first
+/// test that asked for a binary.
+pub fn build_binaries() {
     static BUILT: OnceLock<()> = OnceLock::new();
     BUILT.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -34,6 +46,7 @@ pub fn bin(name: &str) -> PathBuf {
             "build",
             "--workspace",
             "--bins",
+            "--tests",
             "--quiet",
             "--manifest-path",
         ])
@@ -42,11 +55,8 @@ pub fn bin(name: &str) -> PathBuf {
             cmd.arg("--release");
         }
         let status = cmd.status().expect("running cargo build");
-        assert!(status.success(), "cargo build --bins failed");
+        assert!(status.success(), "cargo build --bins --tests failed");
     });
-    let path = profile_dir().join(name);
-    assert!(path.exists(), "{} was not built", path.display());
-    path
 }
 
 /// A fresh directory under the target dir for one test.
@@ -384,6 +394,9 @@ impl Recorder {
 
     fn recording(name: &str, prefix: &str, truths: bool) -> Recorder {
         use std::sync::{Arc, Mutex, atomic::AtomicBool};
+        // Before the recorder's minute of waiting for the topics starts:
+        // the pipeline it waits for is spawned from these binaries.
+        build_binaries();
         let stop = Arc::new(AtomicBool::new(false));
         let seen = Arc::new(Mutex::new(Recorded {
             truths: truths.then(Vec::new),

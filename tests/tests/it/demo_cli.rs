@@ -52,7 +52,7 @@ fn demo_paces_frames_at_fps() {
     .unwrap();
     assert!(free["fps"].is_null(), "{free}");
     for bad in ["0", "-5", "NaN", "1e9"] {
-        let out = skelstream(&["demo", "--frames", "5", "--fps", bad]);
+        let out = skelstream(&["demo", "--frames", "5", &format!("--fps={bad}")]);
         assert_eq!(out.status.code(), Some(2), "--fps {bad}");
         assert!(stderr(&out).contains("--fps"), "{}", stderr(&out));
     }
