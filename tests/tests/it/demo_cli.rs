@@ -32,20 +32,23 @@ fn demo_reports_latency_and_accuracy() {
     assert!(stderr(&bad).contains("--frames"));
 }
 
-/// `--fps` paces the frames at their slots: 20 frames at 40 fps take at
-/// least 19 periods, and the report says the rate; without it they run
-/// back to back (the same 20 frames take a few milliseconds here).
+/// `--fps` paces the frames at their slots: 20 frames at 10 fps take at
+/// least 19 periods (1.9 s), and the report says the rate; without it they
+/// run back to back (the whole process, start and model included, takes
+/// well under a second here).
 #[test]
 fn demo_paces_frames_at_fps() {
+    // Built first: the clock times the run alone, not a build.
+    skelstream_tests::build_binaries();
     let t = std::time::Instant::now();
     let out = skelstream(&[
-        "demo", "--model", "arm2", "--frames", "20", "--fps", "40", "--json",
+        "demo", "--model", "arm2", "--frames", "20", "--fps", "10", "--json",
     ]);
     let took = t.elapsed().as_secs_f64();
     assert!(out.status.success(), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["fps"], 40.0);
-    assert!(took >= 19.0 / 40.0, "20 frames at 40 fps in {took} s");
+    assert_eq!(v["fps"], 10.0);
+    assert!(took >= 19.0 / 10.0, "20 frames at 10 fps in {took} s");
     let free: serde_json::Value = serde_json::from_slice(
         &skelstream(&["demo", "--model", "arm2", "--frames", "20", "--json"]).stdout,
     )
