@@ -139,8 +139,8 @@ fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
             Ok(v) => v,
             Err(why) => {
                 refused += 1;
-                if refused <= 10 {
-                    eprintln!("skelstream-bridge: remote frame refused ({refused} so far): {why}");
+                if refused <= 10 || refused.is_multiple_of(1000) {
+                    tracing::warn!(refused, "remote frame refused: {why}");
                 }
                 continue;
             }
@@ -175,7 +175,7 @@ fn run(a: Args) -> Result<()> {
     let (a2, s2) = (a.clone(), session.clone());
     std::thread::spawn(move || {
         if let Err(e) = frames_in(&a2, s2) {
-            eprintln!("skelstream-bridge: remote frames: {e:#}");
+            tracing::error!("remote frames: {e:#}");
         }
     });
     forward(&a, session)
@@ -250,11 +250,12 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    skelstream_runtime::logging::init("skelstream-bridge");
     install_stop_handlers();
     let a = match args() {
         Ok(a) => a,
         Err(e) => {
-            eprintln!("skelstream-bridge: {e:#}");
+            tracing::error!("{e:#}");
             return ExitCode::from(2);
         }
     };
@@ -266,7 +267,7 @@ fn main() -> ExitCode {
     match run(a) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("skelstream-bridge: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::from(1)
         }
     }

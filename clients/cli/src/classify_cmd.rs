@@ -58,7 +58,7 @@ pub fn run(args: Args) -> Result<()> {
     {
         Ok(d) => Some(d),
         Err(e) => {
-            eprintln!("skelstream: skipped: {e:#}");
+            tracing::warn!("skipped: {e:#}");
             skipped.set(skipped.get() + 1);
             None
         }
@@ -78,7 +78,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut confusion = vec![vec![0usize; k]; k];
     for (name, files) in categories(&args.test)? {
         let Some(truth) = names.iter().position(|n| *n == name) else {
-            eprintln!("skelstream: skipped: test category `{name}` is not a training category");
+            tracing::warn!("skipped: test category `{name}` is not a training category");
             skipped.set(skipped.get() + files.len());
             continue;
         };

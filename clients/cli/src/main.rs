@@ -26,8 +26,21 @@ use clap::{Parser, Subcommand};
     about = "Real-time tracking of articulated shapes"
 )]
 struct Cli {
+    /// How log lines are written (stderr): text, or one JSON object per
+    /// line for log shippers. The processes `run` starts write the same.
+    /// `RUST_LOG` filters them (default `info`).
+    #[arg(long, global = true, value_enum, value_name = "FORMAT")]
+    log_format: Option<LogFormatArg>,
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LogFormatArg {
+    /// time, level, process[pid]: message fields
+    Text,
+    /// one JSON object per line
+    Json,
 }
 
 #[derive(Subcommand)]
@@ -112,10 +125,21 @@ fn main() -> ExitCode {
                 .map(str::trim)
                 .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
                 .collect();
-            eprintln!("skelstream: {}", line.join(" "));
+            skelstream_runtime::logging::init("skelstream");
+            tracing::error!("{}", line.join(" "));
             return ExitCode::from(2);
         }
     };
+    if let Some(f) = cli.log_format {
+        let f = match f {
+            LogFormatArg::Text => skelstream_runtime::logging::LogFormat::Text,
+            LogFormatArg::Json => skelstream_runtime::logging::LogFormat::Json,
+        };
+        // SAFETY: no other thread has started yet (clap's parsing starts
+        // none); the processes `run` starts inherit the variable.
+        unsafe { std::env::set_var(skelstream_runtime::logging::FORMAT_VAR, f.name()) };
+    }
+    skelstream_runtime::logging::init("skelstream");
     let result = match cli.command {
         Command::Run(args) => run_cmd::run(args),
         Command::Top(args) => top_cmd::run(args),
@@ -166,7 +190,7 @@ fn main() -> ExitCode {
         Err(e) => {
             // One line: the error and its causes. A run that failed after
             // it started exits 1; anything refused before the start, 2.
-            eprintln!("skelstream: error: {e:#}");
+            tracing::error!("{e:#}");
             match e.downcast_ref::<run_cmd::Failed>() {
                 Some(_) => ExitCode::from(1),
                 None => ExitCode::from(2),

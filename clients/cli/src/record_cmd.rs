@@ -37,6 +37,16 @@ pub struct Args {
     /// --frames`.
     #[arg(long)]
     silhouettes: Option<PathBuf>,
+    /// Every recorded pose's frame as a trace for Perfetto
+    /// (ui.perfetto.dev) or chrome://tracing: a track per stage, a slice
+    /// per frame per stage, flows across the processes, hops, drops and
+    /// late frames.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
+    /// With --trace: a pose later than this after its capture is marked
+    /// late (default: the frame period, from the poses' capture times).
+    #[arg(long, value_name = "MS")]
+    late_ms: Option<f64>,
     /// The model, to draw it (default: the preset named in the poses).
     #[arg(long)]
     model: Option<String>,
@@ -262,9 +272,10 @@ pub fn run(args: Args) -> Result<()> {
         && args.video.is_none()
         && args.frames_dir.is_none()
         && args.silhouettes.is_none()
+        && args.trace.is_none()
     {
         bail!(
-            "nothing to record: give -o poses.jsonl, --video out.gif, --frames-dir DIR or --silhouettes DIR"
+            "nothing to record: give -o poses.jsonl, --video out.gif, --frames-dir DIR, --silhouettes DIR or --trace trace.json"
         );
     }
     if let Some(v) = &args.video
@@ -280,6 +291,14 @@ pub fn run(args: Args) -> Result<()> {
     let mut truths = client.truths()?;
     let synthetic = client.has_truth()?;
     let mut poses = client.poses()?;
+    let mut metrics = match &args.trace {
+        Some(_) => Some(client.metrics()?),
+        None => None,
+    };
+    let mut trace = match &args.trace {
+        Some(p) => Some(Traced::new(p, args.late_ms)?),
+        None => None,
+    };
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
     let mut frames_in = if pictures {
         Some(client.frames()?)
@@ -372,6 +391,14 @@ pub fn run(args: Args) -> Result<()> {
         if let Some(w) = jsonl.as_mut() {
             writeln!(w, "{}", pose_json(&pose, recent_truth.get(seq)))?;
         }
+        if let Some(t) = trace.as_mut() {
+            if let Some(m) = metrics.as_mut() {
+                while let Some(s) = m.next(Duration::ZERO)? {
+                    t.on_metrics(&s)?;
+                }
+            }
+            t.on_pose(&pose)?;
+        }
         if let (true, Some((w, h, stride, data))) = (pictures, frame) {
             if model.is_none() {
                 model = Model::load(&model_name(&pose)).ok();
@@ -424,6 +451,102 @@ pub fn run(args: Args) -> Result<()> {
         w.flush()?;
     }
     drop(gif);
-    eprintln!("skelstream record: {count} poses");
+    if let Some(t) = trace {
+        t.finish()?;
+    }
+    tracing::info!("recorded {count} poses");
     Ok(())
+}
+
+/// A trace file whose deadline, unless given, is the frame period: the
+/// median capture interval per frame of the first poses (kept until
+/// then, at most 16).
+enum Traced {
+    Open(Box<skelstream_launcher::trace_file::TraceFile>),
+    Waiting {
+        path: PathBuf,
+        poses: Vec<Pose>,
+        metrics: Vec<skelstream_protocol::StageMetrics>,
+    },
+}
+
+impl Traced {
+    fn new(path: &std::path::Path, late_ms: Option<f64>) -> Result<Traced> {
+        Ok(match late_ms {
+            Some(ms) if ms.is_finite() && ms > 0.0 => Traced::Open(Box::new(
+                skelstream_launcher::trace_file::TraceFile::create(path, (ms * 1e6) as u64)?,
+            )),
+            Some(ms) => bail!("--late-ms {ms}: a positive number of milliseconds"),
+            None => Traced::Waiting {
+                path: path.to_path_buf(),
+                poses: Vec::new(),
+                metrics: Vec::new(),
+            },
+        })
+    }
+
+    fn on_metrics(&mut self, m: &skelstream_protocol::StageMetrics) -> Result<()> {
+        match self {
+            Traced::Open(t) => t.on_metrics(m),
+            Traced::Waiting { metrics, .. } => {
+                metrics.push(*m);
+                Ok(())
+            }
+        }
+    }
+
+    fn on_pose(&mut self, p: &Pose) -> Result<()> {
+        match self {
+            Traced::Open(t) => t.on_pose(p),
+            Traced::Waiting { poses, .. } => {
+                poses.push(*p);
+                if poses.len() >= 16 {
+                    self.open()?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Opens the file with the period the kept poses show, and writes them.
+    fn open(&mut self) -> Result<()> {
+        let Traced::Waiting {
+            path,
+            poses,
+            metrics,
+        } = self
+        else {
+            return Ok(());
+        };
+        let mut per_frame: Vec<u64> = poses
+            .windows(2)
+            .filter(|w| w[1].head.seq > w[0].head.seq)
+            .map(|w| {
+                w[1].head
+                    .trace
+                    .capture_ns
+                    .saturating_sub(w[0].head.trace.capture_ns)
+                    / (w[1].head.seq - w[0].head.seq)
+            })
+            .collect();
+        per_frame.sort_unstable();
+        let period = per_frame.get(per_frame.len() / 2).copied().unwrap_or(0);
+        let mut t = skelstream_launcher::trace_file::TraceFile::create(path, period)?;
+        for m in metrics.iter() {
+            t.on_metrics(m)?;
+        }
+        for p in poses.iter() {
+            t.on_pose(p)?;
+        }
+        *self = Traced::Open(Box::new(t));
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<()> {
+        self.open()?;
+        match self {
+            Traced::Open(t) => t.finish(),
+            Traced::Waiting { .. } => Ok(()),
+        }
+    }
 }

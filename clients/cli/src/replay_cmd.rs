@@ -131,7 +131,7 @@ pub fn run(args: Args) -> Result<()> {
         let (fw, fh) = match make(&mut mask) {
             Ok(s) => s,
             Err(e) => {
-                eprintln!("skelstream replay: frame {seq} skipped: {e:#}");
+                tracing::warn!("frame {seq} skipped: {e:#}");
                 continue;
             }
         };
@@ -159,6 +159,10 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(mut o) = out {
         o.flush()?;
     }
-    eprintln!("skelstream replay: {sent} frames sent, {received} poses received");
+    tracing::info!(
+        sent,
+        received,
+        "replay done: {sent} frames sent, {received} poses received"
+    );
     Ok(())
 }

@@ -55,6 +55,11 @@ pub struct Args {
     /// Write the run's report (JSON) here at exit.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Write every pose's frame as a trace for Perfetto (ui.perfetto.dev)
+    /// or chrome://tracing: a track per stage, a slice per frame per
+    /// stage, flows across the processes, hops, drops and late frames.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
     /// Serve Prometheus text on this address (e.g. 127.0.0.1:9464).
     #[arg(long)]
     metrics_addr: Option<String>,
@@ -168,9 +173,12 @@ pub fn run(args: Args) -> Result<()> {
     // A real-time policy this process may not have: refused here (exit 2)
     // when required, else said once and the stages run at normal priority.
     if let Some(why) = skelstream_launcher::realtime_or_normal(&mut config)? {
-        eprintln!("skelstream: {why}");
+        tracing::warn!("{why}");
     }
-    let options = skelstream_launcher::Options { quiet: args.quiet };
+    let options = skelstream_launcher::Options {
+        quiet: args.quiet,
+        trace: args.trace.clone(),
+    };
     let outcome = skelstream_launcher::launch(&config, &options, &lock)?;
     let report = &outcome.report;
     if let Some(path) = &args.report {

@@ -265,8 +265,8 @@ pub fn run(args: Args) -> Result<()> {
     skelstream_runtime::stage::install_stop_handlers();
     let listener =
         TcpListener::bind(&args.addr).with_context(|| format!("viewer address {}", args.addr))?;
-    eprintln!(
-        "skelstream viewer: http://{}/ (pipeline `{}`)",
+    tracing::info!(
+        "viewer at http://{}/ (pipeline `{}`)",
         listener.local_addr()?,
         args.target.pipeline
     );

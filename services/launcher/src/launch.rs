@@ -6,6 +6,7 @@
 //! Prometheus text, shows a status line, and on a stop signal or the end
 //! of a finite run stops every child and returns the [`Report`].
 
+use crate::trace_file::TraceFile;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -30,6 +31,9 @@ use crate::supervisor::{Action, Exit, Policy, Supervisor};
 pub struct Options {
     /// No status line.
     pub quiet: bool,
+    /// Write every pose's frame as a Perfetto / Chrome trace here
+    /// ([`crate::trace_file`]).
+    pub trace: Option<PathBuf>,
 }
 
 /// The outcome of a run: its report, and the failure that ended it early,
@@ -273,8 +277,8 @@ impl Children {
                 match c.try_wait() {
                     Ok(Some(_)) | Err(_) => break,
                     Ok(None) if Instant::now() > deadline => {
-                        eprintln!(
-                            "skelstream: stage {s} did not stop within {} ms: killed",
+                        tracing::warn!(
+                            "stage {s} did not stop within {} ms: killed",
                             timeout.as_millis()
                         );
                         let _ = c.kill();
@@ -350,12 +354,13 @@ struct Watch {
         (),
     >,
     events: [skelstream_runtime::iceoryx2::port::listener::Listener<skelstream_runtime::Sv>; 3],
+    trace: Option<TraceFile>,
 }
 
 impl Watch {
     /// Waits up to `timeout` for news, then takes it all into `monitor`
     /// and the supervisor's signs of life.
-    fn poll(&self, monitor: &mut Monitor, sup: &mut Supervisor, timeout: Duration) {
+    fn poll(&mut self, monitor: &mut Monitor, sup: &mut Supervisor, timeout: Duration) {
         let [a, b, c] = &self.events;
         if wait(&[a, b, c], timeout) != 0 {
             for l in &self.events {
@@ -364,6 +369,7 @@ impl Watch {
         }
         while let Ok(Some(m)) = self.metrics.receive() {
             monitor.on_metrics(&m);
+            self.traced(|t| t.on_metrics(&m));
             if let Some(s) = StageId::from_index(m.stage as usize)
                 && sup.processes().any(|p| p == s)
             {
@@ -376,6 +382,18 @@ impl Watch {
         }
         while let Ok(Some(p)) = self.poses.receive() {
             monitor.on_pose(&p);
+            self.traced(|t| t.on_pose(&p));
+        }
+    }
+
+    /// Writes into the trace; a trace that cannot be written is said once
+    /// and given up (the run goes on).
+    fn traced(&mut self, f: impl FnOnce(&mut TraceFile) -> Result<()>) {
+        if let Some(t) = self.trace.as_mut()
+            && let Err(e) = f(t)
+        {
+            tracing::warn!("the trace cannot be written: {e:#}; no more trace");
+            self.trace = None;
         }
     }
 }
@@ -430,8 +448,8 @@ fn run(
     let ipc = Ipc::new(name, "launcher", &config.pipeline.ipc_prefix)?;
     let cleaned = ipc.node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 {
-        eprintln!(
-            "skelstream: removed the stale resources of {} dead process(es)",
+        tracing::info!(
+            "removed the stale resources of {} dead process(es)",
             cleaned.cleanups
         );
     }
@@ -445,6 +463,10 @@ fn run(
                 ipc.listener(Topic::Pose)?,
                 ipc.listener(Topic::Truth)?,
             ],
+            trace: match &options.trace {
+                Some(p) => Some(TraceFile::create(p, deadline_ns(config))?),
+                None => None,
+            },
         })
     })()?;
     let prometheus = Arc::new(Mutex::new(String::new()));
@@ -469,7 +491,7 @@ fn run(
     };
     let result = r.start_and_supervise();
     let Running {
-        watch,
+        mut watch,
         mut monitor,
         mut sup,
         mut children,
@@ -478,6 +500,11 @@ fn run(
     children.stop(Duration::from_millis(config.launcher.stop_timeout_ms));
     // The processes' last snapshots.
     watch.poll(&mut monitor, &mut sup, Duration::ZERO);
+    if let Some(t) = watch.trace.take()
+        && let Err(e) = t.finish()
+    {
+        tracing::warn!("the trace cannot be written: {e:#}");
+    }
     // A killed child leaves its resources: remove them now.
     ipc.node.try_cleanup_dead_nodes();
     // The last one out of a private prefix removes iceoryx2's node
@@ -580,8 +607,8 @@ impl Running<'_> {
             let now = Instant::now();
             for (s, status) in children.exited() {
                 match sup.exited(s, now) {
-                    Exit::RestartIn(d) => eprintln!(
-                        "skelstream: stage {s} exited ({status}); restarting in {} ms",
+                    Exit::RestartIn(d) => tracing::warn!(
+                        "stage {s} exited ({status}); restarting in {} ms",
                         d.as_millis()
                     ),
                     Exit::GiveUp { streak } => {
@@ -592,8 +619,8 @@ impl Running<'_> {
             for action in sup.tick(now) {
                 match action {
                     Action::KillHung { stage, pid, silent } => {
-                        eprintln!(
-                            "skelstream: stage {stage} (pid {pid}) hung: no sign of life for {} ms; killing it",
+                        tracing::warn!(
+                            "stage {stage} (pid {pid}) hung: no sign of life for {} ms; killing it",
                             silent.as_millis()
                         );
                         signal(pid, libc::SIGKILL);
@@ -625,7 +652,7 @@ impl Running<'_> {
                 if tty {
                     eprint!("\r{line}\x1b[K");
                 } else {
-                    eprintln!("{line}");
+                    tracing::info!("{line}");
                 }
                 (last_status, last_poses) = (Instant::now(), poses);
             }

@@ -9,6 +9,7 @@
 //! | [`exclusive`] | one live pipeline per name and resource prefix (a kernel lock) |
 //! | [`input`] | the frame size from the input (a y4m header, the first image) |
 //! | [`launch`] | the child processes and the loop that runs them |
+//! | [`trace_file`] | per-frame traces for Perfetto (Chrome trace-event JSON) |
 
 pub mod exclusive;
 pub mod input;
@@ -16,6 +17,7 @@ pub mod launch;
 pub mod monitor;
 pub mod report;
 pub mod supervisor;
+pub mod trace_file;
 
 pub use launch::{Options, Outcome, launch, realtime_or_normal};
 pub use monitor::Monitor;

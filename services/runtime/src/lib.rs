@@ -13,6 +13,7 @@
 pub mod config;
 pub mod ipc;
 pub mod ledger;
+pub mod logging;
 pub mod metrics;
 pub mod port;
 pub mod pose_message;

@@ -156,11 +156,11 @@ pub fn main<E: std::fmt::Display>(
     stage: StageId,
     run: impl FnOnce(&mut Stage) -> Result<(), E>,
 ) -> std::process::ExitCode {
-    let name = stage.name();
+    crate::logging::init(&format!("skelstream-{}", stage.name()));
     let mut s = match Stage::start(stage) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("skelstream-{name}: {e}");
+            tracing::error!("{e}");
             return std::process::ExitCode::from(2);
         }
     };
@@ -170,7 +170,7 @@ pub fn main<E: std::fmt::Display>(
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("skelstream-{name}: {e:#}");
+            tracing::error!("{e:#}");
             std::process::ExitCode::from(1)
         }
     }
@@ -202,11 +202,7 @@ fn set_realtime(stage: StageId, config: &PipelineConfig) -> Result<(), StartErro
         Ok(()) => Ok(()),
         Err(e) if l.require_realtime => Err(fail(e)),
         Err(e) => {
-            eprintln!(
-                "skelstream-{}: {} (running at normal priority)",
-                stage.name(),
-                fail(e)
-            );
+            tracing::warn!("{} (running at normal priority)", fail(e));
             Ok(())
         }
     }
@@ -216,7 +212,7 @@ fn set_realtime(stage: StageId, config: &PipelineConfig) -> Result<(), StartErro
 /// (before its ports are opened: their mappings are locked as they come).
 /// The launcher has checked that it may be had; a refusal here is an
 /// error if real time is required, else one line and unlocked memory.
-fn lock_memory(stage: StageId, config: &PipelineConfig) -> Result<(), StartError> {
+fn lock_memory(config: &PipelineConfig) -> Result<(), StartError> {
     if !config.launcher.lock_memory {
         return Ok(());
     }
@@ -227,10 +223,7 @@ fn lock_memory(stage: StageId, config: &PipelineConfig) -> Result<(), StartError
             if config.launcher.require_realtime {
                 return Err(StartError::LockMemory(why));
             }
-            eprintln!(
-                "skelstream-{}: cannot lock memory: {why} (running unlocked)",
-                stage.name()
-            );
+            tracing::warn!("cannot lock memory: {why} (running unlocked)");
             Ok(())
         }
     }
@@ -238,9 +231,9 @@ fn lock_memory(stage: StageId, config: &PipelineConfig) -> Result<(), StartError
 
 /// Faults in every page of the process's shared memory and 256 KiB of
 /// the calling thread's stack.
-fn prefault(name: &str) {
+fn prefault() {
     if let Err(e) = crate::process::prefault_shared_memory() {
-        eprintln!("skelstream-{name}: cannot prefault shared memory: {e}");
+        tracing::warn!("cannot prefault shared memory: {e}");
     }
     crate::process::prefault_stack(256 * 1024);
 }
@@ -314,10 +307,10 @@ impl Stage {
         if let Some(cpu) = config.cpu_of(stage)
             && let Err(e) = pin_to_cpu(cpu)
         {
-            eprintln!("skelstream-{name}: cannot pin to CPU {cpu}: {e} (running unpinned)");
+            tracing::warn!("cannot pin to CPU {cpu}: {e} (running unpinned)");
         }
         set_realtime(stage, &config)?;
-        lock_memory(stage, &config)?;
+        lock_memory(&config)?;
         let mut ipc = Ipc::new(&config.pipeline.name, name, &config.pipeline.ipc_prefix)?;
         ipc.consumers = config.pipeline.consumers as usize;
         let metrics = ipc.publisher(&ipc.metrics()?)?;
@@ -398,11 +391,7 @@ impl Stage {
         self.stats.error();
         self.errors_logged += 1;
         if self.errors_logged <= 10 || self.errors_logged.is_multiple_of(1000) {
-            eprintln!(
-                "skelstream-{}: input refused ({} so far): {why}",
-                self.name(),
-                self.stats.errors()
-            );
+            tracing::warn!(refused = self.stats.errors(), "input refused: {why}");
         }
     }
 
@@ -419,8 +408,7 @@ impl Stage {
         let before = self.stats.faults_now();
         let taken = input.newest(&mut self.stats);
         if input.take_new_origin() && self.config.launcher.prefault {
-            let name = self.name();
-            self.stats.uncounted_since(before, || prefault(name));
+            self.stats.uncounted_since(before, prefault);
         }
         match taken {
             Ok(t) => t,
@@ -448,8 +436,13 @@ impl Stage {
     /// thread.
     pub fn ready(&mut self) {
         if self.config.launcher.prefault {
-            prefault(self.name());
+            prefault();
         }
+        tracing::info!(
+            pipeline = %self.config.pipeline.name,
+            restarts = self.stats.restarts,
+            "ready"
+        );
         self.stats.count_faults_from_here();
         self.publish_metrics();
     }

@@ -69,7 +69,15 @@ fn a_remote_consumer_gets_every_pose_in_order_with_its_trace() {
         &["--frames", "150", "--fps", "60", "--model", "arm2"],
     );
     let observer = Recorder::start(&name, &prefix);
-    run_ok(&args);
+    let out = run_ok(&args);
+    // zenoh's own events reach the bridge's subscriber (default `info`:
+    // its id, where it can be reached).
+    let err = stderr(&out);
+    assert!(
+        err.lines()
+            .any(|l| l.contains(" INFO skelstream-bridge[") && l.contains("] zenoh")),
+        "no zenoh event in the bridge's log:\n{err}"
+    );
     let mut poses: Vec<Pose> = Vec::new();
     while let Ok(Some(s)) = sub.recv_timeout(Duration::from_secs(2)) {
         let bytes = s.payload().to_bytes();

@@ -8,6 +8,7 @@ mod demo_cli;
 mod distmap_cli;
 mod faults;
 mod ik_cli;
+mod observability;
 mod pipeline;
 mod python_client;
 mod realtime;

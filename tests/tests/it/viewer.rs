@@ -77,23 +77,45 @@ fn the_viewer_shows_live_frames_and_latencies_in_chromium() {
         "--disable-background-networking",
         "--disable-component-update",
         "--disable-sync",
+        // Fewer moving parts at start: no zygote (the browser forks its
+        // renderers itself), no crash reporter, no /dev/shm (the tests'
+        // iceoryx2 segments live there), and its own log on stderr, so
+        // that a crash says why.
+        "--no-zygote",
+        "--disable-breakpad",
+        "--disable-dev-shm-usage",
+        "--enable-logging=stderr",
         "--virtual-time-budget=6000",
         "--dump-dom",
     ])
     .arg(format!("--user-data-dir={}", profile.display()))
     .arg(format!("http://127.0.0.1:{port}/"));
     // Headless Chromium now and then exits non-zero on a loaded machine
-    // before it loads anything (a crash of the browser, not of the page):
-    // one more try; the page's content is what the test checks.
-    let mut out = run_with_timeout(&mut cmd, Duration::from_secs(120));
-    if !out.status.success() {
+    // before it loads anything (a crash of the browser, not of the page;
+    // seen twice in a row in CI, 0.2 s apart, while the real-time tests
+    // ran): up to four tries, further apart each time, a fresh profile
+    // each; the page's content is what the test checks.
+    let mut tries = 0;
+    let out = loop {
+        tries += 1;
+        let _ = std::fs::remove_dir_all(&profile);
+        let out = run_with_timeout(&mut cmd, Duration::from_secs(120));
+        if out.status.success() || tries == 4 {
+            break out;
+        }
+        let tail: Vec<&str> = std::str::from_utf8(&out.stderr)
+            .unwrap_or("")
+            .lines()
+            .rev()
+            .take(30)
+            .collect();
         eprintln!(
-            "chromium exited {} (trying once more): {}",
+            "chromium exited {} (try {tries} of 4): {}",
             out.status,
-            stderr(&out)
+            tail.into_iter().rev().collect::<Vec<_>>().join("\n")
         );
-        out = run_with_timeout(&mut cmd, Duration::from_secs(120));
-    }
+        std::thread::sleep(Duration::from_secs(2 * tries));
+    };
     assert!(out.status.success(), "chromium: {}", stderr(&out));
     let dom = String::from_utf8_lossy(&out.stdout);
     let shown = number_after(&dom, "id=\"shown\">").unwrap_or(0.0);

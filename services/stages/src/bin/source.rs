@@ -66,9 +66,9 @@ impl Out {
             Segmented::Learning { left } => {
                 stage.stats.learned_frame();
                 if left == 0 {
-                    eprintln!(
-                        "skelstream-source: the background model is made from {} frames; segmenting",
-                        stage.config.source.background.bootstrap_frames
+                    tracing::info!(
+                        frames = stage.config.source.background.bootstrap_frames,
+                        "the background model is made; segmenting"
                     );
                 }
                 return Ok(());
