@@ -10,7 +10,7 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use skelstream_bridge::{Kind, decode, key, message, value};
 use skelstream_protocol::{FrameHeader, Pose, StageId, StageMetrics, Topic};
 use skelstream_runtime::Ipc;
@@ -21,59 +21,48 @@ use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::{install_stop_handlers, stop_requested, wait};
 use zenoh::Wait;
 
-#[derive(Clone)]
+/// skelstream over Zenoh: a local pipeline's poses, skeletons and metrics
+/// out under `skelstream/<pipeline>/<topic>`, remote frames on
+/// `skelstream/<pipeline>/frames` in. The launcher starts it when
+/// `[bridge] enabled = true`; run by hand, it bridges a running pipeline.
+#[derive(Clone, clap::Parser)]
+#[command(name = "skelstream-bridge", version)]
 struct Args {
+    /// The local pipeline's name.
+    #[arg(long, default_value = "skelstream")]
     pipeline: String,
+    /// The local pipeline's iceoryx2 resource prefix.
+    #[arg(long = "ipc-prefix", default_value = "iox2_")]
     prefix: String,
+    /// Subscriber slots of the pipeline's topics (`pipeline.consumers`).
+    #[arg(long, default_value_t = 3)]
     consumers: usize,
+    /// Largest remote frame taken in, pixels (`pipeline.max_width` ×
+    /// `max_height`); larger ones are refused and counted.
+    #[arg(long, default_value_t = 640 * 480)]
     max_pixels: usize,
+    /// A Zenoh config file (JSON5); --connect and --listen add to it.
+    #[arg(long, value_name = "FILE")]
     zenoh_config: Option<String>,
+    /// A Zenoh endpoint to connect to (tcp/HOST:PORT); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
     connect: Vec<String>,
+    /// A Zenoh endpoint to listen on (tcp/HOST:PORT); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
+    /// Exit when this process (the launcher) does.
+    #[arg(long, value_name = "PID")]
     parent: Option<u32>,
     /// How many times the launcher restarted this bridge.
+    #[arg(long, default_value_t = 0)]
     restarts: u32,
     /// The launcher's ledger directory (see `skelstream_runtime::ledger`).
+    #[arg(long, value_name = "DIR")]
     ledgers: Option<std::path::PathBuf>,
 }
 
-fn args() -> Result<Args> {
-    let mut a = Args {
-        pipeline: "skelstream".into(),
-        prefix: "iox2_".into(),
-        consumers: 3,
-        max_pixels: 640 * 480,
-        zenoh_config: None,
-        connect: Vec::new(),
-        listen: Vec::new(),
-        parent: None,
-        restarts: 0,
-        ledgers: None,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(k) = it.next() {
-        let mut v = || it.next().with_context(|| format!("{k} needs a value"));
-        match k.as_str() {
-            "--pipeline" => a.pipeline = v()?,
-            "--ipc-prefix" => a.prefix = v()?,
-            "--consumers" => a.consumers = v()?.parse()?,
-            "--max-pixels" => a.max_pixels = v()?.parse()?,
-            "--zenoh-config" => a.zenoh_config = Some(v()?),
-            "--connect" => a.connect.push(v()?),
-            "--listen" => a.listen.push(v()?),
-            "--parent" => a.parent = Some(v()?.parse()?),
-            "--restarts" => a.restarts = v()?.parse()?,
-            "--ledgers" => a.ledgers = Some(v()?.into()),
-            "-h" | "--help" => {
-                println!(
-                    "usage: skelstream-bridge [--pipeline NAME] [--ipc-prefix P] [--zenoh-config FILE] [--connect ENDPOINT]... [--listen ENDPOINT]... [--consumers N] [--max-pixels N] [--restarts N] [--parent PID] [--ledgers DIR]"
-                );
-                std::process::exit(0);
-            }
-            _ => bail!("unknown argument {k} (see --help)"),
-        }
-    }
-    Ok(a)
+fn args() -> Result<Args, clap::Error> {
+    <Args as clap::Parser>::try_parse()
 }
 
 fn zenoh_config(a: &Args) -> Result<zenoh::Config> {
@@ -158,10 +147,7 @@ fn frames_in(a: &Args, session: zenoh::Session) -> Result<()> {
     Ok(())
 }
 
-fn run(a: Args) -> Result<()> {
-    let session = zenoh::open(zenoh_config(&a)?)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("open the zenoh session: {e}"))?;
+fn run(a: Args, session: zenoh::Session) -> Result<()> {
     // With peers to connect to, wait (a while) until one is there, so that
     // what the pipeline sends first is not lost.
     if !a.connect.is_empty() {
@@ -173,12 +159,19 @@ fn run(a: Args) -> Result<()> {
         }
     }
     let (a2, s2) = (a.clone(), session.clone());
-    std::thread::spawn(move || {
+    let remote = std::thread::spawn(move || {
         if let Err(e) = frames_in(&a2, s2) {
             tracing::error!("remote frames: {e:#}");
         }
     });
-    forward(&a, session)
+    let result = forward(&a, session);
+    // The remote frames' thread sees the stop within its 200 ms receive
+    // timeout; joined, its iceoryx2 node is dropped, not left behind.
+    if result.is_err() {
+        skelstream_runtime::stage::request_stop();
+    }
+    let _ = remote.join();
+    result
 }
 
 fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
@@ -254,8 +247,19 @@ fn main() -> ExitCode {
     install_stop_handlers();
     let a = match args() {
         Ok(a) => a,
+        // --help and --version.
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
         Err(e) => {
-            tracing::error!("{e:#}");
+            let text = e.to_string();
+            let line: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
+                .collect();
+            tracing::error!("{}", line.join(" "));
             return ExitCode::from(2);
         }
     };
@@ -264,7 +268,27 @@ fn main() -> ExitCode {
     {
         return ExitCode::from(2);
     }
-    match run(a) {
+    // A config or endpoint that cannot be read, or a listening address
+    // already taken, is refused before any work (exit 2), like a bad flag.
+    let session = match zenoh_config(&a).and_then(|c| {
+        zenoh::open(c)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("open the zenoh session: {e}"))
+    }) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let prefix = a.prefix.clone();
+    let result = run(a, session);
+    // Its nodes are gone: the last one out of a private prefix removes
+    // iceoryx2's node counter (as the launcher and clients do).
+    if prefix != skelstream_runtime::ipc::DEFAULT_PREFIX {
+        let _ = skelstream_runtime::ipc::remove_counter_if_unused(&prefix, None);
+    }
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");

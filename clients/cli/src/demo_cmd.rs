@@ -25,10 +25,13 @@ pub struct Args {
     /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
     #[arg(long, default_value = "arm3")]
     model: String,
+    /// How many frames of the synthetic source.
     #[arg(long, default_value_t = 600)]
     frames: usize,
+    /// Frame width, pixels.
     #[arg(long, default_value_t = 640)]
     width: usize,
+    /// Frame height, pixels.
     #[arg(long, default_value_t = 480)]
     height: usize,
     /// Seed of the trajectory and the limb widths.

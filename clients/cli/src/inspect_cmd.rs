@@ -33,6 +33,11 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    use crate::AfterStart;
+    inspect(args).after_start()
+}
+
+fn inspect(args: Args) -> Result<()> {
     let config = iceoryx2_config(&args.ipc_prefix)?;
     // Services, grouped by pipeline (the part of the name before '/').
     let mut services: BTreeMap<String, Vec<(String, &'static str, usize)>> = BTreeMap::new();

@@ -60,8 +60,11 @@ enum Command {
     /// histograms.
     Viewer(viewer_cmd::Args),
     /// Bridge a pipeline onto Zenoh: poses, skeletons and metrics out,
-    /// remote frames in (runs `skelstream-bridge`; `--help` for its flags).
+    /// remote frames in (runs `skelstream-bridge`; `--help` shows its
+    /// flags).
+    #[command(disable_help_flag = true)]
     Bridge {
+        /// `skelstream-bridge`'s flags (`skelstream bridge --help`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -84,6 +87,41 @@ enum Command {
     /// The four stages in one process on the synthetic source: latency and
     /// accuracy against the ground truth.
     Demo(demo_cmd::Args),
+    /// A shell completion script on stdout (e.g. `skelstream completions
+    /// bash > ~/.local/share/bash-completion/completions/skelstream`).
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+}
+
+/// The exit-code rule of every command and process: 2 when refused
+/// before any work starts (a bad flag, config or input file, a pipeline
+/// name or address already taken, real-time scheduling required but
+/// denied), 1 when something fails after the start (a stage cannot
+/// start, a crash loop, a run that processed no frame, a pipeline that
+/// went away, no pose in time), 0 otherwise, Ctrl-C included. An error
+/// is a refusal unless it is [`Failed`].
+#[derive(Debug, thiserror::Error)]
+#[error("{0:#}")]
+pub struct Failed(pub anyhow::Error);
+
+/// A child's exit code, passed on (it said why itself).
+#[derive(Debug, thiserror::Error)]
+#[error("exited with {0}")]
+struct Exited(u8);
+
+/// Marks the errors of a command's work, once its arguments and inputs
+/// were accepted, as failures (exit 1).
+pub trait AfterStart<T> {
+    fn after_start(self) -> anyhow::Result<T>;
+}
+
+impl<T, E: Into<anyhow::Error>> AfterStart<T> for Result<T, E> {
+    fn after_start(self) -> anyhow::Result<T> {
+        self.map_err(|e| anyhow::Error::new(Failed(e.into())))
+    }
 }
 
 /// Which running pipeline a client command talks to.
@@ -150,14 +188,33 @@ fn main() -> ExitCode {
         Command::Bridge { args } => (|| {
             let exe = std::env::current_exe()?;
             let bin = exe.with_file_name("skelstream-bridge");
-            let status = std::process::Command::new(&bin)
+            // Ctrl-C or SIGTERM stop the bridge (its own handlers: it
+            // leaves cleanly, exit 0) and this wrapper waits for it.
+            skelstream_runtime::stage::install_stop_handlers();
+            let mut child = std::process::Command::new(&bin)
                 .args(&args)
-                .status()
+                .spawn()
                 .map_err(|e| anyhow::anyhow!("start {}: {e}", bin.display()))?;
-            if status.success() {
-                Ok(())
-            } else {
-                Err(anyhow::anyhow!("skelstream-bridge exited with {status}"))
+            let mut forwarded = false;
+            let status = loop {
+                if let Some(s) = child.try_wait()? {
+                    break s;
+                }
+                if skelstream_runtime::stage::stop_requested() && !forwarded {
+                    // SAFETY: kill(2) on our own child's pid.
+                    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                    forwarded = true;
+                }
+                // A wrapper's check, ten times a second (not a hot path).
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            };
+            // Its exit code is this command's (it said why itself).
+            match status.code() {
+                Some(0) => Ok(()),
+                Some(c) => Err(anyhow::Error::new(Exited(c as u8))),
+                None => Err(anyhow::Error::new(Failed(anyhow::anyhow!(
+                    "skelstream-bridge ended by {status}"
+                )))),
             }
         })(),
         Command::ProtocolLayout => {
@@ -184,17 +241,57 @@ fn main() -> ExitCode {
         Command::Classify(args) => classify_cmd::run(args),
         Command::Ik(args) => ik_cmd::run(args),
         Command::Demo(args) => demo_cmd::run(args),
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "skelstream",
+                &mut std::io::stdout(),
+            );
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the error and its causes. A run that failed after
-            // it started exits 1; anything refused before the start, 2.
+            if let Some(Exited(c)) = e.downcast_ref::<Exited>() {
+                return ExitCode::from(*c);
+            }
+            // One line: the error and its causes. A command that failed
+            // after it started exits 1; anything refused before, 2.
             tracing::error!("{e:#}");
-            match e.downcast_ref::<run_cmd::Failed>() {
+            match e.downcast_ref::<Failed>() {
                 Some(_) => ExitCode::from(1),
                 None => ExitCode::from(2),
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every flag of every command says what it is for in `--help`.
+    #[test]
+    fn every_flag_has_a_help_line() {
+        let mut missing = Vec::new();
+        fn walk(c: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for a in c.get_arguments() {
+                let id = a.get_id().as_str();
+                if id == "help" || id == "version" {
+                    continue;
+                }
+                if a.get_help().is_none() && a.get_long_help().is_none() {
+                    missing.push(format!("{path} {id}"));
+                }
+            }
+            for s in c.get_subcommands() {
+                walk(s, &format!("{path} {}", s.get_name()), missing);
+            }
+        }
+        walk(&super::Cli::command(), "skelstream", &mut missing);
+        assert!(missing.is_empty(), "flags without help: {missing:#?}");
     }
 }

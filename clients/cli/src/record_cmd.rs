@@ -283,6 +283,16 @@ pub fn run(args: Args) -> Result<()> {
     {
         bail!("--video {}: only .gif is written", v.display());
     }
+    if let Some(ms) = args.late_ms
+        && !(ms.is_finite() && ms > 0.0)
+    {
+        bail!("--late-ms {ms}: a positive number of milliseconds");
+    }
+    use crate::AfterStart;
+    record(args).after_start()
+}
+
+fn record(args: Args) -> Result<()> {
     skelstream_runtime::stage::install_stop_handlers();
     let client = args.target.client()?;
     // The truths first: a pose received later has its truth published
@@ -473,10 +483,9 @@ enum Traced {
 impl Traced {
     fn new(path: &std::path::Path, late_ms: Option<f64>) -> Result<Traced> {
         Ok(match late_ms {
-            Some(ms) if ms.is_finite() && ms > 0.0 => Traced::Open(Box::new(
+            Some(ms) => Traced::Open(Box::new(
                 skelstream_launcher::trace_file::TraceFile::create(path, (ms * 1e6) as u64)?,
             )),
-            Some(ms) => bail!("--late-ms {ms}: a positive number of milliseconds"),
             None => Traced::Waiting {
                 path: path.to_path_buf(),
                 poses: Vec::new(),

@@ -28,8 +28,10 @@ pub struct Args {
     /// The model of a poses recording (default: the one named in it).
     #[arg(long)]
     model: Option<String>,
+    /// Width of the frames drawn from recorded poses, pixels.
     #[arg(long, default_value_t = 640)]
     width: usize,
+    /// Height of the frames drawn from recorded poses, pixels.
     #[arg(long, default_value_t = 480)]
     height: usize,
     #[command(flatten)]
@@ -46,14 +48,6 @@ pub struct Args {
 type FrameMaker = Box<dyn FnMut(&mut [u8]) -> Result<(usize, usize)>>;
 
 pub fn run(args: Args) -> Result<()> {
-    let client = args.target.client()?;
-    let mut poses = client.poses()?;
-    let mut out = match &args.output {
-        Some(p) => Some(BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("create {}", p.display()))?,
-        )),
-        None => None,
-    };
     // The frames to send, as a closure writing frame k into a mask.
     let (w, h) = (args.width, args.height);
     let mut sources: Vec<FrameMaker> = Vec::new();
@@ -124,6 +118,22 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => bail!("give a poses recording, or --frames DIR (one of them)"),
     }
+    // The inputs were read (a bad one is refused, exit 2): the replay
+    // itself.
+    use crate::AfterStart;
+    replay(args, sources).after_start()
+}
+
+fn replay(args: Args, mut sources: Vec<FrameMaker>) -> Result<()> {
+    let (w, h) = (args.width, args.height);
+    let client = args.target.client()?;
+    let mut poses = client.poses()?;
+    let mut out = match &args.output {
+        Some(p) => Some(BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("create {}", p.display()))?,
+        )),
+        None => None,
+    };
     let mut injector = client.injector(w * h)?;
     let mut mask = vec![0u8; w * h];
     let (mut sent, mut received) = (0u64, 0u64);

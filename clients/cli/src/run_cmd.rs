@@ -155,11 +155,7 @@ fn size_and_validate(args: &Args, c: &mut PipelineConfig) -> Result<Sized> {
     Ok(sized)
 }
 
-/// A run that started and then failed (exit code 1, where a refusal
-/// before the start is 2).
-#[derive(Debug, thiserror::Error)]
-#[error("{0:#}")]
-pub struct Failed(pub anyhow::Error);
+use crate::Failed;
 
 pub fn run(args: Args) -> Result<()> {
     let mut config = resolve(&args)?;

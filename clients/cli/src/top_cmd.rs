@@ -24,6 +24,7 @@ pub struct Args {
     /// scripts); fails after --timeout seconds without a full view.
     #[arg(long)]
     once: bool,
+    /// Give up after this many seconds without the pipeline's metrics.
     #[arg(long, default_value_t = 10)]
     timeout: u64,
 }
@@ -92,12 +93,29 @@ fn render(m: &Monitor, pipeline: &str, rates: &[(f64, f64); STAGES]) -> String {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    use crate::AfterStart;
+    top(args).after_start()
+}
+
+fn top(args: Args) -> Result<()> {
     install_stop_handlers();
     let ipc = Ipc::new(
         &args.target.pipeline,
         &format!("top{}", std::process::id()),
         &args.target.ipc_prefix,
     )?;
+    let result = watch(&ipc, &args);
+    // The last node of a private prefix removes its node counter.
+    if args.target.ipc_prefix != skelstream_runtime::ipc::DEFAULT_PREFIX {
+        let _ = skelstream_runtime::ipc::remove_counter_if_unused(
+            &args.target.ipc_prefix,
+            Some(&ipc.node),
+        );
+    }
+    result
+}
+
+fn watch(ipc: &Ipc, args: &Args) -> Result<()> {
     let metrics = ipc.subscriber(&ipc.metrics()?)?;
     let listener = ipc.listener(Topic::Metrics)?;
     let mut monitor = Monitor::new(Vec::new());

@@ -265,6 +265,11 @@ pub fn run(args: Args) -> Result<()> {
     skelstream_runtime::stage::install_stop_handlers();
     let listener =
         TcpListener::bind(&args.addr).with_context(|| format!("viewer address {}", args.addr))?;
+    use crate::AfterStart;
+    serve(args, listener).after_start()
+}
+
+fn serve(args: Args, listener: TcpListener) -> Result<()> {
     tracing::info!(
         "viewer at http://{}/ (pipeline `{}`)",
         listener.local_addr()?,

@@ -329,6 +329,7 @@ impl Monitor {
         hangs: impl Fn(StageId) -> u32,
     ) -> Report {
         let mut r = Report {
+            version: env!("CARGO_PKG_VERSION").into(),
             pipeline: pipeline.into(),
             ..Report::default()
         };

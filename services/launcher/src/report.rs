@@ -147,6 +147,10 @@ pub struct BridgeReport {
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Report {
+    /// The skelstream version that wrote it (CHANGELOG.md says what
+    /// changed between versions, report keys included).
+    #[serde(default)]
+    pub version: String,
     pub pipeline: String,
     pub frames: Frames,
     /// Compute per stage (by name), hops (`source_to_distmap`, ...) and

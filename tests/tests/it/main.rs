@@ -3,6 +3,7 @@
 
 mod bridge;
 mod classify_cli;
+mod cli;
 mod client;
 mod demo_cli;
 mod distmap_cli;
@@ -13,4 +14,3 @@ mod pipeline;
 mod python_client;
 mod realtime;
 mod skeleton_cli;
-mod viewer;

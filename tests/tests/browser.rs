@@ -1,6 +1,12 @@
 //! The viewer in a real browser: headless Chromium (Debian's `chromium`)
 //! loads the page of a viewer following a running pipeline; frames advance
 //! and latencies show in the DOM it leaves.
+//!
+//! Its own test binary, so that it runs alone (cargo runs test binaries
+//! one after the other): in the process-level suite, beside another test,
+//! headless Chromium crashed at start (SIGTRAP, four tries over 12 s), in
+//! CI and here, two runs in three; a plain page loaded in a loop beside
+//! the whole suite never failed (182 starts), so the cause is not known.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
