@@ -522,13 +522,27 @@ pub mod layout {
     const _: () = assert!(size_of::<StageMetrics>() == STAGE_METRICS);
 }
 
-/// A message type's layout: its type name, size, and each field's offset,
-/// for other languages' mirrors to be checked against (the Python client's
-/// test compares its ctypes structures with this).
+/// A message type's layout: its type name, size, and each field's name,
+/// offset and type, for other languages' mirrors to be checked against
+/// (the Python client's test compares its ctypes structures with this).
 pub struct TypeLayout {
     pub type_name: &'static str,
     pub size: usize,
-    pub fields: Vec<(&'static str, usize)>,
+    pub fields: Vec<FieldLayout>,
+}
+
+/// One field: its offset and its Rust type, written `u64`, `f64`,
+/// `[f64; 32]`, `[[f64; 2]; 16]`, or a message type's name (`Stamp`,
+/// `[Stamp; 4]`).
+pub struct FieldLayout {
+    pub name: &'static str,
+    pub offset: usize,
+    pub ty: String,
+}
+
+/// The type of the field `f` picks out, as [`FieldLayout::ty`] writes it.
+fn type_of<S, T>(_f: fn(&S) -> &T) -> String {
+    std::any::type_name::<T>().replace("skelstream_protocol::", "")
 }
 
 macro_rules! describe {
@@ -536,9 +550,26 @@ macro_rules! describe {
         TypeLayout {
             type_name: $name,
             size: size_of::<$t>(),
-            fields: vec![$((stringify!($f), offset_of!($t, $f))),*],
+            fields: vec![$(FieldLayout {
+                name: stringify!($f),
+                offset: offset_of!($t, $f),
+                ty: type_of(|s: &$t| &s.$f),
+            }),*],
         }
     };
+}
+
+/// The capacities the messages are sized by, by name, for mirrors.
+pub fn capacities() -> Vec<(&'static str, usize)> {
+    vec![
+        ("MAX_DOF", MAX_DOF),
+        ("MAX_EFFECTORS", MAX_EFFECTORS),
+        ("MAX_NODES", MAX_NODES),
+        ("MAX_EDGES", MAX_EDGES),
+        ("MAX_POINTS", MAX_POINTS),
+        ("MODEL_NAME_LEN", MODEL_NAME_LEN),
+        ("STAGES", STAGES),
+    ]
 }
 
 /// Every message type's layout.

@@ -191,8 +191,20 @@ fn main() -> ExitCode {
             // Ctrl-C or SIGTERM stop the bridge (its own handlers: it
             // leaves cleanly, exit 0) and this wrapper waits for it.
             skelstream_runtime::stage::install_stop_handlers();
-            let mut child = std::process::Command::new(&bin)
-                .args(&args)
+            let mut cmd = std::process::Command::new(&bin);
+            cmd.args(&args);
+            // A wrapper that is killed takes its bridge down with it
+            // (the kernel sends it SIGTERM), as a launcher's stages.
+            // SAFETY: prctl is async-signal-safe; nothing else runs
+            // between fork and exec.
+            unsafe {
+                use std::os::unix::process::CommandExt;
+                cmd.pre_exec(|| {
+                    libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                    Ok(())
+                });
+            }
+            let mut child = cmd
                 .spawn()
                 .map_err(|e| anyhow::anyhow!("start {}: {e}", bin.display()))?;
             let mut forwarded = false;
@@ -218,13 +230,18 @@ fn main() -> ExitCode {
             }
         })(),
         Command::ProtocolLayout => {
-            let all: serde_json::Map<String, serde_json::Value> = skelstream_protocol::layouts()
+            let types: serde_json::Map<String, serde_json::Value> = skelstream_protocol::layouts()
                 .into_iter()
                 .map(|t| {
                     let fields: serde_json::Map<String, serde_json::Value> = t
                         .fields
                         .into_iter()
-                        .map(|(f, o)| (f.to_string(), o.into()))
+                        .map(|f| {
+                            (
+                                f.name.to_string(),
+                                serde_json::json!({"offset": f.offset, "type": f.ty}),
+                            )
+                        })
                         .collect();
                     (
                         t.type_name.to_string(),
@@ -232,7 +249,15 @@ fn main() -> ExitCode {
                     )
                 })
                 .collect();
-            println!("{}", serde_json::Value::Object(all));
+            let capacities: serde_json::Map<String, serde_json::Value> =
+                skelstream_protocol::capacities()
+                    .into_iter()
+                    .map(|(k, v)| (k.to_string(), v.into()))
+                    .collect();
+            println!(
+                "{}",
+                serde_json::json!({"types": types, "capacities": capacities})
+            );
             Ok(())
         }
         Command::Distmap(args) => distmap_cmd::run(args),

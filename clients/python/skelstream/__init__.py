@@ -177,26 +177,82 @@ MESSAGES = [Stamp, Trace, Head, FrameHeader, DistHeader, SkelNode, SkelEdge, Ske
             Skeleton, Pose, GroundTruth, Quantiles, StageMetrics]
 
 
+CAPACITIES = {"MAX_DOF": MAX_DOF, "MAX_EFFECTORS": MAX_EFFECTORS, "MAX_NODES": MAX_NODES,
+              "MAX_EDGES": MAX_EDGES, "MAX_POINTS": MAX_POINTS, "MODEL_NAME_LEN": MODEL_NAME_LEN,
+              "STAGES": len(STAGES)}
+
+
+def rust_type(t) -> str:
+    """A ctypes type written as ``skelstream protocol-layout`` writes the
+    Rust one: ``u64``, ``f32``, ``[f64; 32]``, ``Stamp``."""
+    if isinstance(t, type) and issubclass(t, ctypes.Array):
+        return f"[{rust_type(t._type_)}; {t._length_}]"
+    if isinstance(t, type) and issubclass(t, ctypes.Structure):
+        return t.__name__
+    code, bits = t._type_, 8 * ctypes.sizeof(t)
+    if code in "BHILQ":
+        return f"u{bits}"
+    if code in "bhilq":
+        return f"i{bits}"
+    if code in "fd":
+        return f"f{bits}"
+    if code == "?":
+        return "bool"
+    raise TypeError(f"no Rust type for {t}")
+
+
 def layout() -> dict:
-    """The layout of the mirrors: {type name: {"size": .., "fields": {name: offset}}}."""
+    """The layout of the mirrors, as ``skelstream protocol-layout`` prints
+    the Rust one: {"types": {type name: {"size": .., "fields": {name:
+    {"offset": .., "type": ..}}}}, "capacities": {"MAX_DOF": .., ...}}."""
     return {
-        t.type_name(): {
-            "size": ctypes.sizeof(t),
-            "fields": {name: getattr(t, name).offset for name, _ in t._fields_},
-        }
-        for t in MESSAGES
+        "types": {
+            t.type_name(): {
+                "size": ctypes.sizeof(t),
+                "fields": {name: {"offset": getattr(t, name).offset, "type": rust_type(ty)}
+                           for name, ty in t._fields_},
+            }
+            for t in MESSAGES
+        },
+        "capacities": dict(CAPACITIES),
     }
+
+
+def layout_differences(rust: dict, mine: dict) -> List[str]:
+    """Every difference, one line each: a type, field, offset, field type,
+    size or capacity that is not the same on both sides."""
+    out = []
+    rt, mt = rust.get("types", {}), mine.get("types", {})
+    for name in sorted(set(rt) | set(mt)):
+        if name not in mt:
+            out.append(f"{name}: no Python mirror")
+            continue
+        if name not in rt:
+            out.append(f"{name}: not a Rust message")
+            continue
+        r, m = rt[name], mt[name]
+        if r["size"] != m["size"]:
+            out.append(f"{name}: size {m['size']}, Rust {r['size']}")
+        for f in sorted(set(r["fields"]) | set(m["fields"])):
+            a, b = r["fields"].get(f), m["fields"].get(f)
+            if a != b:
+                out.append(f"{name}.{f}: Python {b}, Rust {a}")
+    rc, mc = rust.get("capacities", {}), mine.get("capacities", {})
+    for k in sorted(set(rc) | set(mc)):
+        if rc.get(k) != mc.get(k):
+            out.append(f"{k}: Python {mc.get(k)}, Rust {rc.get(k)}")
+    return out
 
 
 def check_layout(skelstream_binary: str = "skelstream") -> None:
     """Raises if any mirror differs from the Rust layout, as printed by
-    ``skelstream protocol-layout``."""
+    ``skelstream protocol-layout``: field by field, offsets and types, and
+    the capacities."""
     rust = json.loads(subprocess.run([skelstream_binary, "protocol-layout"], check=True,
                                      capture_output=True, text=True).stdout)
-    mine = layout()
-    if rust != mine:
-        diff = {k: (rust.get(k), mine.get(k)) for k in set(rust) | set(mine) if rust.get(k) != mine.get(k)}
-        raise RuntimeError(f"the Python mirrors differ from the Rust layout: {diff}")
+    diff = layout_differences(rust, layout())
+    if diff:
+        raise RuntimeError("the Python mirrors differ from the Rust layout:\n" + "\n".join(diff))
 
 
 @dataclass
@@ -281,6 +337,11 @@ class Client:
         """The poses, in order, copied out of shared memory."""
         for s in self._stream("pose", Pose, None, timeout):
             yield _pose_view(s.payload().contents)
+
+    def metrics(self, timeout: float = 5.0) -> Iterator[StageMetrics]:
+        """Every stage's metrics snapshots, copied out of shared memory."""
+        for s in self._stream("metrics", StageMetrics, None, timeout):
+            yield StageMetrics.from_buffer_copy(s.payload().contents)
 
     def frames(self, timeout: float = 5.0) -> Iterator["ArrayView"]:
         """The frames: zero-copy NumPy views (height × width, uint8) valid while the view is alive."""

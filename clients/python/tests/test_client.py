@@ -1,14 +1,11 @@
-"""The Python client against a real pipeline: the mirrors match the Rust
-layout, poses come in order and tracked, frames and distance maps are
-zero-copy NumPy views of the right shape and content.
+"""The Python client against a real pipeline: poses come in order and
+tracked, frames and distance maps are zero-copy NumPy views of the right
+shape and content, metrics come from every stage, and `python -m
+skelstream` prints them."""
 
-Run: SKELSTREAM_BIN=target/debug/skelstream python clients/python/tests/test_client.py
-"""
-
-import gc
 import itertools
+import json
 import os
-import signal
 import subprocess
 import sys
 
@@ -17,52 +14,70 @@ import numpy as np
 import skelstream
 
 
-def main() -> int:
-    binary = os.environ.get("SKELSTREAM_BIN", "skelstream")
-    skelstream.check_layout(binary)
-    name, prefix = f"py-{os.getpid()}", f"py{os.getpid()}_"
-    run = subprocess.Popen([binary, "run", "--quiet", "--pipeline", name, "--ipc-prefix", prefix,
-                            "--fps", "60", "--model", "arm2"])
-    client = None
-    try:
-        client = skelstream.connect(name, prefix)
-        poses = list(itertools.islice(client.poses(timeout=60.0), 30))
-        assert len(poses) == 30, f"{len(poses)} poses"
-        seqs = [p.seq for p in poses]
-        assert seqs == sorted(seqs) and len(set(seqs)) == 30, seqs
-        assert all(p.model == "arm2" and len(p.params) == 2 for p in poses)
-        tracked = sum(p.status != "lost" for p in poses)
-        assert tracked >= 27, f"{tracked} of 30 tracked"
-        assert all(p.end_to_end_us > 0 for p in poses)
+def test_poses_frames_and_distance_maps(pipeline):
+    name, prefix = pipeline
+    client = skelstream.connect(name, prefix)
+    poses = list(itertools.islice(client.poses(timeout=60.0), 30))
+    assert len(poses) == 30, f"{len(poses)} poses"
+    seqs = [p.seq for p in poses]
+    assert seqs == sorted(seqs) and len(set(seqs)) == 30, seqs
+    assert all(p.model == "arm2" and len(p.params) == 2 for p in poses)
+    tracked = sum(p.status != "lost" for p in poses)
+    assert tracked >= 27, f"{tracked} of 30 tracked"
+    assert all(p.end_to_end_us > 0 for p in poses)
 
-        frame = next(client.frames(timeout=30.0))
-        assert frame.array.shape == (480, 640) and frame.array.dtype == np.uint8
-        values = set(np.unique(frame.array).tolist())
-        assert values <= {0, 1} and 1 in values, values
-        del frame
+    frame = next(client.frames(timeout=30.0))
+    assert frame.array.shape == (480, 640) and frame.array.dtype == np.uint8
+    values = set(np.unique(frame.array).tolist())
+    assert values <= {0, 1} and 1 in values, values
+    del frame
 
-        dist = next(client.distmaps(timeout=30.0))
-        assert dist.array.shape == (480, 640) and dist.array.dtype == np.float32
-        a = dist.array
-        assert a.min() == 0.0 and 3.0 < a.max() < 50.0, (a.min(), a.max())
-        # Zero exactly on the background, positive on the figure.
-        assert ((a > 0) == (a >= 1.0)).all()
-        del dist
-    finally:
-        # The client's node goes first: the launcher, last out of the
-        # test's prefix, then leaves no file of it behind.
-        del client
-        gc.collect()
-        run.send_signal(signal.SIGTERM)
-        try:
-            code = run.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            run.kill()
-            raise
-    assert code == 0, f"skelstream run exited with {code}"
-    print("python client: ok")
-    return 0
+    dist = next(client.distmaps(timeout=30.0))
+    assert dist.array.shape == (480, 640) and dist.array.dtype == np.float32
+    a = dist.array
+    assert a.min() == 0.0 and 3.0 < a.max() < 50.0, (a.min(), a.max())
+    # Zero exactly on the background, positive on the figure.
+    assert ((a > 0) == (a >= 1.0)).all()
+    del dist
+
+    stages = {}
+    for m in client.metrics(timeout=30.0):
+        stages[m.stage] = m
+        if len(stages) == 4:
+            break
+    assert sorted(stages) == [0, 1, 2, 3]
+    assert stages[1].processed > 0 and stages[1].pid > 0
+    del client
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def test_python_m_skelstream_poses_and_top(pipeline):
+    name, prefix = pipeline
+    out = subprocess.run([sys.executable, "-m", "skelstream", "poses", "--pipeline", name,
+                          "--prefix", prefix, "--count", "5", "--timeout", "60"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(l) for l in out.stdout.splitlines()]
+    assert len(lines) == 5 and all(l["model"] == "arm2" for l in lines), out.stdout
+    seqs = [l["seq"] for l in lines]
+    assert seqs == sorted(seqs) and len(set(seqs)) == 5
+    out = subprocess.run([sys.executable, "-m", "skelstream", "top", "--pipeline", name,
+                          "--prefix", prefix, "--timeout", "60"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    rows = out.stdout.splitlines()
+    assert [r.split()[0] for r in rows[1:]] == skelstream.STAGES, out.stdout
+
+
+def test_python_m_skelstream_without_a_pipeline_exits_1():
+    prefix = f"py{os.getpid()}0_"
+    out = subprocess.run([sys.executable, "-m", "skelstream", "poses", "--pipeline", "nobody",
+                          "--prefix", prefix, "--timeout", "0.5"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1, (out.returncode, out.stderr)
+    assert out.stderr.count("\n") == 1 and "nobody" in out.stderr, out.stderr
+    # Its node is gone: nothing of the prefix but iceoryx2's node counter,
+    # which the Python client does not remove (the Rust client does).
+    left = [f for f in os.listdir("/dev/shm") if f.startswith(prefix)]
+    assert all(f.endswith(".global_mgmt") for f in left), left
+    for f in left:
+        os.unlink(os.path.join("/dev/shm", f))

@@ -116,7 +116,8 @@ fn refusals_exit_2_and_failures_after_the_start_exit_1() {
 }
 
 /// SIGTERM to `skelstream bridge` (or Ctrl-C) stops the bridge it runs:
-/// both gone, exit 0, nothing left in shared memory. Seen failing with the
+/// both gone, exit 0, nothing left in shared memory; SIGKILL to it stops
+/// the bridge too. Seen failing with the
 /// signal not passed on (the bridge ran on, the wrapper waited), and with
 /// the remote frames' thread not joined (its node's files were left).
 #[test]
@@ -154,6 +155,42 @@ fn a_stopped_skelstream_bridge_stops_its_bridge_and_exits_0() {
     let out = wait_with_timeout(wrapper, Duration::from_secs(20));
     assert_eq!(code(&out), Some(0), "{}", stderr(&out));
     assert!(!alive(bridge), "the bridge outlived its wrapper");
+    // A wrapper killed outright takes its bridge down too (the kernel's
+    // parent-death signal), which then leaves cleanly.
+    let wrapper = spawn(
+        &[
+            "bridge",
+            "--pipeline",
+            &name,
+            "--ipc-prefix",
+            &prefix,
+            "--listen",
+            &listen,
+        ]
+        .map(String::from),
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let bridge = loop {
+        if let Some(b) = child_running(wrapper.id(), "skelstream-bridge") {
+            break b;
+        }
+        assert!(Instant::now() < deadline, "the bridge did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    while std::net::TcpStream::connect(("127.0.0.1", zport)).is_err() {
+        assert!(Instant::now() < deadline, "the bridge does not listen");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Dropped: killed and reaped (its pipes are not read: the bridge
+    // holds them until it goes).
+    drop(wrapper);
+    while alive(bridge) {
+        assert!(
+            Instant::now() < deadline,
+            "the bridge outlived its killed wrapper"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 

@@ -1,7 +1,7 @@
 //! The Python client (`clients/python`), from Python, against a real
 //! pipeline: a virtual environment under the target directory gets the
-//! package and its pinned iceoryx2 (from PyPI on the first run), then
-//! `clients/python/tests/test_client.py` runs.
+//! package with its pinned iceoryx2, eclipse-zenoh and pytest (from PyPI
+//! on the first run), then pytest runs `clients/python/tests`.
 
 use std::path::Path;
 use std::process::Command;
@@ -26,7 +26,10 @@ fn make_python_env() -> std::path::PathBuf {
         );
         assert!(out.status.success(), "python3 -m venv: {}", stderr(&out));
     }
-    // The Zenoh consumer test's package, at the Rust side's exact version.
+    // (Re)install the package with its `bridge` (eclipse-zenoh at the Rust
+    // side's exact version) and `test` (pytest) extras: it is small, and
+    // the tests must see the working tree's version.
+    let package = format!("{}[bridge,test]", root.join("clients/python").display());
     let out = run_with_timeout(
         Command::new(&python).args([
             "-m",
@@ -34,63 +37,47 @@ fn make_python_env() -> std::path::PathBuf {
             "install",
             "--quiet",
             "--disable-pip-version-check",
-            "eclipse-zenoh==1.10.2",
+            &package,
         ]),
         Duration::from_secs(600),
     );
     assert!(
         out.status.success(),
-        "pip install eclipse-zenoh: {}",
-        stderr(&out)
-    );
-    // (Re)install the package: it is small, and the test must see the
-    // working tree's version.
-    let out = run_with_timeout(
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-            ])
-            .arg(root.join("clients/python")),
-        Duration::from_secs(600),
-    );
-    assert!(
-        out.status.success(),
-        "pip install clients/python: {}",
+        "pip install clients/python[bridge,test]: {}",
         stderr(&out)
     );
     python
 }
 
-/// Runs a script of `clients/python/tests` in the venv with `args`; it
-/// must succeed and print `marker`.
-fn run_python(script: &str, args: &[String], marker: &str) {
+/// Runs pytest on `files` of `clients/python/tests` in the venv: it must
+/// succeed, having run `tests` tests (pytest exits 5 when it collected
+/// none; a count that falls says a test was lost or skipped).
+fn pytest(files: &[&str], tests: usize) {
     let python = python_env();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../clients/python/tests")
-        .join(script);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/python");
     let out = run_with_timeout(
         Command::new(python)
-            .arg(script)
-            .args(args)
+            .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "-rs"])
+            .args(files.iter().map(|f| format!("tests/{f}")))
+            .current_dir(&dir)
             .env("SKELSTREAM_BIN", bin("skelstream")),
         Duration::from_secs(300),
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", stderr(&out));
-    assert!(stdout.contains(marker), "{stdout}");
+    let summary = stdout.lines().last().unwrap_or("");
+    assert!(
+        summary.starts_with(&format!("{tests} passed")),
+        "expected {tests} passed: {stdout}"
+    );
 }
 
 #[test]
 fn the_python_client_reads_a_running_pipeline() {
-    run_python("test_client.py", &[], "python client: ok");
+    pytest(&["test_layout.py", "test_client.py"], 7);
 }
 
 #[test]
 fn a_python_zenoh_consumer_reads_the_bridge() {
-    let port = skelstream_tests::free_port().to_string();
-    run_python("test_bridge.py", &[port], "python bridge consumer: ok");
+    pytest(&["test_bridge.py"], 1);
 }
