@@ -7,7 +7,7 @@
 //! of a finite run stops every child and returns the [`Report`].
 
 use crate::trace_file::TraceFile;
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -295,28 +295,39 @@ impl Children {
 
 /// The Prometheus endpoint: a thread answering every GET with the latest
 /// text (one short response per connection, no keep-alive).
+/// Serves the Prometheus text on `addr` (tiny_http: HTTP/1.1 parsing,
+/// keep-alive and slow clients handled by a maintained server), answered
+/// by a fixed pool of threads: `GET /metrics` (or `/`), 405 for another
+/// method, 404 for another path. A scrape reads the text the supervision
+/// loop last wrote; an idle or slow client holds up no other.
 fn serve_metrics(addr: &str, text: Arc<Mutex<String>>) -> Result<()> {
-    let listener =
-        std::net::TcpListener::bind(addr).with_context(|| format!("metrics address {addr}"))?;
-    std::thread::spawn(move || {
-        for stream in listener.incoming().flatten() {
-            let mut stream = stream;
-            let _ = stream.set_read_timeout(Some(Duration::from_secs(2)));
-            let mut buf = [0u8; 1024];
-            let n = std::io::Read::read(&mut stream, &mut buf).unwrap_or(0);
-            let req = String::from_utf8_lossy(&buf[..n]);
-            let (status, body) = if req.starts_with("GET /metrics") || req.starts_with("GET / ") {
-                ("200 OK", text.lock().map(|t| t.clone()).unwrap_or_default())
-            } else {
-                ("404 Not Found", "not found: try /metrics\n".to_string())
-            };
-            let _ = write!(
-                stream,
-                "HTTP/1.1 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-                body.len()
-            );
-        }
-    });
+    const WORKERS: usize = 2;
+    let server = Arc::new(
+        tiny_http::Server::http(addr)
+            .map_err(|e| anyhow::anyhow!("metrics address {addr}: {e}"))?,
+    );
+    let kind = tiny_http::Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
+        .expect("a valid header");
+    for _ in 0..WORKERS {
+        let (server, text, kind) = (server.clone(), text.clone(), kind.clone());
+        std::thread::spawn(move || {
+            for request in server.incoming_requests() {
+                let path = request.url().split('?').next().unwrap_or("");
+                let response = match (request.method(), path) {
+                    (tiny_http::Method::Get, "/metrics" | "/") => {
+                        let body = text.lock().map(|t| t.clone()).unwrap_or_default();
+                        tiny_http::Response::from_string(body).with_header(kind.clone())
+                    }
+                    (tiny_http::Method::Get, _) => {
+                        tiny_http::Response::from_string("not found: try /metrics\n")
+                            .with_status_code(404)
+                    }
+                    _ => tiny_http::Response::from_string("only GET\n").with_status_code(405),
+                };
+                let _ = request.respond(response);
+            }
+        });
+    }
     Ok(())
 }
 
@@ -629,7 +640,11 @@ impl Running<'_> {
                 }
             }
             if let Ok(mut t) = prometheus.lock() {
-                *t = monitor.prometheus(&config.pipeline.name, |s| sup.restarts(s));
+                *t = monitor.prometheus(
+                    &config.pipeline.name,
+                    |s| sup.restarts(s),
+                    |s| sup.hangs(s),
+                );
             }
             // A finite run ends when every frame is accounted for, or when
             // nothing moved for 3 s after the source finished (the frames

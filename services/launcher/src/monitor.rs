@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 
 use hdrhistogram::Histogram;
-use skelstream_protocol::{GroundTruth, Pose, Quantiles, StageId, StageMetrics, pose_status};
+use skelstream_protocol::{GroundTruth, Pose, StageId, StageMetrics, pose_status};
 use skelstream_protocol::{STAGES, Trace};
 use skelstream_runtime::ledger::{self, LedgerMap};
 use skelstream_runtime::metrics::quantiles;
@@ -35,6 +35,10 @@ struct Latencies {
     compute: [Histogram<u64>; STAGES],
     hop: [Histogram<u64>; STAGES],
     end_to_end: Histogram<u64>,
+    /// Exact sums (ns) of the same, for Prometheus's `_sum`.
+    compute_sum: [u64; STAGES],
+    hop_sum: [u64; STAGES],
+    end_to_end_sum: u64,
 }
 
 impl Latencies {
@@ -44,6 +48,9 @@ impl Latencies {
             compute: std::array::from_fn(|_| h()),
             hop: std::array::from_fn(|_| h()),
             end_to_end: h(),
+            compute_sum: [0; STAGES],
+            hop_sum: [0; STAGES],
+            end_to_end_sum: 0,
         }
     }
 
@@ -51,14 +58,20 @@ impl Latencies {
         let ns = |a: u64, b: u64| b.saturating_sub(a).max(1);
         for s in StageId::STAGES {
             let st = t.stages[s.index()];
-            let _ = self.compute[s.index()].record(ns(st.received_ns, st.published_ns));
+            let c = ns(st.received_ns, st.published_ns);
+            let _ = self.compute[s.index()].record(c);
+            self.compute_sum[s.index()] += c;
             if let Some(up) = s.upstream() {
                 let up = t.stages[up.index()].published_ns;
-                let _ = self.hop[s.index()].record(ns(up, st.received_ns));
+                let h = ns(up, st.received_ns);
+                let _ = self.hop[s.index()].record(h);
+                self.hop_sum[s.index()] += h;
             }
         }
         let last = t.stages[StageId::Tracker.index()].published_ns;
-        let _ = self.end_to_end.record(ns(t.capture_ns, last));
+        let e = ns(t.capture_ns, last);
+        let _ = self.end_to_end.record(e);
+        self.end_to_end_sum += e;
     }
 }
 
@@ -446,85 +459,149 @@ impl Monitor {
         r
     }
 
-    /// The Prometheus text exposition of the current state.
-    pub fn prometheus(&self, pipeline: &str, restarts: impl Fn(StageId) -> u32) -> String {
+    /// The Prometheus text exposition of the current state: every
+    /// process's counters (the bridge's when it runs), restarts and hangs,
+    /// late poses, and the latencies of every pose of the run as summaries
+    /// (quantiles, `_sum`, `_count`) from the launcher's histograms, the
+    /// report's `latency_us`.
+    pub fn prometheus(
+        &self,
+        pipeline: &str,
+        restarts: impl Fn(StageId) -> u32,
+        hangs: impl Fn(StageId) -> u32,
+    ) -> String {
         use std::fmt::Write;
         let mut o = String::new();
-        type Get = fn(&Counts) -> u64;
-        let counters: [(&str, &str, Get); 4] = [
-            ("published", "frames published", |c| c.published),
-            ("processed", "inputs processed", |c| c.processed),
-            ("dropped", "inputs dropped before processing", |c| c.dropped),
-            ("errors", "inputs refused", |c| c.errors),
+        // The processes that ran: the stages, and the bridge once it
+        // reported.
+        let processes: Vec<StageId> = StageId::ALL
+            .into_iter()
+            .filter(|&s| s != StageId::Bridge || self.latest(s).is_some())
+            .collect();
+        type Get<'a> = Box<dyn Fn(StageId) -> u64 + 'a>;
+        let counters: Vec<(&str, &str, Get)> = vec![
+            (
+                "published",
+                "outputs published",
+                Box::new(|s| self.total(s).published),
+            ),
+            (
+                "processed",
+                "inputs processed",
+                Box::new(|s| self.total(s).processed),
+            ),
+            (
+                "dropped",
+                "inputs dropped before processing (overwritten, or held by a process that died)",
+                Box::new(|s| self.total(s).dropped),
+            ),
+            (
+                "errors",
+                "inputs refused",
+                Box::new(|s| self.total(s).errors),
+            ),
+            (
+                "overflows",
+                "outputs that hit a message capacity",
+                Box::new(|s| self.total(s).overflows),
+            ),
+            (
+                "late",
+                "source: frames made later than a period after their time",
+                Box::new(|s| self.latest(s).map_or(0, |m| m.late)),
+            ),
+            (
+                "over_budget",
+                "outputs over the stage's budget_us (received to published)",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.over_budget)),
+            ),
+            (
+                "page_faults",
+                "page faults of the working thread once ready",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.faults)),
+            ),
+            (
+                "learned",
+                "source: gray frames the background model learned (not published)",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.learned)),
+            ),
+            (
+                "restarts",
+                "restarts by the launcher",
+                Box::new(|s| restarts(s) as u64),
+            ),
+            (
+                "hangs",
+                "hangs (no sign of life for hang_timeout_ms): killed and restarted",
+                Box::new(|s| hangs(s) as u64),
+            ),
         ];
-        let mut counter = |c: &str, help: &str, value: &dyn Fn(StageId) -> u64| {
+        for (c, help, value) in &counters {
             let _ = writeln!(o, "# HELP skelstream_{c}_total {help}");
             let _ = writeln!(o, "# TYPE skelstream_{c}_total counter");
-            for s in StageId::STAGES {
+            for &s in &processes {
                 let _ = writeln!(
                     o,
                     "skelstream_{c}_total{{pipeline=\"{pipeline}\",stage=\"{s}\"}} {}",
                     value(s)
                 );
             }
-        };
-        for (c, help, get) in counters {
-            counter(c, help, &|s| get(&self.total(s)));
         }
-        counter("restarts", "restarts by the launcher", &|s| {
-            restarts(s) as u64
-        });
-        counter(
-            "over_budget",
-            "outputs over the stage's budget_us (received to published)",
-            &|s| self.ledger(s).map_or(0, |l| l.over_budget),
+        let _ = writeln!(
+            o,
+            "# HELP skelstream_late_poses_total poses later than the frame period after their capture"
+        );
+        let _ = writeln!(o, "# TYPE skelstream_late_poses_total counter");
+        let _ = writeln!(
+            o,
+            "skelstream_late_poses_total{{pipeline=\"{pipeline}\"}} {}",
+            self.late_poses
         );
         let _ = writeln!(
             o,
-            "# HELP skelstream_latency_seconds latency quantiles: compute per stage, hop between stages, end to end"
+            "# HELP skelstream_latency_seconds latency of every pose of the run: compute per stage, hop between stages, capture to pose"
         );
         let _ = writeln!(o, "# TYPE skelstream_latency_seconds summary");
-        let mut series = |kind: &str, name: &str, q: &Quantiles| {
-            for (label, v) in [
-                ("0.5", q.p50),
-                ("0.9", q.p90),
-                ("0.99", q.p99),
-                ("0.999", q.p999),
-                ("1", q.max),
-            ] {
-                let _ = writeln!(
-                    o,
-                    "skelstream_latency_seconds{{pipeline=\"{pipeline}\",kind=\"{kind}\",name=\"{name}\",quantile=\"{label}\"}} {}",
-                    v as f64 * 1e-9
-                );
+        let mut series = |kind: &str, name: &str, h: &Histogram<u64>, sum_ns: u64| {
+            let labels = format!("pipeline=\"{pipeline}\",kind=\"{kind}\",name=\"{name}\"");
+            if !h.is_empty() {
+                for q in [0.5, 0.9, 0.99, 0.999, 1.0] {
+                    let _ = writeln!(
+                        o,
+                        "skelstream_latency_seconds{{{labels},quantile=\"{q}\"}} {}",
+                        h.value_at_quantile(q) as f64 * 1e-9
+                    );
+                }
             }
             let _ = writeln!(
                 o,
-                "skelstream_latency_seconds_count{{pipeline=\"{pipeline}\",kind=\"{kind}\",name=\"{name}\"}} {}",
-                q.count
+                "skelstream_latency_seconds_sum{{{labels}}} {}",
+                sum_ns as f64 * 1e-9
+            );
+            let _ = writeln!(
+                o,
+                "skelstream_latency_seconds_count{{{labels}}} {}",
+                h.len()
             );
         };
+        let l = &self.latencies;
         for s in StageId::STAGES {
-            let m = self.latest(s).unwrap_or_default();
-            series("compute", s.name(), &m.compute);
+            series(
+                "compute",
+                s.name(),
+                &l.compute[s.index()],
+                l.compute_sum[s.index()],
+            );
             if let Some(hop) = s.hop() {
-                series("hop", hop, &m.hop);
+                series("hop", hop, &l.hop[s.index()], l.hop_sum[s.index()]);
             }
         }
-        let t = self.latest(StageId::Tracker).unwrap_or_default();
-        series("end_to_end", "capture_to_pose", &t.end_to_end);
-        if self.period_ns > 0 {
-            let _ = writeln!(
-                o,
-                "# HELP skelstream_late_poses_total poses later than the frame period after their capture"
-            );
-            let _ = writeln!(o, "# TYPE skelstream_late_poses_total counter");
-            let _ = writeln!(
-                o,
-                "skelstream_late_poses_total{{pipeline=\"{pipeline}\"}} {}",
-                self.late_poses
-            );
-        }
+        series(
+            "end_to_end",
+            "capture_to_pose",
+            &l.end_to_end,
+            l.end_to_end_sum,
+        );
         if let Some(r) = self.joint_rmse_deg() {
             let _ = writeln!(
                 o,

@@ -74,7 +74,10 @@ fn pytest(files: &[&str], tests: usize) {
 
 #[test]
 fn the_python_client_reads_a_running_pipeline() {
-    pytest(&["test_layout.py", "test_client.py"], 7);
+    pytest(
+        &["test_layout.py", "test_client.py", "test_prometheus.py"],
+        8,
+    );
 }
 
 #[test]
