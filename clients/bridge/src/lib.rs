@@ -7,6 +7,8 @@
 //! bytes of the message (a frame: its `FrameHeader`, then its pixels).
 //! Key expressions are `skelstream/<pipeline>/<topic>`.
 
+pub mod process;
+
 use skelstream_protocol::{FrameHeader, Pose, Skeleton, StageMetrics};
 
 pub const MAGIC: [u8; 4] = *b"SKS\0";

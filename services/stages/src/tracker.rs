@@ -11,16 +11,14 @@ use skelstream_protocol::StageId;
 use skelstream_runtime::Stage;
 use skelstream_runtime::port::{Input, Output, Poses, Skeletons};
 use skelstream_runtime::pose_message::PoseWriter;
-use skelstream_runtime::process::CountingAlloc;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc;
-
-fn main() -> ExitCode {
+/// The process: `skelstream-tracker`'s `main` (its binary in `clients/cli`
+/// declares the counting allocator and calls this).
+pub fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Tracker, run)
 }
 

@@ -8,12 +8,10 @@ use skelstream_distmap::{Mask, Method, Scratch, Spacing, distance_map};
 use skelstream_protocol::{DistHeader, StageId};
 use skelstream_runtime::Stage;
 use skelstream_runtime::port::{Distmaps, Frames, Input, Output};
-use skelstream_runtime::process::CountingAlloc;
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc;
-
-fn main() -> ExitCode {
+/// The process: `skelstream-distmap`'s `main` (its binary in `clients/cli`
+/// declares the counting allocator and calls this).
+pub fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Distmap, run)
 }
 

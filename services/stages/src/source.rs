@@ -15,7 +15,7 @@ use skelstream_protocol::{
 use skelstream_runtime::Stage;
 use skelstream_runtime::ipc::notify;
 use skelstream_runtime::port::{Frames, Output};
-use skelstream_runtime::process::{CountingAlloc, now_ns};
+use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::stop_requested;
 use skelstream_source::appearance::Scene;
 use skelstream_source::cleanup::Cleaned;
@@ -23,10 +23,9 @@ use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
 use skelstream_source::{Appearance, SourceKind};
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc;
-
-fn main() -> ExitCode {
+/// The process: `skelstream-source`'s `main` (its binary in `clients/cli`
+/// declares the counting allocator and calls this).
+pub fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Source, run)
 }
 

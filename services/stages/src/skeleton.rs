@@ -10,14 +10,12 @@ use std::process::ExitCode;
 use skelstream_protocol::StageId;
 use skelstream_runtime::Stage;
 use skelstream_runtime::port::{Distmaps, Input, Output, Skeletons};
-use skelstream_runtime::process::CountingAlloc;
 use skelstream_runtime::skeleton_message::write_skeleton;
 use skelstream_skeleton::{Graph, Scratch, skeletonize_distmap};
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc;
-
-fn main() -> ExitCode {
+/// The process: `skelstream-skeleton`'s `main` (its binary in `clients/cli`
+/// declares the counting allocator and calls this).
+pub fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Skeleton, run)
 }
 

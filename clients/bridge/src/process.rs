@@ -1,4 +1,4 @@
-//! `skelstream-bridge` (also `skelstream bridge`): a local pipeline's
+//! The `skelstream-bridge` process (also `skelstream bridge`): a local pipeline's
 //! poses, skeletons and metrics out on Zenoh, under
 //! `skelstream/<pipeline>/<topic>`, and frames published by remote hosts on
 //! `skelstream/<pipeline>/frames` into the local pipeline. Event-driven on
@@ -10,8 +10,8 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
+use crate::{Kind, decode, key, message, value};
 use anyhow::Result;
-use skelstream_bridge::{Kind, decode, key, message, value};
 use skelstream_protocol::{FrameHeader, Pose, StageId, StageMetrics, Topic};
 use skelstream_runtime::Ipc;
 use skelstream_runtime::ipc::{drain, notify};
@@ -242,7 +242,9 @@ fn forward(a: &Args, session: zenoh::Session) -> Result<()> {
     Ok(())
 }
 
-fn main() -> ExitCode {
+/// The process: `skelstream-bridge`'s `main` (its binary is in
+/// `clients/cli`, beside the other processes `skelstream run` starts).
+pub fn main() -> ExitCode {
     skelstream_runtime::logging::init("skelstream-bridge");
     install_stop_handlers();
     let a = match args() {
