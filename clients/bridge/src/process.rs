@@ -255,13 +255,8 @@ pub fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(e) => {
-            let text = e.to_string();
-            let line: Vec<&str> = text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
-                .collect();
-            tracing::error!("{}", line.join(" "));
+            let line = skelstream_runtime::logging::one_line(&e.to_string());
+            tracing::error!("{line}");
             return ExitCode::from(2);
         }
     };

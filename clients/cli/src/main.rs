@@ -157,14 +157,8 @@ fn main() -> ExitCode {
         // One line, like every other error: what was wrong and what is
         // accepted (clap's own text, its usage and hint lines left out).
         Err(e) => {
-            let text = e.to_string();
-            let line: Vec<&str> = text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
-                .collect();
             skelstream_runtime::logging::init("skelstream");
-            tracing::error!("{}", line.join(" "));
+            tracing::error!("{}", skelstream_runtime::logging::one_line(&e.to_string()));
             return ExitCode::from(2);
         }
     };

@@ -108,6 +108,16 @@ pub fn init(process: &str) {
     }
 }
 
+/// A multi-line error text (clap's, say) as one line: its lines trimmed
+/// and joined, the usage and hint lines left out.
+pub fn one_line(text: &str) -> String {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// The one line of an event.
 struct Line {
     process: String,

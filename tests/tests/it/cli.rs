@@ -115,6 +115,37 @@ fn refusals_exit_2_and_failures_after_the_start_exit_1() {
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
+/// `skelstream bridge` listening on `zport`, and its bridge's pid, once
+/// its Zenoh port answers.
+fn wrapped_bridge(name: &str, prefix: &str, zport: u16) -> (Spawned, u32) {
+    let listen = format!("tcp/127.0.0.1:{zport}");
+    let wrapper = spawn(
+        &[
+            "bridge",
+            "--pipeline",
+            name,
+            "--ipc-prefix",
+            prefix,
+            "--listen",
+            &listen,
+        ]
+        .map(String::from),
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let bridge = loop {
+        if let Some(b) = child_running(wrapper.id(), "skelstream-bridge") {
+            break b;
+        }
+        assert!(Instant::now() < deadline, "the bridge did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    while std::net::TcpStream::connect(("127.0.0.1", zport)).is_err() {
+        assert!(Instant::now() < deadline, "the bridge does not listen");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    (wrapper, bridge)
+}
+
 /// SIGTERM to `skelstream bridge` (or Ctrl-C) stops the bridge it runs:
 /// both gone, exit 0, nothing left in shared memory; SIGKILL to it stops
 /// the bridge too. Seen failing with the
@@ -125,62 +156,15 @@ fn a_stopped_skelstream_bridge_stops_its_bridge_and_exits_0() {
     build_binaries();
     let (name, prefix) = names("clibridge");
     let zport = free_port();
-    let listen = format!("tcp/127.0.0.1:{zport}");
-    let wrapper = spawn(
-        &[
-            "bridge",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-            "--listen",
-            &listen,
-        ]
-        .map(String::from),
-    );
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let bridge = loop {
-        if let Some(b) = child_running(wrapper.id(), "skelstream-bridge") {
-            break b;
-        }
-        assert!(Instant::now() < deadline, "the bridge did not start");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // Up: its Zenoh port answers.
-    while std::net::TcpStream::connect(("127.0.0.1", zport)).is_err() {
-        assert!(Instant::now() < deadline, "the bridge does not listen");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let (wrapper, bridge) = wrapped_bridge(&name, &prefix, zport);
     signal(wrapper.id(), libc::SIGTERM);
     let out = wait_with_timeout(wrapper, Duration::from_secs(20));
     assert_eq!(code(&out), Some(0), "{}", stderr(&out));
     assert!(!alive(bridge), "the bridge outlived its wrapper");
     // A wrapper killed outright takes its bridge down too (the kernel's
     // parent-death signal), which then leaves cleanly.
-    let wrapper = spawn(
-        &[
-            "bridge",
-            "--pipeline",
-            &name,
-            "--ipc-prefix",
-            &prefix,
-            "--listen",
-            &listen,
-        ]
-        .map(String::from),
-    );
+    let (wrapper, bridge) = wrapped_bridge(&name, &prefix, zport);
     let deadline = Instant::now() + Duration::from_secs(30);
-    let bridge = loop {
-        if let Some(b) = child_running(wrapper.id(), "skelstream-bridge") {
-            break b;
-        }
-        assert!(Instant::now() < deadline, "the bridge did not start");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    while std::net::TcpStream::connect(("127.0.0.1", zport)).is_err() {
-        assert!(Instant::now() < deadline, "the bridge does not listen");
-        std::thread::sleep(Duration::from_millis(50));
-    }
     // Dropped: killed and reaped (its pipes are not read: the bridge
     // holds them until it goes).
     drop(wrapper);
