@@ -301,12 +301,9 @@ fn record(args: Args) -> Result<()> {
     let mut truths = client.truths()?;
     let synthetic = client.has_truth()?;
     let mut poses = client.poses()?;
-    let mut metrics = match &args.trace {
-        Some(_) => Some(client.metrics()?),
-        None => None,
-    };
+    // The trace, and the metrics it takes its drops and pids from.
     let mut trace = match &args.trace {
-        Some(p) => Some(Traced::new(p, args.late_ms)?),
+        Some(p) => Some((Traced::new(p, args.late_ms)?, client.metrics()?)),
         None => None,
     };
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
@@ -401,11 +398,9 @@ fn record(args: Args) -> Result<()> {
         if let Some(w) = jsonl.as_mut() {
             writeln!(w, "{}", pose_json(&pose, recent_truth.get(seq)))?;
         }
-        if let Some(t) = trace.as_mut() {
-            if let Some(m) = metrics.as_mut() {
-                while let Some(s) = m.next(Duration::ZERO)? {
-                    t.on_metrics(&s)?;
-                }
+        if let Some((t, metrics)) = trace.as_mut() {
+            while let Some(s) = metrics.next(Duration::ZERO)? {
+                t.on_metrics(&s)?;
             }
             t.on_pose(&pose)?;
         }
@@ -461,7 +456,7 @@ fn record(args: Args) -> Result<()> {
         w.flush()?;
     }
     drop(gif);
-    if let Some(t) = trace {
+    if let Some((t, _)) = trace {
         t.finish()?;
     }
     tracing::info!("recorded {count} poses");

@@ -293,8 +293,6 @@ impl Children {
     }
 }
 
-/// The Prometheus endpoint: a thread answering every GET with the latest
-/// text (one short response per connection, no keep-alive).
 /// Serves the Prometheus text on `addr` (tiny_http: HTTP/1.1 parsing,
 /// keep-alive and slow clients handled by a maintained server), answered
 /// by a fixed pool of threads: `GET /metrics` (or `/`), 405 for another

@@ -159,7 +159,7 @@ impl TraceFile {
             }
         }
         let end = stamps[STAGES - 1].published_ns;
-        if self.deadline_ns > 0 && end > t.capture_ns + self.deadline_ns {
+        if self.deadline_ns > 0 && crate::monitor::late(t, self.deadline_ns) {
             self.event(
                 json!({"ph": "i", "s": "t", "name": format!("late frame {seq}"),
                 "cat": "late", "pid": pid(STAGES - 1), "tid": WORK, "ts": us(end),
