@@ -293,39 +293,25 @@ impl Children {
     }
 }
 
-/// Serves the Prometheus text on `addr` (tiny_http: HTTP/1.1 parsing,
-/// keep-alive and slow clients handled by a maintained server), answered
-/// by a fixed pool of threads: `GET /metrics` (or `/`), 405 for another
-/// method, 404 for another path. A scrape reads the text the supervision
-/// loop last wrote; an idle or slow client holds up no other.
+/// Serves the Prometheus text on `addr` ([`crate::http`]): `GET /metrics`
+/// (or `/`), 405 for another method, 404 for another path. A scrape reads
+/// the text the supervision loop last wrote; an idle or slow client holds
+/// up no other, and no client costs a thread.
 fn serve_metrics(addr: &str, text: Arc<Mutex<String>>) -> Result<()> {
-    const WORKERS: usize = 2;
-    let server = Arc::new(
-        tiny_http::Server::http(addr)
-            .map_err(|e| anyhow::anyhow!("metrics address {addr}: {e}"))?,
-    );
-    let kind = tiny_http::Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
-        .expect("a valid header");
-    for _ in 0..WORKERS {
-        let (server, text, kind) = (server.clone(), text.clone(), kind.clone());
-        std::thread::spawn(move || {
-            for request in server.incoming_requests() {
-                let path = request.url().split('?').next().unwrap_or("");
-                let response = match (request.method(), path) {
-                    (tiny_http::Method::Get, "/metrics" | "/") => {
-                        let body = text.lock().map(|t| t.clone()).unwrap_or_default();
-                        tiny_http::Response::from_string(body).with_header(kind.clone())
-                    }
-                    (tiny_http::Method::Get, _) => {
-                        tiny_http::Response::from_string("not found: try /metrics\n")
-                            .with_status_code(404)
-                    }
-                    _ => tiny_http::Response::from_string("only GET\n").with_status_code(405),
-                };
-                let _ = request.respond(response);
-            }
-        });
-    }
+    use axum::http::{StatusCode, header};
+    use axum::routing::get;
+    let scrape = move || {
+        let text = text.clone();
+        async move {
+            let body = text.lock().map(|t| t.clone()).unwrap_or_default();
+            ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], body)
+        }
+    };
+    let router = axum::Router::new()
+        .route("/metrics", get(scrape.clone()))
+        .route("/", get(scrape))
+        .fallback(|| async { (StatusCode::NOT_FOUND, "not found: try /metrics\n") });
+    crate::http::serve(addr, "metrics", router)?;
     Ok(())
 }
 

@@ -10,8 +10,10 @@
 //! | [`input`] | the frame size from the input (a y4m header, the first image) |
 //! | [`launch`] | the child processes and the loop that runs them |
 //! | [`trace_file`] | per-frame traces for Perfetto (Chrome trace-event JSON) |
+//! | [`http`] | the HTTP endpoints' server (metrics, the viewer): axum on one thread |
 
 pub mod exclusive;
+pub mod http;
 pub mod input;
 pub mod launch;
 pub mod monitor;

@@ -378,3 +378,65 @@ fn every_process_logs_one_format_filtered_by_rust_log() {
     let bad = run("logbad", None, "=x=");
     assert!(bad.contains("WARN") && bad.contains("RUST_LOG"), "{bad}");
 }
+
+fn threads(pid: u32) -> usize {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap()
+        .lines()
+        .find_map(|l| l.strip_prefix("Threads:"))
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap()
+}
+
+/// The metrics endpoint beside clients that hold connections open and say
+/// nothing (or half a request): a scrape is still answered at once, a
+/// POST gets 405, and the launcher's threads do not grow with the
+/// connections (no thread per client).
+#[test]
+fn the_metrics_endpoint_answers_beside_idle_clients_on_bounded_threads() {
+    use std::io::Write;
+    let dir = scratch_dir("metrics-idle");
+    let (name, prefix) = names("metricsidle");
+    let port = free_port();
+    let mut args = run_args(&name, &prefix, &dir.join("report.json"));
+    args.extend(["--metrics-addr".into(), format!("127.0.0.1:{port}")]);
+    let observer = Recorder::poses_only(&name, &prefix);
+    let child = spawn(&args);
+    let pid = child.id();
+    observer.wait_for_poses(10);
+    assert!(http_get(port).is_some_and(|t| t.contains("skelstream_latency_seconds")));
+    let before = threads(pid);
+    let idle: Vec<std::net::TcpStream> = (0..40)
+        .map(|i| {
+            let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+            if i % 2 == 0 {
+                s.write_all(b"GET /metrics HTTP/1.1\r\nHost:").unwrap();
+            }
+            s
+        })
+        .collect();
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // `http_get` waits 5 s at most.
+    let text = http_get(port).expect("a scrape beside 40 idle clients");
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    assert!(text.contains("skelstream_latency_seconds"), "{text}");
+    let during = threads(pid);
+    assert!(
+        during <= before + 2,
+        "threads grew from {before} to {during} with 40 idle connections"
+    );
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.write_all(
+        b"POST /metrics HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
+    )
+    .unwrap();
+    let mut answer = String::new();
+    use std::io::Read;
+    s.read_to_string(&mut answer).unwrap();
+    assert!(answer.starts_with("HTTP/1.1 405"), "{answer}");
+    drop(idle);
+    signal(pid, libc::SIGTERM);
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    observer.finish();
+}
