@@ -408,6 +408,10 @@ pub struct StageMetrics {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
     Frames,
+    /// The gray image each silhouette was segmented from (`GRAY8`, the
+    /// same `seq`), published on request (`source.publish_gray`), for
+    /// drawing results over the real image.
+    Camera,
     Distmap,
     Skeleton,
     Pose,
@@ -416,8 +420,9 @@ pub enum Topic {
 }
 
 impl Topic {
-    pub const ALL: [Topic; 6] = [
+    pub const ALL: [Topic; 7] = [
         Topic::Frames,
+        Topic::Camera,
         Topic::Distmap,
         Topic::Skeleton,
         Topic::Pose,
@@ -427,6 +432,7 @@ impl Topic {
     pub fn name(self) -> &'static str {
         match self {
             Topic::Frames => "frames",
+            Topic::Camera => "camera",
             Topic::Distmap => "distmap",
             Topic::Skeleton => "skeleton",
             Topic::Pose => "pose",

@@ -136,6 +136,10 @@ pub struct Params {
     pub budget_us: u64,
     /// y4m: hold the input to `pipeline.fps` instead of its own rate.
     pub pace: bool,
+    /// Publish each gray frame on the `camera` topic beside its
+    /// silhouette (same `seq`), for `record` and `viewer` to draw over
+    /// (gray sources only).
+    pub publish_gray: bool,
     /// y4m: the stream's header line, when the launcher has read it from
     /// stdin to size the pipeline (the source then reads the frames that
     /// follow); empty: the source reads the header itself.
@@ -167,6 +171,7 @@ impl Default for Params {
             empty_frames: 0,
             budget_us: 0,
             pace: false,
+            publish_gray: false,
             stream_header: String::new(),
         }
     }
@@ -240,6 +245,12 @@ impl Params {
             if !(v.is_finite() && v >= lo && v <= hi) {
                 return bad(field, format!("{v} must be finite and in [{lo}, {hi}]"));
             }
+        }
+        if self.publish_gray && !self.is_gray() {
+            return bad(
+                "publish_gray",
+                "the synthetic source draws no gray frame with appearance = \"mask\": set appearance = \"gray\", or read a y4m or images source".into(),
+            );
         }
         match &self.threshold {
             Threshold::Named(n) if n == "otsu" => {

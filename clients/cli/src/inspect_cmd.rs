@@ -90,6 +90,10 @@ fn inspect(args: Args) -> Result<()> {
                     let d = s.dynamic_config();
                     (d.number_of_publishers(), d.number_of_subscribers())
                 }),
+                Topic::Camera => ipc.camera().ok().map(|s| {
+                    let d = s.dynamic_config();
+                    (d.number_of_publishers(), d.number_of_subscribers())
+                }),
                 Topic::Distmap => ipc.distmap().ok().map(|s| {
                     let d = s.dynamic_config();
                     (d.number_of_publishers(), d.number_of_subscribers())

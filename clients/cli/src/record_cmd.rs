@@ -82,6 +82,60 @@ impl<T> Recent<T> {
             .find(|(s, _)| *s == seq)
             .map(|(_, t)| t)
     }
+    /// The item of `seq`, or the newest one: with its `seq`.
+    fn get_or_newest(&self, seq: u64) -> Option<(u64, &T)> {
+        self.items
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == seq)
+            .or(self.items.back())
+            .map(|(s, t)| (*s, t))
+    }
+}
+
+/// A pixel of the camera's gray frame under the overlay: background
+/// dimmed to 3/4, silhouette tinted blue, so that the segmentation shows.
+pub fn over_gray(g: u8, foreground: bool) -> [u8; 3] {
+    let g = g as u16;
+    if foreground {
+        [g / 2, (g / 2 + 50).min(255), (g / 2 + 110).min(255)].map(|v| v as u8)
+    } else {
+        [(g * 3 / 4) as u8; 3]
+    }
+}
+
+/// A frame topic and its recent frames, by `seq`.
+struct Images {
+    stream: Option<skelstream_client::SliceStream<u8, skelstream_protocol::FrameHeader>>,
+    recent: Recent<FrameCopy>,
+}
+
+impl Images {
+    fn take(&mut self) -> Result<()> {
+        if let Some(f) = self.stream.as_mut() {
+            while let Some(m) = f.next(Duration::ZERO)? {
+                let h = *m.header();
+                self.recent.push(
+                    h.head.seq,
+                    (
+                        h.width as usize,
+                        h.height as usize,
+                        h.stride as usize,
+                        m.data().to_vec(),
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A frame's rows without their padding.
+fn packed((w, h, stride, data): &FrameCopy) -> Vec<u8> {
+    data.chunks(*stride)
+        .take(*h)
+        .flat_map(|r| r[..*w].iter().copied())
+        .collect()
 }
 
 fn us(a: u64, b: u64) -> f64 {
@@ -152,11 +206,15 @@ fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
     }
 }
 
-/// The annotated frame: silhouette in gray, skeleton in cyan, the model's
-/// bones in yellow, its joints in green, effectors in red (matched) or
-/// magenta (unmatched); the frame number and end-to-end latency (µs) on top.
+/// The annotated frame: silhouette in gray (or, over the camera's gray
+/// frame when given, the background dimmed and the silhouette tinted
+/// blue: see [`over_gray`]), skeleton in cyan, the model's bones in
+/// yellow, its joints in green, effectors in red (matched) or magenta
+/// (unmatched); the frame number and end-to-end latency (µs) on top.
+#[allow(clippy::too_many_arguments)]
 pub fn annotate(
     mask: &[u8],
+    gray: Option<&[u8]>,
     w: usize,
     h: usize,
     graph: Option<&Graph>,
@@ -165,12 +223,15 @@ pub fn annotate(
     frames: &mut Vec<Frame>,
 ) -> RgbImage {
     let mut img = RgbImage::from_fn(w as u32, h as u32, |x, y| {
-        let v = if mask[y as usize * w + x as usize] != 0 {
-            90
-        } else {
-            20
-        };
-        Rgb([v, v, v])
+        let i = y as usize * w + x as usize;
+        let fg = mask[i] != 0;
+        match gray {
+            Some(g) => Rgb(over_gray(g[i], fg)),
+            None => {
+                let v = if fg { 90 } else { 20 };
+                Rgb([v, v, v])
+            }
+        }
     });
     if let Some(g) = graph {
         for e in &g.edges {
@@ -233,29 +294,18 @@ type FrameCopy = (usize, usize, usize, Vec<u8>);
 /// keyed by frame.
 fn take_side_topics(
     truths: &mut skelstream_client::Stream<GroundTruth, ()>,
-    frames_in: &mut Option<skelstream_client::SliceStream<u8, skelstream_protocol::FrameHeader>>,
+    frames: &mut Images,
+    camera: &mut Images,
     skeletons_in: &mut Option<skelstream_client::Stream<skelstream_protocol::Skeleton, ()>>,
     recent_truth: &mut Recent<GroundTruth>,
-    recent_frames: &mut Recent<FrameCopy>,
     recent_graphs: &mut Recent<Graph>,
 ) -> Result<()> {
     while let Some(t) = truths.next(Duration::ZERO)? {
         recent_truth.push(t.seq, *t);
     }
-    if let Some(f) = frames_in.as_mut() {
-        while let Some(m) = f.next(Duration::ZERO)? {
-            let h = *m.header();
-            recent_frames.push(
-                h.head.seq,
-                (
-                    h.width as usize,
-                    h.height as usize,
-                    h.stride as usize,
-                    m.data().to_vec(),
-                ),
-            );
-        }
-    }
+    // The gray frame is published before its silhouette.
+    camera.take()?;
+    frames.take()?;
     if let Some(s) = skeletons_in.as_mut() {
         while let Some(m) = s.next(Duration::ZERO)? {
             let mut g = Graph::default();
@@ -307,10 +357,19 @@ fn record(args: Args) -> Result<()> {
         None => None,
     };
     let pictures = args.video.is_some() || args.frames_dir.is_some() || args.silhouettes.is_some();
-    let mut frames_in = if pictures {
-        Some(client.frames()?)
-    } else {
-        None
+    let mut frames = Images {
+        stream: if pictures {
+            Some(client.frames()?)
+        } else {
+            None
+        },
+        recent: Recent::new(32),
+    };
+    // Pictures over the camera's gray frames, when the pipeline publishes
+    // them (`source.publish_gray`; the service does not exist otherwise).
+    let mut camera = Images {
+        stream: if pictures { client.camera().ok() } else { None },
+        recent: Recent::new(32),
     };
     let mut skeletons_in = if pictures {
         Some(client.skeletons()?)
@@ -353,8 +412,7 @@ fn record(args: Args) -> Result<()> {
     // pose up to a pose buffer (64) behind the newest, and drains the
     // truths up to a truth buffer (64) ahead of it: the truths are kept
     // for both. Frames and skeletons come through latest-wins topics.
-    let (mut recent_frames, mut recent_graphs, mut recent_truth) =
-        (Recent::new(32), Recent::new(32), Recent::new(256));
+    let (mut recent_graphs, mut recent_truth) = (Recent::new(32), Recent::new(256));
     let mut fk = Vec::new();
     let (mut count, mut last_pose) = (0u64, Instant::now());
     let limit = args.frames.unwrap_or(u64::MAX);
@@ -377,17 +435,15 @@ fn record(args: Args) -> Result<()> {
         // published before it, on other topics).
         take_side_topics(
             &mut truths,
-            &mut frames_in,
+            &mut frames,
+            &mut camera,
             &mut skeletons_in,
             &mut recent_truth,
-            &mut recent_frames,
             &mut recent_graphs,
         )?;
         let seq = pose.head.seq;
         // The frame of this pose, or the newest one before it.
-        let frame = recent_frames
-            .get(seq)
-            .or_else(|| recent_frames.items.back().map(|(_, f)| f));
+        let frame = frames.recent.get_or_newest(seq);
         if count == 0
             && ((pictures && frame.is_none()) || (synthetic && recent_truth.get(seq).is_none()))
         {
@@ -404,26 +460,26 @@ fn record(args: Args) -> Result<()> {
             }
             t.on_pose(&pose)?;
         }
-        if let (true, Some((w, h, stride, data))) = (pictures, frame) {
+        if let (true, Some((frame_seq, copy))) = (pictures, frame) {
+            let (w, h) = (&copy.0, &copy.1);
             if model.is_none() {
                 model = Model::load(&model_name(&pose)).ok();
             }
-            let packed: Vec<u8> = data
-                .chunks(*stride)
-                .take(*h)
-                .flat_map(|r| r[..*w].iter().copied())
-                .collect();
+            let mask = packed(copy);
+            let gray = camera
+                .recent
+                .get(frame_seq)
+                .filter(|g| (g.0, g.1) == (*w, *h))
+                .map(packed);
             if let Some(d) = &args.silhouettes {
-                let sil: Vec<u8> = packed
-                    .iter()
-                    .map(|&v| if v != 0 { 255 } else { 0 })
-                    .collect();
+                let sil: Vec<u8> = mask.iter().map(|&v| if v != 0 { 255 } else { 0 }).collect();
                 image::GrayImage::from_raw(*w as u32, *h as u32, sil)
                     .context("silhouette size")?
                     .save(d.join(format!("silhouette-{count:06}.png")))?;
             }
             let img = annotate(
-                &packed,
+                &mask,
+                gray.as_deref(),
                 *w,
                 *h,
                 recent_graphs.get(seq),

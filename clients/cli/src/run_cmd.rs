@@ -32,6 +32,11 @@ pub struct Args {
     /// background, segmented by --silhouette.
     #[arg(long, value_enum)]
     appearance: Option<Appearance>,
+    /// Publish each gray frame on the `camera` topic beside its silhouette
+    /// (`source.publish_gray`), so that `record` and `viewer` draw over
+    /// the real image.
+    #[arg(long)]
+    publish_gray: bool,
     /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
     #[arg(long)]
     model: Option<String>,
@@ -127,6 +132,9 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     }
     if let Some(v) = args.seed {
         c.source.seed = v;
+    }
+    if args.publish_gray {
+        c.source.publish_gray = true;
     }
     if let Some(v) = &args.metrics_addr {
         c.metrics.addr = v.clone();

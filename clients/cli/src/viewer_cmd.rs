@@ -161,6 +161,10 @@ fn follow(args: &Args, newest: &watch::Sender<Option<Arc<Snapshot>>>) -> Result<
         client.skeletons()?,
         client.metrics()?,
     );
+    // The camera's gray frames, when the pipeline publishes them: the
+    // overlay is drawn over the real image.
+    let mut camera = client.camera().ok();
+    let (mut gray, mut gray_seq, mut mask_seq) = (Vec::new(), None, None);
     let mut model: Option<Model> = None;
     let (mut mask, mut size, mut graph, mut fk) =
         (Vec::new(), (0usize, 0usize), Graph::default(), Vec::new());
@@ -176,8 +180,24 @@ fn follow(args: &Args, newest: &watch::Sender<Option<Arc<Snapshot>>>) -> Result<
                 *slot = Some(*m);
             }
         }
+        // The gray frame is published before its silhouette.
+        if let Some(f) = camera
+            .as_mut()
+            .map(|c| c.next(Duration::ZERO))
+            .transpose()?
+            .flatten()
+        {
+            let h = *f.header();
+            let (w, ht, stride) = (h.width as usize, h.height as usize, h.stride as usize);
+            gray.clear();
+            for row in f.data().chunks(stride).take(ht) {
+                gray.extend_from_slice(&row[..w]);
+            }
+            gray_seq = Some(h.head.seq);
+        }
         if let Some(f) = frames.next(Duration::ZERO)? {
             let h = *f.header();
+            mask_seq = Some(h.head.seq);
             let (w, ht, stride) = (h.width as usize, h.height as usize, h.stride as usize);
             mask.clear();
             for row in f.data().chunks(stride).take(ht) {
@@ -207,8 +227,10 @@ fn follow(args: &Args, newest: &watch::Sender<Option<Arc<Snapshot>>>) -> Result<
         if model.is_none() {
             model = Model::load(&model_name(&pose)).ok();
         }
+        let over = (gray_seq == mask_seq && gray.len() == mask.len()).then_some(&gray[..]);
         let img = annotate(
             &mask,
+            over,
             size.0,
             size.1,
             Some(&graph),

@@ -349,6 +349,13 @@ class Client:
             h = s.user_header().contents
             yield ArrayView(s, h, np.uint8, (h.height, h.width), h.stride)
 
+    def camera(self, timeout: float = 5.0) -> Iterator["ArrayView"]:
+        """The gray frames the silhouettes were segmented from (a pipeline
+        run with ``--publish-gray``), zero-copy, under their silhouette's seq."""
+        for s in self._stream("camera", iox2.Slice[ctypes.c_uint8], FrameHeader, timeout):
+            h = s.user_header().contents
+            yield ArrayView(s, h, np.uint8, (h.height, h.width), h.stride)
+
     def distmaps(self, timeout: float = 5.0) -> Iterator["ArrayView"]:
         """The distance maps: zero-copy NumPy views (height × width, float32)."""
         for s in self._stream("distmap", iox2.Slice[ctypes.c_float], DistHeader, timeout):

@@ -20,8 +20,9 @@ def binary() -> str:
 def pipeline(binary, request):
     tag = f"{request.node.name[:12]}-{os.getpid()}"
     name, prefix = f"py-{tag}", f"py{os.getpid()}{len(request.node.name)}_"
+    extra = request.node.get_closest_marker("pipeline_args")
     run = subprocess.Popen([binary, "run", "--quiet", "--pipeline", name, "--ipc-prefix", prefix,
-                            "--fps", "60", "--model", "arm2"])
+                            "--fps", "60", "--model", "arm2", *(extra.args if extra else ())])
     try:
         yield name, prefix
     finally:

@@ -11,6 +11,8 @@ import sys
 
 import numpy as np
 
+import pytest
+
 import skelstream
 
 
@@ -81,3 +83,19 @@ def test_python_m_skelstream_without_a_pipeline_exits_1():
     assert all(f.endswith(".global_mgmt") for f in left), left
     for f in left:
         os.unlink(os.path.join("/dev/shm", f))
+
+
+@pytest.mark.pipeline_args("--appearance", "gray", "--publish-gray")
+def test_gray_frames_come_beside_their_silhouettes(pipeline):
+    name, prefix = pipeline
+    client = skelstream.connect(name, prefix)
+    gray = next(client.camera(timeout=30.0))
+    assert gray.array.shape == (480, 640) and gray.array.dtype == np.uint8
+    assert gray.header.format == 2, "GRAY8"
+    # A camera's view: many gray levels, not a 0/1 silhouette.
+    assert len(np.unique(gray.array)) > 50
+    seq = gray.seq
+    del gray
+    frame = next(client.frames(timeout=30.0))
+    assert frame.header.format == 1 and frame.seq >= seq, (frame.seq, seq)
+    del frame

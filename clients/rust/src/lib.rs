@@ -150,6 +150,16 @@ impl Client {
         })
     }
 
+    /// The gray frames the silhouettes were segmented from, when the
+    /// pipeline publishes them (`source.publish_gray`; an error when it
+    /// does not: the service does not exist).
+    pub fn camera(&self) -> Result<SliceStream<u8, FrameHeader>> {
+        Ok(SliceStream {
+            subscriber: self.ipc.slice_subscriber(&self.ipc.camera()?)?,
+            listener: self.ipc.listener(Topic::Camera)?,
+        })
+    }
+
     /// Joins the pipeline once it is up: [`Client::connect`] then
     /// [`Client::wait_ready`].
     pub fn connect_when_ready(name: &str, prefix: &str, timeout: Duration) -> Result<Client> {

@@ -73,6 +73,13 @@ pub fn qos(topic: Topic, consumers: usize) -> Qos {
             buffer: 1,
             history: 0,
         },
+        // No stage reads the gray frames: the consumers only.
+        Topic::Camera => Qos {
+            max_publishers: 2,
+            max_subscribers: consumers.max(1),
+            buffer: 1,
+            history: 0,
+        },
         // A history as deep as the buffer: a consumer that joins a running
         // pipeline (an observer in a test, a recorder started late) gets
         // the last 64 poses and truths first, so one that joins within
@@ -190,16 +197,26 @@ impl Ipc {
     }
 
     pub fn frames(&self) -> Result<FramesService, IpcError> {
+        self.images(Topic::Frames)
+    }
+
+    /// The gray frames the silhouettes came from (`source.publish_gray`).
+    pub fn camera(&self) -> Result<FramesService, IpcError> {
+        self.images(Topic::Camera)
+    }
+
+    fn images(&self, topic: Topic) -> Result<FramesService, IpcError> {
         let b = self
             .node
-            .service_builder(&self.name(Topic::Frames)?)
+            .service_builder(&self.name(topic)?)
             .publish_subscribe::<[u8]>()
             .user_header::<FrameHeader>();
         open_service!(
             self,
-            apply_qos!(b, qos(Topic::Frames, self.consumers)),
-            "open {}/frames",
-            self.pipeline
+            apply_qos!(b, qos(topic, self.consumers)),
+            "open {}/{}",
+            self.pipeline,
+            topic.name()
         )
     }
 

@@ -64,6 +64,9 @@ macro_rules! receive {
 
 /// `<pipeline>/frames`: silhouettes (`[u8]`, header [`FrameHeader`]).
 pub struct Frames;
+/// `<pipeline>/camera`: the gray frames of the silhouettes (`[u8]`,
+/// header [`FrameHeader`], format `GRAY8`).
+pub struct Camera;
 /// `<pipeline>/distmap`: distance maps (`[f32]`, header [`DistHeader`]).
 pub struct Distmaps;
 /// `<pipeline>/skeleton`: skeleton graphs.
@@ -77,6 +80,22 @@ impl Channel for Frames {
     const TOPIC: Topic = Topic::Frames;
     fn service(ipc: &Ipc) -> Result<PortFactory<Sv, [u8], FrameHeader>, IpcError> {
         ipc.frames()
+    }
+    fn head(s: &Sample<Sv, [u8], FrameHeader>) -> &Head {
+        &s.user_header().head
+    }
+    fn head_mut(s: &mut SampleMut<Sv, [u8], FrameHeader>) -> &mut Head {
+        &mut s.user_header_mut().head
+    }
+    receive!();
+}
+
+impl Channel for Camera {
+    type Payload = [u8];
+    type Header = FrameHeader;
+    const TOPIC: Topic = Topic::Camera;
+    fn service(ipc: &Ipc) -> Result<PortFactory<Sv, [u8], FrameHeader>, IpcError> {
+        ipc.camera()
     }
     fn head(s: &Sample<Sv, [u8], FrameHeader>) -> &Head {
         &s.user_header().head

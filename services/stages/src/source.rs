@@ -14,7 +14,7 @@ use skelstream_protocol::{
 };
 use skelstream_runtime::Stage;
 use skelstream_runtime::ipc::notify;
-use skelstream_runtime::port::{Frames, Output};
+use skelstream_runtime::port::{Camera, Frames, Output};
 use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::stop_requested;
 use skelstream_source::appearance::Scene;
@@ -29,9 +29,11 @@ pub fn main() -> ExitCode {
     skelstream_runtime::stage::main(StageId::Source, run)
 }
 
-/// The frame output and its limit.
+/// The frame output, the gray frames' output (`source.publish_gray`),
+/// and their limit.
 struct Out {
     frames: Output<Frames>,
+    camera: Option<Output<Camera>>,
     max_pixels: usize,
 }
 
@@ -43,13 +45,16 @@ impl Out {
 
     /// Loans a `w × h` mask sample, lets `fill` write it and publishes
     /// it with its trace, unless `fill` made no mask (a frame the
-    /// background model learned, counted; or refused, counted).
-    fn publish(
+    /// background model learned, counted; or refused, counted). `fill`
+    /// also gives the gray frame it segmented, if any: published first,
+    /// under the same `seq`, when asked (one copy of `w × h` bytes: the
+    /// gray frame is decoded or drawn outside shared memory).
+    fn publish<'g>(
         &mut self,
         stage: &mut Stage,
         (w, h): (usize, usize),
         capture_ns: u64,
-        fill: impl FnOnce(&mut [u8]) -> Segmented,
+        fill: impl FnOnce(&mut [u8]) -> (Segmented, Option<&'g [u8]>),
     ) -> Result<()> {
         if w == 0 || h == 0 || w * h > self.max_pixels {
             stage.refuse(format_args!(
@@ -60,7 +65,8 @@ impl Out {
         }
         let received_ns = now_ns();
         let mut sample = self.frames.loan_slice(w * h)?;
-        match fill(sample.payload_mut()) {
+        let (segmented, gray) = fill(sample.payload_mut());
+        match segmented {
             Segmented::Mask(_) => {}
             Segmented::Learning { left } => {
                 stage.stats.learned_frame();
@@ -92,13 +98,20 @@ impl Out {
                 ..Trace::default()
             },
         };
-        *sample.user_header_mut() = FrameHeader {
+        let header = |format| FrameHeader {
             head,
             width: w as u32,
             height: h as u32,
             stride: w as u32,
-            format: pixel::MASK8,
+            format,
         };
+        if let (Some(camera), Some(gray)) = (self.camera.as_mut(), gray) {
+            let mut g = camera.loan_slice(w * h)?;
+            g.payload_mut().copy_from_slice(&gray[..w * h]);
+            *g.user_header_mut() = header(pixel::GRAY8);
+            camera.send(g, head, received_ns)?;
+        }
+        *sample.user_header_mut() = header(pixel::MASK8);
         self.frames
             .send_counted(sample, head, received_ns, &mut stage.stats)?;
         Ok(())
@@ -163,6 +176,14 @@ fn run(stage: &mut Stage) -> Result<()> {
     let cfg = stage.config.clone();
     let mut out = Out {
         frames: Output::open_slice(&stage.ipc, StageId::Source, cfg.max_frame_pixels())?,
+        camera: match cfg.source.publish_gray {
+            true => Some(Output::open_slice(
+                &stage.ipc,
+                StageId::Source,
+                cfg.max_frame_pixels(),
+            )?),
+            false => None,
+        },
         max_pixels: cfg.max_frame_pixels(),
     };
     // A restarted source goes on from the frames the earlier ones
@@ -276,24 +297,25 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             render(&model, &q, &r, frames, mask, w, h);
             boundary_noise(mask, w, h, style.boundary_noise, seed, t as usize, scratch);
         };
-        out.publish(stage, (w, h), capture_ns, |mask| match &mut camera {
+        let (cam, fr, sc) = (camera.as_mut(), &mut frames, &mut scratch);
+        out.publish(stage, (w, h), capture_ns, move |mask| match cam {
             None => {
-                send_truth(&mut frames);
-                draw(mask, &mut frames, &mut scratch);
-                Segmented::Mask(Cleaned::default())
+                send_truth(fr);
+                draw(mask, fr, sc);
+                (Segmented::Mask(Cleaned::default()), None)
             }
             Some((scene, segmenter, figure, gray)) => {
                 if pose.is_some() {
-                    draw(figure, &mut frames, &mut scratch);
+                    draw(figure, fr, sc);
                     scene.draw(Some(figure), t as usize, gray);
                 } else {
                     scene.draw(None, t as usize, gray);
                 }
                 let outcome = segmenter.segment(gray, w, mask);
                 if let Segmented::Mask(_) = outcome {
-                    send_truth(&mut frames);
+                    send_truth(fr);
                 }
-                outcome
+                (outcome, Some(&gray[..]))
             }
         })?;
         stage.tick();
@@ -334,7 +356,7 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
             continue;
         };
         out.publish(stage, (w, h), now_ns(), |mask| {
-            seg.segment(gray.as_raw(), w, mask)
+            (seg.segment(gray.as_raw(), w, mask), Some(gray.as_raw()))
         })?;
         stage.tick();
     }
@@ -435,7 +457,9 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
                 }
                 t += 1;
                 if let Some(seg) = segmenter_for(&mut segmenter, stage, (w, h)) {
-                    out.publish(stage, (w, h), now_ns(), |mask| seg.segment(&gray, w, mask))?;
+                    out.publish(stage, (w, h), now_ns(), |mask| {
+                        (seg.segment(&gray, w, mask), Some(&gray[..]))
+                    })?;
                 }
                 let _ = buffers.send(gray);
                 stage.tick();

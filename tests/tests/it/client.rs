@@ -84,3 +84,178 @@ fn injected_frames_are_tracked() {
     let report = p.stop().unwrap();
     assert_eq!(report["stages"]["distmap"]["processed"], 20, "{report}");
 }
+
+/// `--publish-gray`: every gray frame goes out on the `camera` topic under
+/// its silhouette's `seq`, and the silhouette is that very frame
+/// segmented (Otsu is stateless: segmented again here, equal pixel for
+/// pixel); `record --frames-dir` draws over it (the background dimmed to
+/// 3/4 of the gray level); asking for it from a source with no gray frame
+/// is refused before the start.
+#[test]
+fn gray_frames_are_published_beside_their_silhouettes_and_drawn_under_the_overlay() {
+    use skelstream_client::Client;
+    use skelstream_client::skelstream_protocol::pixel;
+    use skelstream_source::segment::Segmenter;
+    use skelstream_tests::*;
+    use std::collections::BTreeMap;
+    use std::process::Command;
+
+    let dir = scratch_dir("camera-topic");
+    let (name, prefix) = names("camera");
+    let refused = run_with_timeout(
+        Command::new(bin("skelstream"))
+            .args(run_args(&name, &prefix, &dir.join("no.json")))
+            .args(["--frames", "5", "--publish-gray"]),
+        TIMEOUT,
+    );
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(
+        stderr(&refused).contains("publish_gray"),
+        "{}",
+        stderr(&refused)
+    );
+
+    let config = dir.join("gray.toml");
+    std::fs::write(
+        &config,
+        "[source]\nappearance = \"gray\"\nsilhouette = \"otsu\"\n",
+    )
+    .unwrap();
+    let mut args = run_args(&name, &prefix, &dir.join("report.json"));
+    args.extend(
+        [
+            "--frames",
+            "80",
+            "--fps",
+            "10",
+            "--model",
+            "arm2",
+            "--publish-gray",
+            "--config",
+        ]
+        .map(String::from),
+    );
+    args.push(config.display().to_string());
+    let pipeline = spawn(&args);
+    let client = Client::connect_when_ready(&name, &prefix, T).unwrap();
+    let (mut camera, mut frames) = (client.camera().unwrap(), client.frames().unwrap());
+    let pictures = dir.join("pictures");
+    let poses = dir.join("poses.jsonl");
+    let recorder = spawn_cmd(
+        Command::new(bin("skelstream"))
+            .args([
+                "record",
+                "--pipeline",
+                &name,
+                "--ipc-prefix",
+                &prefix,
+                "--frames",
+                "8",
+                "-o",
+            ])
+            .arg(&poses)
+            .arg("--frames-dir")
+            .arg(&pictures),
+    );
+    let (mut grays, mut masks) = (BTreeMap::new(), BTreeMap::new());
+    let deadline = std::time::Instant::now() + T;
+    while masks.len() < 40 && std::time::Instant::now() < deadline {
+        while let Some(g) = camera.next(Duration::ZERO).unwrap() {
+            let h = *g.header();
+            assert_eq!(h.format, pixel::GRAY8);
+            assert_eq!(h.stride, h.width);
+            grays.insert(
+                h.head.seq,
+                (h.width as usize, h.height as usize, g.data().to_vec()),
+            );
+        }
+        if let Some(m) = frames.next(Duration::from_millis(50)).unwrap() {
+            let h = *m.header();
+            assert_eq!(h.format, pixel::MASK8);
+            masks.insert(
+                h.head.seq,
+                m.data().iter().map(|&v| v != 0).collect::<Vec<bool>>(),
+            );
+        }
+    }
+    let out = wait_with_timeout(recorder, T);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let params = skelstream_source::Params {
+        appearance: skelstream_source::Appearance::Gray,
+        silhouette: skelstream_source::Silhouette::Otsu,
+        ..Default::default()
+    };
+    let mut paired = 0;
+    for (seq, mask) in &masks {
+        let Some((w, h, gray)) = grays.get(seq) else {
+            continue;
+        };
+        let mut again = vec![0u8; w * h];
+        Segmenter::new(&params, *w, *h)
+            .unwrap()
+            .segment(gray, *w, &mut again);
+        let differ = again
+            .iter()
+            .zip(mask)
+            .filter(|(a, m)| (**a != 0) != **m)
+            .count();
+        assert_eq!(
+            differ, 0,
+            "frame {seq}: the silhouette is not its gray frame segmented"
+        );
+        paired += 1;
+    }
+    assert!(
+        paired >= 20,
+        "{paired} of {} silhouettes had their gray frame",
+        masks.len()
+    );
+    // The pictures: background pixels are a gray frame's, dimmed: the
+    // pose's own frame's, or (a recorder that fell behind drew the newest
+    // frame it had) one of the frames just before it.
+    let seqs: Vec<u64> = std::fs::read_to_string(&poses)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["seq"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(seqs.len(), 8);
+    let mut checked = 0;
+    for (k, seq) in seqs.iter().enumerate() {
+        let img = image::open(pictures.join(format!("frame-{k:06}.png")))
+            .unwrap()
+            .into_rgb8();
+        let shown = |s: u64| {
+            let ((w, _, gray), mask) = (grays.get(&s)?, masks.get(&s)?);
+            let (mut same, mut background) = (0, 0);
+            for (i, (&g, &fg)) in gray.iter().zip(mask).enumerate() {
+                if !fg {
+                    background += 1;
+                    let p = img.get_pixel((i % w) as u32, (i / w) as u32).0;
+                    same += (p == [(g as u16 * 3 / 4) as u8; 3]) as usize;
+                }
+            }
+            Some((same as f64 / background.max(1) as f64, s))
+        };
+        let Some((best, s)) = (seq.saturating_sub(8)..=*seq)
+            .filter_map(shown)
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+        else {
+            continue;
+        };
+        assert!(
+            best >= 0.9,
+            "picture {k} (pose {seq}): at best {:.1} % of the background pixels show gray frame {s}",
+            best * 100.0
+        );
+        checked += 1;
+    }
+    assert!(
+        checked >= 3,
+        "{checked} pictures had their frames seen here"
+    );
+    drop(pipeline);
+}

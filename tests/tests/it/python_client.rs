@@ -76,7 +76,7 @@ fn pytest(files: &[&str], tests: usize) {
 fn the_python_client_reads_a_running_pipeline() {
     pytest(
         &["test_layout.py", "test_client.py", "test_prometheus.py"],
-        8,
+        9,
     );
 }
 
