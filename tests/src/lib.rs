@@ -183,10 +183,16 @@ pub fn stderr(out: &Output) -> String {
 
 pub const TIMEOUT: Duration = Duration::from_secs(120);
 
-/// A unique pipeline name and resource prefix for one test.
+/// A unique pipeline name and resource prefix for one test: the prefix
+/// has the process id, the tag's first three letters and a count of the
+/// calls in this process, so that two tests of one binary, running side
+/// by side, never share a prefix (`cliexit` and `cliinstall` did: one saw
+/// the other's pipeline as its leftovers).
 pub fn names(test: &str) -> (String, String) {
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let id = std::process::id();
-    (format!("{test}-{id}"), format!("sk{id}{}_", &test[..3]))
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    (format!("{test}-{id}"), format!("sk{id}{}{n}_", &test[..3]))
 }
 
 pub fn run_args<'a>(name: &'a str, prefix: &'a str, report: &'a Path) -> Vec<String> {

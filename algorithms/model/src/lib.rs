@@ -281,6 +281,37 @@ impl Model {
         self.joints.iter().map(|j| j.initial).collect()
     }
 
+    /// The model `s` times as large about its base: every link and
+    /// effector offset scaled; joint limits and prismatic travel (pixels
+    /// of the image, not of the body) unchanged.
+    pub fn scaled(&self, s: f64) -> Model {
+        let mut m = self.clone();
+        m.scale_from(self, s);
+        m
+    }
+
+    /// Makes this model (of `nominal`'s structure) `nominal` scaled by
+    /// `s`, in place: nothing is allocated.
+    pub fn scale_from(&mut self, nominal: &Model, s: f64) {
+        for (j, n) in self.joints.iter_mut().zip(&nominal.joints) {
+            j.link = n.link * s;
+        }
+        for (e, n) in self.effectors.iter_mut().zip(&nominal.effectors) {
+            e.offset = n.offset * s;
+        }
+    }
+
+    /// The length of the body: every link and effector offset, summed
+    /// (what its skeleton's curves add up to, limbs apart).
+    pub fn length(&self) -> f64 {
+        self.joints.iter().map(|j| j.link.length()).sum::<f64>()
+            + self
+                .effectors
+                .iter()
+                .map(|e| e.offset.length())
+                .sum::<f64>()
+    }
+
     /// Clamps every parameter into its limits.
     pub fn clamp(&self, params: &mut [f64]) {
         for (p, j) in params.iter_mut().zip(&self.joints) {

@@ -97,6 +97,10 @@ pub struct Params {
     pub kind: SourceKind,
     /// Seed of the synthetic trajectory and limb widths.
     pub seed: u64,
+    /// Synthetic: the figure drawn this many times the model's size (its
+    /// links and limb widths, about the model's base), as a subject of
+    /// unknown size (`[tracker] calibrate` estimates it).
+    pub scale: f64,
     /// Synthetic: limb radius at rest (px), relative width breathing, and
     /// the probability of flipping an outline pixel.
     pub radius: f64,
@@ -153,6 +157,7 @@ impl Default for Params {
         Params {
             kind: SourceKind::Synthetic,
             seed: 42,
+            scale: 1.0,
             radius: style.radius,
             width_variation: style.width_variation,
             boundary_noise: style.boundary_noise,
@@ -230,6 +235,7 @@ impl Params {
         let bad = |field, why: String| Err(InvalidParam { field, why });
         for (field, v, lo, hi) in [
             ("radius", self.radius, 0.5, 1000.0),
+            ("scale", self.scale, 0.1, 10.0),
             ("width_variation", self.width_variation, 0.0, 0.9),
             ("boundary_noise", self.boundary_noise, 0.0, 1.0),
         ] {

@@ -6,9 +6,11 @@
 //! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
 //! | [`track`] | features of a skeleton graph, association (Hungarian), tracking from frame to frame |
 //! | [`assign`] | optimal assignment |
+//! | [`calibrate`] | the model's scale from the skeletons of the first frames, refined while tracking |
 //! | [`chains`] | generated chains and trees, for tests and benchmarks |
 
 pub mod assign;
+pub mod calibrate;
 pub mod chains;
 pub mod solver;
 pub mod track;

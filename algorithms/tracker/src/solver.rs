@@ -272,6 +272,12 @@ impl Solver {
         &self.model
     }
 
+    /// Solves with `nominal` scaled by `s` from now on (in place).
+    pub fn rescale(&mut self, nominal: &Model, s: f64) {
+        self.model.scale_from(nominal, s);
+        self.fk_of_q = false;
+    }
+
     /// Solves from `seed` (clamped into the limits) into `out`.
     pub fn solve(&mut self, targets: &[Target], seed: &[f64], out: &mut Solution) {
         let n = self.model.dof();

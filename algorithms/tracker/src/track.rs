@@ -101,6 +101,10 @@ pub struct TrackConfig {
     /// The stage's time per frame, µs (received → published): a frame
     /// over it counts in the stage's `over_budget` (0: no budget).
     pub budget_us: u64,
+    /// Estimate the model's scale from the first frames' skeletons and
+    /// refine it while tracking ([`crate::calibrate`]); the poses of the
+    /// first frames are `lost` meanwhile.
+    pub calibrate: bool,
 }
 
 impl Default for TrackConfig {
@@ -118,6 +122,7 @@ impl Default for TrackConfig {
             curve_gate_px: 12.0,
             suspect_px: 4.0,
             budget_us: 0,
+            calibrate: false,
         }
     }
 }
@@ -403,6 +408,12 @@ impl Tracker {
 
     pub fn model(&self) -> &Model {
         self.solver.model()
+    }
+
+    /// Tracks with `nominal` (this tracker's model at scale 1) scaled by
+    /// `s` from the next frame on: the pose carries on.
+    pub fn rescale(&mut self, nominal: &Model, s: f64) {
+        self.solver.rescale(nominal, s);
     }
 
     /// Forgets the pose (as after a loss): the next frame re-initialises.

@@ -15,6 +15,7 @@ use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_source::{Appearance, Silhouette};
+use skelstream_tracker::calibrate::{Calibrator, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -55,6 +56,17 @@ pub struct Args {
     /// sleeping core). Without it the frames run back to back.
     #[arg(long)]
     fps: Option<f64>,
+    /// The figure drawn this many times its nominal size (links and limb
+    /// widths, about the model's base), as a subject of unknown size.
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Estimate the model's scale from the first frames' skeletons and
+    /// refine it while tracking (`[tracker] calibrate`).
+    #[arg(long)]
+    calibrate: bool,
+    /// Accuracy over the frames from this one on (time to calibrate).
+    #[arg(long, default_value_t = 0)]
+    settle: usize,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -81,6 +93,12 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--fps {fps}: expected a rate in (0, 10000] frames per second");
     }
     let model = load_model(&args.model)?;
+    if !(args.scale.is_finite() && (0.1..=10.0).contains(&args.scale)) {
+        bail!("--scale {}: expected 0.1 to 10", args.scale);
+    }
+    // What the source draws: the subject at its own size.
+    let drawn = model.scaled(args.scale);
+    let mut calibrator = args.calibrate.then(|| Calibrator::new(&model));
     let (w, h, n) = (args.width, args.height, model.dof());
     let style = Style::default();
     let tr = Trajectory::new(&model, &style, args.seed);
@@ -123,6 +141,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     let mut times: [Vec<f64>; 5] = Default::default();
+    let mut last_tracked = false;
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
     // Paced: frames that could not start at their slot (the previous one
     // ran past it), so that a rate too high for the machine shows.
@@ -139,10 +158,11 @@ pub fn run(args: Args) -> Result<()> {
         let t0 = Instant::now();
         tr.params(t, &mut truth);
         radii(&model, &style, args.seed, t, &mut r);
+        r.iter_mut().for_each(|r| *r *= args.scale);
         match &mut camera {
-            None => render(&model, &truth, &r, &mut fr, &mut mask, w, h),
+            None => render(&drawn, &truth, &r, &mut fr, &mut mask, w, h),
             Some((scene, seg, gray, figure, empty)) => {
-                render(&model, &truth, &r, &mut fr, figure, w, h);
+                render(&drawn, &truth, &r, &mut fr, figure, w, h);
                 scene.draw(Some(figure), t + *empty, gray);
                 if let Segmented::Relearn { foreground, .. } = seg.segment(gray, w, &mut mask) {
                     bail!(
@@ -167,7 +187,19 @@ pub fn run(args: Args) -> Result<()> {
             &mut sk,
         )?;
         let t3 = Instant::now();
-        let res = tracker.track(&graph);
+        let step = calibrator.as_mut().map(|c| c.observe(&graph, last_tracked));
+        if let Some(Step::Changed(s)) = step {
+            tracker.rescale(&model, s);
+        }
+        if step == Some(Step::Gathering) {
+            // No scale yet: no pose (counted as not tracked).
+            tracker.result.tracked = false;
+            tracker.result.params.copy_from_slice(&model.initial());
+        } else {
+            tracker.track(&graph);
+        }
+        let res = &tracker.result;
+        last_tracked = res.tracked;
         let t4 = Instant::now();
         for (k, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t1, t4)]
             .into_iter()
@@ -175,17 +207,21 @@ pub fn run(args: Args) -> Result<()> {
         {
             times[k].push((b - a).as_secs_f64() * 1e6);
         }
+        if t < args.settle {
+            continue;
+        }
         tracked += res.tracked as usize;
         for (a, b) in res.params.iter().zip(&truth) {
             sq += (a - b) * (a - b);
             count += 1;
         }
-        forward(&model, &truth, &mut fr);
-        forward(&model, &res.params, &mut fr2);
+        forward(&drawn, &truth, &mut fr);
+        let fitted = tracker.model();
+        forward(fitted, &res.params, &mut fr2);
         for e in 0..model.effectors.len() {
             eff_err.push(
-                (point(&model, &fr, Point::Effector(e)).0
-                    - point(&model, &fr2, Point::Effector(e)).0)
+                (point(&drawn, &fr, Point::Effector(e)).0
+                    - point(fitted, &fr2, Point::Effector(e)).0)
                     .length(),
             );
         }
@@ -197,6 +233,8 @@ pub fn run(args: Args) -> Result<()> {
         "width": w,
         "height": h,
         "fps": args.fps,
+        "drawn_scale": args.scale,
+        "estimated_scale": calibrator.as_ref().and_then(|c| c.scale()),
         "late_frames": late,
         "latency_us": {
             "source": percentiles(&mut times[0]),
@@ -208,7 +246,7 @@ pub fn run(args: Args) -> Result<()> {
         "accuracy": {
             "joint_rmse_deg": (sq / count as f64).sqrt(),
             "effector_error_px": {"median": eff_err[eff_err.len() / 2], "p95": eff_err[(eff_err.len() - 1) * 95 / 100]},
-            "tracked_fraction": tracked as f64 / args.frames as f64,
+            "tracked_fraction": tracked as f64 / args.frames.saturating_sub(args.settle).max(1) as f64,
         },
     });
     if args.json {

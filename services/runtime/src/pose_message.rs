@@ -44,6 +44,12 @@ impl PoseWriter {
         })
     }
 
+    /// Writes poses of `nominal` scaled by `s` from now on (a calibrated
+    /// tracker's model).
+    pub fn rescale(&mut self, nominal: &Model, s: f64) {
+        self.model.scale_from(nominal, s);
+    }
+
     /// Writes `r`, the pose of the frame of `head`, into `out` (every field).
     pub fn write(&mut self, r: &TrackResult, head: Head, out: &mut Pose) {
         let (dof, ne) = (self.model.dof(), self.model.effectors.len());

@@ -215,7 +215,9 @@ fn run(stage: &mut Stage) -> Result<()> {
 
 fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<()> {
     let cfg = stage.config.clone();
-    let model = Model::load(&cfg.pipeline.model)?;
+    // The subject at its own size: the model scaled (the truth's angles
+    // are the same; its effectors are where the drawn figure's are).
+    let model = Model::load(&cfg.pipeline.model)?.scaled(cfg.source.scale);
     let (dof, ne) = (model.dof(), model.effectors.len());
     anyhow::ensure!(
         dof <= MAX_DOF && ne <= MAX_EFFECTORS,
@@ -266,6 +268,7 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
         if let Some(p) = pose {
             trajectory.params(p, &mut q);
             radii(&model, &style, seed, p, &mut r);
+            r.iter_mut().for_each(|r| *r *= cfg.source.scale);
         }
         let seq = out.seq();
         // The truth goes first: a consumer pairing poses with their truth

@@ -13,6 +13,7 @@ use skelstream_runtime::port::{Input, Output, Poses, Skeletons};
 use skelstream_runtime::pose_message::PoseWriter;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
+use skelstream_tracker::calibrate::{Calibrator, Step};
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
 
@@ -25,6 +26,13 @@ pub fn main() -> ExitCode {
 fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let model = Model::load(&stage.config.pipeline.model)?;
     let mut writer = PoseWriter::new(&model)?;
+    let mut calibrator = stage
+        .config
+        .tracker
+        .calibrate
+        .then(|| Calibrator::new(&model));
+    let mut last_tracked = false;
+    let nominal = model.clone();
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
     let input = Input::<Skeletons>::open(&stage.ipc)?;
     let mut output = Output::<Poses>::open(&stage.ipc, StageId::Tracker)?;
@@ -41,7 +49,24 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         }
         let received_ns = msg.received_ns;
         drop(msg);
-        let r = tracker.track(&graph);
+        let step = calibrator.as_mut().map(|c| c.observe(&graph, last_tracked));
+        if let Some(Step::Changed(s)) = step {
+            tracker.rescale(&nominal, s);
+            writer.rescale(&nominal, s);
+            tracing::info!(
+                scale = s,
+                frame = head.seq,
+                "calibrated: the model at {s:.3} of its size"
+            );
+        }
+        let r = if step == Some(Step::Gathering) {
+            // No scale yet: no pose.
+            tracker.result.tracked = false;
+            &tracker.result
+        } else {
+            tracker.track(&graph)
+        };
+        last_tracked = r.tracked;
         let mut sample = match output.loan() {
             Ok(s) => s,
             Err(e) => {

@@ -989,3 +989,101 @@ fn replays_are_deterministic_and_follow_the_recording() {
         }
     }
 }
+
+/// `[tracker] calibrate`: a subject drawn at 0.7 and 1.2 of arm3's size
+/// (`[source] scale`) is tracked by the pipeline once the tracker has
+/// estimated the scale from the first skeletons: its first poses are
+/// `lost` while it gathers them (the report's figures include them), then,
+/// from the 30th frame on (as `record` saw the poses and their truths),
+/// the joint RMSE and effector errors are those of a tracker of the right
+/// size. Seen failing with `calibrate = false` (the nominal links).
+#[test]
+fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
+    let dir = scratch_dir("pipeline-calibrate");
+    for scale in [0.7, 1.2] {
+        let (name, prefix) = names(&format!("calib{}", (scale * 10.0) as u32));
+        let config = dir.join(format!("{scale}.toml"));
+        std::fs::write(
+            &config,
+            format!("[source]\nscale = {scale}\n[tracker]\ncalibrate = true\n"),
+        )
+        .unwrap();
+        let report = dir.join(format!("{scale}.json"));
+        let mut args = run_args(&name, &prefix, &report);
+        args.extend(
+            [
+                "--frames", "300", "--fps", "60", "--model", "arm3", "--config",
+            ]
+            .map(String::from),
+        );
+        args.push(config.display().to_string());
+        let pipeline = spawn(&args);
+        let poses = dir.join(format!("{scale}.jsonl"));
+        let record = wait_with_timeout(
+            spawn_cmd(
+                std::process::Command::new(bin("skelstream"))
+                    .args([
+                        "record",
+                        "--pipeline",
+                        &name,
+                        "--ipc-prefix",
+                        &prefix,
+                        "--frames",
+                        "250",
+                        "-o",
+                    ])
+                    .arg(&poses),
+            ),
+            TIMEOUT,
+        );
+        assert!(record.status.success(), "{}", stderr(&record));
+        let out = wait_with_timeout(pipeline, TIMEOUT);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains("calibrated: the model at"),
+            "{}",
+            stderr(&out)
+        );
+        let (mut sq, mut n, mut tracked, mut eff) = (0.0, 0, 0, Vec::new());
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&poses)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let scored: Vec<&serde_json::Value> = lines
+            .iter()
+            .filter(|p| p["seq"].as_u64().unwrap() >= 30)
+            .collect();
+        assert!(
+            scored.len() >= 150,
+            "{} poses from frame 30 on",
+            scored.len()
+        );
+        for p in &scored {
+            let f = |v: &serde_json::Value| -> Vec<f64> {
+                v.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            };
+            for (a, b) in f(&p["params"]).iter().zip(f(&p["truth"]["params"])) {
+                sq += (a - b).powi(2);
+                n += 1;
+            }
+            let (e, t) = (f(&p["effectors"][0]), f(&p["truth"]["effectors"][0]));
+            eff.push(((e[0] - t[0]).powi(2) + (e[1] - t[1]).powi(2)).sqrt());
+            tracked += (p["status"] != "lost") as usize;
+        }
+        eff.sort_by(f64::total_cmp);
+        let (rmse, median) = ((sq / n as f64).sqrt(), eff[eff.len() / 2]);
+        let what = format!(
+            "arm3 at {scale}: joint RMSE {rmse:.2}°, effector median {median:.2} px, {tracked} of {} tracked",
+            scored.len()
+        );
+        assert!(rmse <= 1.2, "{what}");
+        assert!(median <= 1.0, "{what}");
+        assert!(tracked * 100 >= scored.len() * 98, "{what}");
+        eprintln!("{what}");
+    }
+}

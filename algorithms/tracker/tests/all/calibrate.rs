@@ -1,0 +1,164 @@
+//! Calibration: a subject of unknown size, drawn at scales 0.6 to 1.6 of
+//! the model, through the real EDT and skeleton: the scale is estimated
+//! from the first frames, and tracking at that scale is as good as at the
+//! nominal size.
+
+use skelstream_distmap::{
+    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
+};
+use skelstream_model::{JointKind, Model};
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_tracker::calibrate::{Calibrator, FIRST_FRAMES, Step};
+use skelstream_tracker::track::{TrackConfig, Tracker};
+use skelstream_tracker::{Config, Solver};
+
+/// 1280×720, the base at the centre, so that the largest figure fits.
+const W: usize = 1280;
+const H: usize = 720;
+
+struct Calibrated {
+    /// The first estimate, and the scale at the end.
+    first: f64,
+    last: f64,
+    /// Joint-angle RMSE (revolute joints, degrees) over the frames after
+    /// the 30th, and the tracked share of them.
+    rmse_deg: f64,
+    tracked: f64,
+}
+
+/// How the tracker learns the size.
+#[derive(Clone, Copy, PartialEq)]
+enum Size {
+    /// It keeps the nominal model.
+    Nominal,
+    /// It is given the drawn scale (the bound calibration can reach).
+    Known,
+    Calibrated,
+}
+
+fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrated {
+    let mut m = Model::preset(name).unwrap();
+    m.base_position = glam::DVec2::new(W as f64 / 2.0, H as f64 / 2.0);
+    let drawn = m.scaled(scale);
+    let style = Style::default();
+    let tr = Trajectory::new(&m, &style, 42);
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let mut calibrator = Calibrator::new(&m);
+    if size == Size::Known {
+        tracker.rescale(&m, scale);
+    }
+    let n = m.dof();
+    let (mut mask, mut dist, mut skel) = (vec![0u8; W * H], vec![0f32; W * H], vec![0u8; W * H]);
+    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
+    let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Default::default(); n]);
+    let (mut first, mut last_tracked) = (None, false);
+    let (mut sq, mut count, mut tracked, mut scored) = (0.0, 0, 0, 0);
+    for t in 0..frames {
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        r.iter_mut().for_each(|r| *r *= scale);
+        render(&drawn, &truth, &r, &mut fr, &mut mask, W, H);
+        let mk = Mask::packed(&mask, W, H).unwrap();
+        distance_map(DistMethod::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
+        skeletonize(
+            &mk,
+            &dist,
+            &Params::default(),
+            &mut skel,
+            &mut graph,
+            &mut sk,
+        )
+        .unwrap();
+        let step = if size == Size::Calibrated {
+            calibrator.observe(&graph, last_tracked)
+        } else {
+            Step::Kept(1.0)
+        };
+        if let Step::Changed(s) = step {
+            first.get_or_insert(s);
+            tracker.rescale(&m, s);
+        }
+        if step == Step::Gathering {
+            assert!(t < FIRST_FRAMES, "frame {t}: still gathering");
+            last_tracked = false;
+            continue;
+        }
+        let res = tracker.track(&graph);
+        last_tracked = res.tracked;
+        if t < 30 {
+            continue;
+        }
+        scored += 1;
+        tracked += res.tracked as usize;
+        for (j, (a, b)) in m.joints.iter().zip(res.params.iter().zip(&truth)) {
+            if j.kind == JointKind::Revolute {
+                sq += (a - b).powi(2);
+                count += 1;
+            }
+        }
+    }
+    Calibrated {
+        first: first.unwrap_or(1.0),
+        last: calibrator.scale().unwrap_or(1.0),
+        rmse_deg: (sq / count as f64).sqrt(),
+        tracked: tracked as f64 / scored as f64,
+    }
+}
+
+/// The estimate from the first frames is within 2 % of the drawn scale,
+/// and stays within 3 % while tracking. Seen failing with the pixel-chain
+/// length of the curves in place of their polylines (up to 8 % long on
+/// diagonals: arm2 at 0.6 estimated 0.622).
+#[test]
+fn the_scale_of_a_subject_is_estimated_from_its_first_skeletons() {
+    for name in ["arm2", "arm3"] {
+        for scale in [0.6, 0.8, 1.0, 1.25, 1.6] {
+            let c = calibrated_run(name, scale, Size::Calibrated, 120);
+            assert!(
+                (c.first / scale - 1.0).abs() < 0.02,
+                "{name} at {scale}: first estimate {:.3}",
+                c.first
+            );
+            assert!(
+                (c.last / scale - 1.0).abs() < 0.03,
+                "{name} at {scale}: estimate {:.3} after 120 frames",
+                c.last
+            );
+        }
+    }
+}
+
+/// Tracked after calibration at 0.6 to 1.6 of the model's size, from
+/// frame 30 on, within 1.1× (and 0.05°) of the joint RMSE of the same
+/// run with the size known, 98 % of frames tracked; at 1.6, also within
+/// 1.5× the RMSE at the nominal size. (At 0.6 the links are 0.6 as long
+/// in pixels and the angles as much coarser: known, the size gives
+/// 1.8× the nominal RMSE, so the nominal bound cannot hold there.) Seen
+/// failing without [`Tracker::rescale`] (the fit keeps the nominal
+/// links: 50-70°).
+#[test]
+fn a_calibrated_arm_tracks_as_well_as_one_of_known_size() {
+    for name in ["arm2", "arm3"] {
+        let nominal = calibrated_run(name, 1.0, Size::Nominal, 300);
+        for scale in [0.6, 1.6] {
+            let c = calibrated_run(name, scale, Size::Calibrated, 300);
+            let known = calibrated_run(name, scale, Size::Known, 300);
+            let what = format!(
+                "{name} at {scale}: {:.2}° ({:.1} % tracked); size known {:.2}°, nominal {:.2}°",
+                c.rmse_deg,
+                100.0 * c.tracked,
+                known.rmse_deg,
+                nominal.rmse_deg
+            );
+            assert!(c.rmse_deg <= 1.1 * known.rmse_deg + 0.05, "{what}");
+            assert!(c.tracked >= 0.98, "{what}");
+            if scale >= 1.0 {
+                assert!(c.rmse_deg <= 1.5 * nominal.rmse_deg, "{what}");
+            }
+        }
+    }
+}
