@@ -343,6 +343,24 @@ pub fn signal(pid: u32, signal: i32) {
     unsafe { libc::kill(pid as i32, signal) };
 }
 
+/// `skelstream record` of `frames` poses of the pipeline `name` under
+/// `prefix`, writing the poses to `poses` (more arguments may follow).
+pub fn record_cmd(name: &str, prefix: &str, frames: u64, poses: &Path) -> Command {
+    let mut cmd = Command::new(bin("skelstream"));
+    cmd.args([
+        "record",
+        "--pipeline",
+        name,
+        "--ipc-prefix",
+        prefix,
+        "--frames",
+    ])
+    .arg(frames.to_string())
+    .arg("-o")
+    .arg(poses);
+    cmd
+}
+
 /// Starts `cmd` (stdin null unless set, stdout and stderr piped) under a
 /// guard that kills it if the test drops it unwaited.
 pub fn spawn_cmd(cmd: &mut Command) -> Spawned {

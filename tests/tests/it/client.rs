@@ -142,18 +142,7 @@ fn gray_frames_are_published_beside_their_silhouettes_and_drawn_under_the_overla
     let pictures = dir.join("pictures");
     let poses = dir.join("poses.jsonl");
     let recorder = spawn_cmd(
-        Command::new(bin("skelstream"))
-            .args([
-                "record",
-                "--pipeline",
-                &name,
-                "--ipc-prefix",
-                &prefix,
-                "--frames",
-                "8",
-                "-o",
-            ])
-            .arg(&poses)
+        record_cmd(&name, &prefix, 8, &poses)
             .arg("--frames-dir")
             .arg(&pictures),
     );

@@ -812,18 +812,7 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
         dir.join("frames"),
     );
     let rec = spawn_cmd(
-        Command::new(bin("skelstream"))
-            .args([
-                "record",
-                "--pipeline",
-                &name,
-                "--ipc-prefix",
-                &prefix,
-                "--frames",
-                "30",
-                "-o",
-            ])
-            .arg(&jsonl)
+        record_cmd(&name, &prefix, 30, &jsonl)
             .arg("--video")
             .arg(&gif)
             .arg("--frames-dir")
@@ -1020,20 +1009,7 @@ fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
         let pipeline = spawn(&args);
         let poses = dir.join(format!("{scale}.jsonl"));
         let record = wait_with_timeout(
-            spawn_cmd(
-                std::process::Command::new(bin("skelstream"))
-                    .args([
-                        "record",
-                        "--pipeline",
-                        &name,
-                        "--ipc-prefix",
-                        &prefix,
-                        "--frames",
-                        "250",
-                        "-o",
-                    ])
-                    .arg(&poses),
-            ),
+            spawn_cmd(&mut record_cmd(&name, &prefix, 250, &poses)),
             TIMEOUT,
         );
         assert!(record.status.success(), "{}", stderr(&record));
