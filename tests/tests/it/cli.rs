@@ -306,12 +306,26 @@ fn one_cargo_install_gives_a_skelstream_whose_run_works() {
     let report = root.join("report.json");
     let mut args = run_args(&name, &prefix, &report);
     args.extend(["--frames", "30", "--fps", "60"].map(String::from));
-    let launcher = spawn_cmd(
-        std::process::Command::new(installed.join("skelstream"))
+    // Seen once in CI: exec of the just-installed binary refused with
+    // EACCES (cause unknown; it ran on every other run): a few tries.
+    let mut tries = 0;
+    let launcher = loop {
+        tries += 1;
+        match std::process::Command::new(installed.join("skelstream"))
             .args(&args)
+            .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped()),
-    );
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+        {
+            Ok(c) => break Spawned::new(c),
+            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied && tries < 5 => {
+                eprintln!("exec of the installed skelstream: {e} (try {tries} of 5)");
+                std::thread::sleep(Duration::from_millis(500 * tries));
+            }
+            Err(e) => panic!("exec of the installed skelstream: {e}"),
+        }
+    };
     // Its stages are the installed ones.
     let deadline = Instant::now() + Duration::from_secs(60);
     let stage = loop {
