@@ -88,6 +88,28 @@ impl Graph {
     pub fn edge_pixels(&self, e: &Edge) -> &[u32] {
         &self.pixels[e.pixels.start as usize..e.pixels.end as usize]
     }
+    /// The graph of a grid `factor` times coarser, taken to the full
+    /// `w × h` grid: coordinates, radii and lengths times `factor`, pixel
+    /// indices mapped to the full grid's (coarse pixel (x, y) is full
+    /// pixel (x·factor, y·factor)).
+    pub fn scale_up(&mut self, factor: usize, w: usize, h: usize) {
+        let (f, cw) = (factor as f32, self.width.max(1));
+        for n in &mut self.nodes {
+            (n.x, n.y, n.radius) = (n.x * f, n.y * f, n.radius * f);
+        }
+        for p in &mut self.points {
+            (p.x, p.y, p.radius) = (p.x * f, p.y * f, p.radius * f);
+        }
+        for e in &mut self.edges {
+            e.length *= f;
+        }
+        for i in &mut self.pixels {
+            let (x, y) = (*i as usize % cw, *i as usize / cw);
+            *i = (y * factor * w + x * factor) as u32;
+        }
+        (self.width, self.height) = (w, h);
+    }
+
     /// Connected components of the graph.
     pub fn components(&self) -> usize {
         let mut parent: Vec<usize> = (0..self.nodes.len()).collect();

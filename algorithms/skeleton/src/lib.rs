@@ -9,14 +9,18 @@
 //! | [`graph`] | the skeleton graph, Ramer–Douglas–Peucker, spur pruning |
 //! | [`reeb`] | the Reeb graph of horizontal slices, and its simplification |
 //! | [`classify`] | Reeb-graph descriptors, their distance, nearest neighbour |
+//! | [`fit`] | a graph made to fit a message by whole components |
+//! | [`sampling`] | a coarser skeleton when the full one would not fit a time budget |
 //!
 //! Every function takes its buffers from the caller and a reusable
 //! [`Scratch`]: a stream allocates nothing per frame once the buffers have
 //! grown to the frame size.
 
 pub mod classify;
+pub mod fit;
 pub mod graph;
 pub mod reeb;
+pub mod sampling;
 pub mod thinning;
 pub mod topology;
 
@@ -205,6 +209,70 @@ pub fn skeletonize_distmap(
         got,
     })?;
     skeletonize(&m, dist, params, out, graph, scratch)
+}
+
+/// [`skeletonize_distmap`] of the distance map taken every `factor`
+/// pixels along both axes (its values divided by `factor`, the distance
+/// in the coarse grid's pixels): `factor²` times fewer pixels to thin, for
+/// a frame that would not fit its time budget ([`sampling::Sampler`]).
+/// The graph comes back in the full map's coordinates (coarse pixel
+/// (x, y) is full pixel (x·factor, y·factor), radii and lengths scaled
+/// back); `mask` and `out` need the coarse grid's pixels, at most the
+/// full map's, and `out` holds the coarse skeleton. `factor` 1 is
+/// [`skeletonize_distmap`] itself; `coarse` is reused from frame to frame.
+#[allow(clippy::too_many_arguments)]
+pub fn skeletonize_distmap_sampled(
+    dist: &[f32],
+    (w, h): (usize, usize),
+    factor: usize,
+    params: &Params,
+    coarse: &mut Vec<f32>,
+    mask: &mut [u8],
+    out: &mut [u8],
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> Result<usize, SkeletonError> {
+    check_len("distance map", w, h, dist.len())?;
+    let f = factor.max(1);
+    let (cw, ch) = (w.div_ceil(f), h.div_ceil(f));
+    for (what, got) in [("mask", mask.len()), ("skeleton output", out.len())] {
+        if got < cw * ch {
+            return Err(SkeletonError::Size {
+                what,
+                width: cw,
+                height: ch,
+                needed: cw * ch,
+                got,
+            });
+        }
+    }
+    if f == 1 {
+        return skeletonize_distmap(
+            dist,
+            (w, h),
+            params,
+            &mut mask[..w * h],
+            &mut out[..w * h],
+            graph,
+            scratch,
+        );
+    }
+    coarse.clear();
+    let inv = 1.0 / f as f32;
+    for row in dist.chunks_exact(w).step_by(f) {
+        coarse.extend(row.iter().step_by(f).map(|&d| d * inv));
+    }
+    let spurs = skeletonize_distmap(
+        coarse,
+        (cw, ch),
+        params,
+        &mut mask[..cw * ch],
+        &mut out[..cw * ch],
+        graph,
+        scratch,
+    )?;
+    graph.scale_up(f, w, h);
+    Ok(spurs)
 }
 
 /// The graph of a skeleton image (nonzero = skeleton), with radii from `dist`.

@@ -201,6 +201,11 @@ pub struct Solver {
     fk_of_q: bool,
     svd: SvdBuffers,
     seed_counter: u64,
+    /// Iterating stops here (the frame's time budget): see
+    /// [`Solver::set_deadline`].
+    deadline: Option<std::time::Instant>,
+    /// Whether a solve since [`Solver::set_deadline`] stopped at it.
+    cut: bool,
 }
 
 struct SvdBuffers {
@@ -225,10 +230,15 @@ impl SvdBuffers {
             mem: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
         }
     }
+    /// Buffers for an m×n Jacobian: they only grow (to the largest row
+    /// count seen, in steps of 32 rows), so that a target count changing
+    /// from frame to frame allocates nothing; the solve works on the top
+    /// m rows.
     fn ensure(&mut self, m: usize, n: usize) {
-        if (self.m, self.n) == (m, n) {
+        if self.n == n && self.m >= m {
             return;
         }
+        let m = m.max(self.m).next_multiple_of(32);
         let k = m.min(n);
         self.a = Mat::zeros(m, n);
         self.s = Mat::zeros(k, k);
@@ -263,6 +273,8 @@ impl Solver {
             fk_of_q: false,
             svd: SvdBuffers::new(),
             seed_counter: 0,
+            deadline: None,
+            cut: false,
             model,
             config,
         }
@@ -276,6 +288,26 @@ impl Solver {
     pub fn rescale(&mut self, nominal: &Model, s: f64) {
         self.model.scale_from(nominal, s);
         self.fk_of_q = false;
+    }
+
+    /// Every solve from now on stops iterating at `deadline` (keeping the
+    /// best pose found so far: each solve makes at least one iteration);
+    /// `None`: no deadline. Clears [`Solver::cut`].
+    pub fn set_deadline(&mut self, deadline: Option<std::time::Instant>) {
+        self.deadline = deadline;
+        self.cut = false;
+    }
+
+    /// Whether the deadline has passed.
+    pub fn past_deadline(&self) -> bool {
+        self.deadline
+            .is_some_and(|d| std::time::Instant::now() >= d)
+    }
+
+    /// Whether a solve since [`Solver::set_deadline`] stopped at the
+    /// deadline before it converged or stalled.
+    pub fn cut(&self) -> bool {
+        self.cut
     }
 
     /// Solves from `seed` (clamped into the limits) into `out`.
@@ -405,11 +437,12 @@ impl Solver {
                 a[(r, col)] = self.jac[r * n + col];
             }
         }
+        let k = m.min(n);
         let ok = svd(
-            a.as_ref(),
-            s.as_mut().diagonal_mut(),
-            Some(u.as_mut()),
-            Some(v.as_mut()),
+            a.as_ref().submatrix(0, 0, m, n),
+            s.as_mut().submatrix_mut(0, 0, k, k).diagonal_mut(),
+            Some(u.as_mut().submatrix_mut(0, 0, m, k)),
+            Some(v.as_mut().submatrix_mut(0, 0, n, k)),
             Par::Seq,
             MemStack::new(mem),
             Default::default(),
@@ -417,7 +450,6 @@ impl Solver {
         if ok.is_err() {
             return 0.0;
         }
-        let k = m.min(n);
         let s0 = (0..k).map(|i| s[(i, i)]).fold(0.0, f64::max);
         for i in 0..k {
             let si = s[(i, i)];
@@ -622,7 +654,11 @@ impl Solver {
                 self.restart_seed(targets, attempt);
             }
             let (mut last_gain_err, mut since_gain) = (f64::INFINITY, 0);
-            for _ in 0..self.config.max_iterations {
+            for it in 0..self.config.max_iterations {
+                if (it > 0 || attempt > 0) && self.past_deadline() {
+                    self.cut = true;
+                    break 'attempts;
+                }
                 let (error, s0) = if self.config.kind == SolverKind::Ccd {
                     (
                         error_at(&self.model, &mut self.frames, targets, &self.q),

@@ -301,6 +301,10 @@ pub struct TrackResult {
     pub tracked: bool,
     pub jump: bool,
     pub status: Status,
+    /// The fit stopped at its deadline ([`Tracker::set_deadline`]): the
+    /// pose is the best found in the time, a re-initialisation's search
+    /// goes on at the next frame.
+    pub cut: bool,
 }
 
 /// Where bones are sampled for the refinement, in thousandths of a link.
@@ -324,6 +328,9 @@ pub struct Tracker {
     first: Vec<f64>,
     kept: Vec<f64>,
     lost: bool,
+    /// The next spread seed a re-initialisation tries (it resumes there
+    /// when its search was cut at a deadline).
+    next_seed: usize,
     frames: Vec<Frame>,
     cost: Vec<f64>,
     assignment: Vec<usize>,
@@ -379,6 +386,7 @@ impl Tracker {
             first: model.initial(),
             kept: model.initial(),
             lost: false,
+            next_seed: 0,
             frames: vec![Frame::default(); n],
             cost: Vec::new(),
             assignment: Vec::new(),
@@ -401,6 +409,7 @@ impl Tracker {
                 tracked: false,
                 jump: false,
                 status: Status::MaxIterations,
+                cut: false,
             },
             solver,
         }
@@ -414,6 +423,14 @@ impl Tracker {
     /// `s` from the next frame on: the pose carries on.
     pub fn rescale(&mut self, nominal: &Model, s: f64) {
         self.solver.rescale(nominal, s);
+    }
+
+    /// The next frame's fit stops at `deadline` (its time budget), keeping
+    /// the best pose found by then; a re-initialisation after a loss tries
+    /// as many seeds as fit and resumes with the next ones at the next
+    /// frame (an anytime search spread over frames). `None`: no deadline.
+    pub fn set_deadline(&mut self, deadline: Option<std::time::Instant>) {
+        self.solver.set_deadline(deadline);
     }
 
     /// Forgets the pose (as after a loss): the next frame re-initialises.
@@ -602,7 +619,8 @@ impl Tracker {
         let (mut eff, mut piv) = self.associate(features, curves, &seed, gate);
         self.solver.solve(&self.targets, &seed, &mut self.solution);
         self.seed = seed;
-        if curves.is_some() {
+        // Past the deadline, the first fit is the answer.
+        if curves.is_some() && !self.solver.past_deadline() {
             self.best.copy_from_slice(&self.solution.params);
             let again = std::mem::take(&mut self.best);
             // The counts are those of the targets solved for: this
@@ -615,7 +633,11 @@ impl Tracker {
         // than `outlier_px` from its point after the fit (a wrong match: a
         // spur's end taken for a hand, a bend on the wrong limb) is dropped
         // and the pose solved again without it.
-        let (eff, piv) = self.reject_outliers(eff, piv);
+        let (eff, piv) = if self.solver.past_deadline() {
+            (eff, piv)
+        } else {
+            self.reject_outliers(eff, piv)
+        };
         (self.solution.error, eff, piv, self.solution.status)
     }
 
@@ -700,7 +722,19 @@ impl Tracker {
         // (a re-initialisation must fit in a frame or two, not seconds).
         let restarts = std::mem::replace(&mut self.solver.config.restarts, REINIT_RESTARTS);
         let mut best: Option<(usize, f64)> = None;
-        for k in 0..REINIT_SEEDS {
+        // The last pose and the initial one first, then the spread seeds
+        // from where the previous frame's search stopped.
+        let (spread, start) = (REINIT_SEEDS - 2, self.next_seed);
+        for i in 0..REINIT_SEEDS {
+            if i > 0 && self.solver.past_deadline() {
+                break;
+            }
+            let k = if i < 2 {
+                i
+            } else {
+                self.next_seed = (start + i - 1) % spread;
+                2 + (start + i - 2) % spread
+            };
             self.reinit_seed(k);
             // Features alone first: the curves, matched from a wrong
             // pose without a gate, would pull bones onto other limbs.
@@ -746,7 +780,7 @@ impl Tracker {
             self.seed.copy_from_slice(&self.previous);
             let fit = self.fit_without_restarts(features, curves);
             let first = self.feature_residual().unwrap_or(fit.0);
-            if first <= self.config.suspect_px {
+            if first <= self.config.suspect_px || self.solver.past_deadline() {
                 fit
             } else {
                 // A poor fit from the last pose may be a local minimum (a
@@ -786,6 +820,7 @@ impl Tracker {
         self.result.tracked = tracked;
         self.result.jump = jump && !self.lost;
         self.result.status = status;
+        self.result.cut = self.solver.cut();
         self.lost = !tracked;
         if tracked {
             self.previous.copy_from_slice(&self.solution.params);

@@ -394,6 +394,7 @@ impl Monitor {
                     page_faults: self.ledger(s).map_or(0, |l| l.faults),
                     learned: self.ledger(s).map_or(0, |l| l.learned),
                     over_budget: self.ledger(s).map_or(0, |l| l.over_budget),
+                    simplified: self.ledger(s).map_or(0, |l| l.simplified),
                     budget_us: self.budgets_us[s.index()],
                     cpu_percent: if m.wall_ns > 0 {
                         100.0 * m.cpu_ns as f64 / m.wall_ns as f64
@@ -514,6 +515,11 @@ impl Monitor {
                 "over_budget",
                 "outputs over the stage's budget_us (received to published)",
                 Box::new(|s| self.ledger(s).map_or(0, |l| l.over_budget)),
+            ),
+            (
+                "simplified",
+                "outputs made simpler to stay within the budget or the message",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.simplified)),
             ),
             (
                 "page_faults",

@@ -110,6 +110,11 @@ pub struct StageReport {
     pub over_budget: u64,
     #[serde(default)]
     pub budget_us: u64,
+    /// Outputs made simpler to stay within the budget or the message (the
+    /// tracker's fit stopped at its deadline; the skeleton's graph
+    /// simplified).
+    #[serde(default)]
+    pub simplified: u64,
     pub cpu_percent: f64,
     pub pid: u32,
 }

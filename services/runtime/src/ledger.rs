@@ -61,6 +61,10 @@ pub struct Ledger {
     /// Outputs that took longer than the stage's `budget_us` (received →
     /// published).
     pub over_budget: AtomicU64,
+    /// Outputs made simpler to stay within the stage's budget or its
+    /// message (the tracker: a fit stopped at its deadline; the skeleton:
+    /// a graph simplified to fit): each counted once.
+    pub simplified: AtomicU64,
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
     /// [`jitter_bucket`], and the largest, ns.
@@ -172,6 +176,7 @@ impl Ledger {
             faults: Self::get(&self.faults),
             learned: Self::get(&self.learned),
             over_budget: Self::get(&self.over_budget),
+            simplified: Self::get(&self.simplified),
         }
     }
 }
@@ -191,6 +196,7 @@ pub struct Counts {
     pub faults: u64,
     pub learned: u64,
     pub over_budget: u64,
+    pub simplified: u64,
 }
 
 /// A ledger mapped from its file (shared with the other processes that

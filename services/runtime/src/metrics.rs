@@ -270,6 +270,12 @@ impl StageStats {
         }
     }
 
+    /// Counts an output made simpler to stay within the budget or the
+    /// message (see [`Ledger::simplified`]).
+    pub fn simplified(&self) {
+        Ledger::add(&self.ledger.simplified, 1);
+    }
+
     /// Counts a gray frame the source's background model learned.
     pub fn learned_frame(&self) {
         Ledger::add(&self.ledger.learned, 1);

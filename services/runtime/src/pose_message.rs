@@ -102,6 +102,7 @@ mod tests {
             tracked: true,
             jump: false,
             status: Status::Converged,
+            cut: false,
         };
         let head = Head {
             seq: 9,

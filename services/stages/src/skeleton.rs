@@ -3,15 +3,23 @@
 //! positive), extracts, prunes and vectorises the skeleton
 //! (`skelstream_skeleton::skeletonize_distmap`), and writes the graph
 //! straight into a loaned `skeleton` sample (capacity overflow is flagged
-//! in the message and counted).
+//! in the message and counted). With `[skeleton] budget_us`, a frame whose
+//! skeleton would not fit the budget (by the stage's measured cost per
+//! foreground pixel) is thinned on its distance map sampled every 2 or 4
+//! pixels (`skelstream_skeleton::sampling`); a graph larger than the
+//! message keeps its longest components whole (`skelstream_skeleton::fit`).
+//! Each frame so simplified counts once in `simplified`.
 
 use std::process::ExitCode;
 
 use skelstream_protocol::StageId;
+use skelstream_protocol::{MAX_EDGES, MAX_NODES, MAX_POINTS};
 use skelstream_runtime::Stage;
 use skelstream_runtime::port::{Distmaps, Input, Output, Skeletons};
 use skelstream_runtime::skeleton_message::write_skeleton;
-use skelstream_skeleton::{Graph, Scratch, skeletonize_distmap};
+use skelstream_skeleton::fit::{Capacity, Fitter};
+use skelstream_skeleton::sampling::Sampler;
+use skelstream_skeleton::{Graph, Scratch, skeletonize_distmap, skeletonize_distmap_sampled};
 
 /// The process: `skelstream-skeleton`'s `main` (its binary in `clients/cli`
 /// declares the counting allocator and calls this).
@@ -27,6 +35,20 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     stage.adopt(&mut output);
     let (mut mask, mut pixels) = (vec![0u8; max_pixels], vec![0u8; max_pixels]);
     let (mut graph, mut scratch) = (Graph::default(), Scratch::new());
+    // A frame that would not fit `budget_us` is thinned on its distance
+    // map sampled every 2 or 4 pixels (counted in `simplified`).
+    let mut sampler = Sampler::new(params.budget_us);
+    let (mw, mh) = (
+        stage.config.pipeline.max_width as usize,
+        stage.config.pipeline.max_height as usize,
+    );
+    let mut fitter = Fitter::new();
+    const CAPACITY: Capacity = Capacity {
+        nodes: MAX_NODES,
+        edges: MAX_EDGES,
+        points: MAX_POINTS,
+    };
+    let mut coarse = Vec::with_capacity(mw.div_ceil(2) * mh.div_ceil(2));
     if stage.config.launcher.prefault {
         warm_up(
             stage,
@@ -46,16 +68,28 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         if let Err(why) = skelstream_runtime::validate::distmap(&h, d.len(), max_pixels) {
             return stage.refuse(format_args!("{why}"));
         }
-        if let Err(e) = skeletonize_distmap(
+        let foreground = d.iter().filter(|&&v| v > 0.0).count();
+        let factor = sampler.factor(foreground);
+        let started = std::time::Instant::now();
+        if let Err(e) = skeletonize_distmap_sampled(
             d,
             (w, ht),
+            factor,
             &params,
-            &mut mask[..w * ht],
-            &mut pixels[..w * ht],
+            &mut coarse,
+            &mut mask,
+            &mut pixels,
             &mut graph,
             &mut scratch,
         ) {
             return stage.refuse(format_args!("distance map {}: {e}", h.head.seq));
+        }
+        sampler.observe(factor, foreground, started.elapsed().as_nanos() as u64);
+        // Clutter beyond the message's capacity: the longest components
+        // are kept whole rather than the graph cut in raster order.
+        let fitted = fitter.fit(&mut graph, CAPACITY);
+        if factor > 1 || fitted {
+            stage.stats.simplified();
         }
         let received_ns = dist.received_ns;
         drop(dist);

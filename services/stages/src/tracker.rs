@@ -2,7 +2,8 @@
 //! skeleton message, checks and reads it into a reused graph, fits the
 //! model from the previous pose, and writes the pose straight into a
 //! loaned `pose` sample, with the end-to-end latency (capture to pose) in
-//! its metrics.
+//! its metrics. With `[tracker] budget_us`, the fit stops at the budget
+//! (the best pose found by then; counted in `simplified`).
 
 use std::process::ExitCode;
 
@@ -16,6 +17,9 @@ use skelstream_skeleton::Graph;
 use skelstream_tracker::calibrate::{Calibrator, Step};
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
+
+/// Time kept from the tracker's budget for writing and sending the pose.
+const SEND_MARGIN_NS: u64 = 100_000;
 
 /// The process: `skelstream-tracker`'s `main` (its binary in `clients/cli`
 /// declares the counting allocator and calls this).
@@ -59,6 +63,14 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
                 "calibrated: the model at {s:.3} of its size"
             );
         }
+        // The fit's deadline: the budget from the frame's reception, less
+        // a margin for writing and sending the pose.
+        let budget_ns = stage.config.tracker.budget_us * 1000;
+        tracker.set_deadline((budget_ns > 0).then(|| {
+            let spent = skelstream_runtime::process::now_ns().saturating_sub(received_ns);
+            let left = budget_ns.saturating_sub(spent + SEND_MARGIN_NS);
+            std::time::Instant::now() + std::time::Duration::from_nanos(left)
+        }));
         let r = if step == Some(Step::Gathering) {
             // No scale yet: no pose.
             tracker.result.tracked = false;
@@ -67,6 +79,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             tracker.track(&graph)
         };
         last_tracked = r.tracked;
+        if r.cut {
+            stage.stats.simplified();
+        }
         let mut sample = match output.loan() {
             Ok(s) => s,
             Err(e) => {

@@ -459,6 +459,33 @@ fn frames_over_a_stage_budget_are_counted() {
     assert!(d.published > 0, "{r:?}");
     assert_eq!(t.over_budget, 0, "{r:?}");
     assert_eq!(k.over_budget, 0, "no budget, nothing counted: {r:?}");
+    // Within their budgets, nothing was simplified.
+    assert_eq!((k.simplified, t.simplified), (0, 0), "{r:?}");
+
+    // Budgets no frame can meet: the skeleton thins every frame on its
+    // map sampled every 4 pixels, the tracker stops every fit at its
+    // deadline (a fit that converges at its first iteration is not cut);
+    // each counted in `simplified`, and every frame still gets its pose.
+    std::fs::write(
+        &config,
+        "[skeleton]\nbudget_us = 1\n[tracker]\nbudget_us = 1\n",
+    )
+    .unwrap();
+    let (name, prefix) = names("budget");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "60", "--fps", "30", "--config"].map(String::from));
+    args.push(config.display().to_string());
+    let observer = Recorder::start(&name, &prefix);
+    run_ok(&args);
+    let r = read_report(&report);
+    observer.finish().assert_observed(&r);
+    let (k, t) = (&r.stages["skeleton"], &r.stages["tracker"]);
+    assert!(k.published > 0, "{r:?}");
+    assert_eq!(k.simplified, k.published, "every skeleton sampled: {r:?}");
+    assert!(
+        t.simplified > t.published / 2 && t.simplified <= t.published,
+        "the tracker's fits cut: {r:?}"
+    );
 }
 
 #[test]

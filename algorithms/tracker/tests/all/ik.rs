@@ -337,3 +337,64 @@ fn empty_solution() -> Solution {
         status: Status::MaxIterations,
     }
 }
+
+/// A deadline bounds the solve, not its answer's sanity: past it, every
+/// solve makes one iteration (the best pose of that one) and says it was
+/// cut; without one, the same solve runs to its end and is not cut; a
+/// tracker given a past deadline flags its result `cut`, and the next
+/// frame without a deadline is not.
+/// Seen failing with the deadline never checked ("a solve past its
+/// deadline not flagged") and with the tracker not passing it to its
+/// solver ("the tracker's result not cut").
+#[test]
+fn a_deadline_stops_the_solve_and_says_so() {
+    let m = Model::preset("arm3").unwrap();
+    let mut rng = Rng(11);
+    let goal = random_pose(&m, &mut rng);
+    let targets = targets_for(&m, &goal);
+    let mut solver = Solver::new(m.clone(), Config::default());
+    let mut out = Solution {
+        params: Vec::new(),
+        error: 0.0,
+        iterations: 0,
+        status: Status::MaxIterations,
+    };
+    let seed = m.initial();
+    solver.solve(&targets, &seed, &mut out);
+    let (free_iterations, free_error) = (out.iterations, out.error);
+    assert!(!solver.cut());
+    assert!(
+        free_iterations > 1,
+        "{free_iterations} iterations without a deadline"
+    );
+    solver.set_deadline(Some(std::time::Instant::now()));
+    solver.solve(&targets, &seed, &mut out);
+    assert!(solver.cut(), "a solve past its deadline not flagged");
+    assert_eq!(
+        out.iterations, 1,
+        "1 iteration expected, {} made",
+        out.iterations
+    );
+    assert!(out.error.is_finite() && out.error >= free_error);
+    solver.set_deadline(None);
+    assert!(!solver.cut(), "set_deadline clears the flag");
+
+    use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
+    let features: Vec<Feature> = (0..m.effectors.len())
+        .map(|e| Feature {
+            kind: FeatureKind::End,
+            position: effector(&m, &goal, e),
+        })
+        .collect();
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    tracker.set_deadline(Some(std::time::Instant::now()));
+    assert!(
+        tracker.track_features(&features, None).cut,
+        "the tracker's result not cut"
+    );
+    tracker.set_deadline(None);
+    assert!(!tracker.track_features(&features, None).cut);
+}
