@@ -12,6 +12,7 @@
 pub mod assign;
 pub mod calibrate;
 pub mod chains;
+pub mod curves;
 pub mod solver;
 pub mod track;
 

@@ -48,6 +48,7 @@ use glam::DVec2;
 use skelstream_skeleton::{Graph, NodeKind};
 
 use crate::assign::Hungarian;
+use crate::curves::CurveIndex;
 use crate::{Solution, Solver, Status, Target};
 use skelstream_model::JointKind;
 use skelstream_model::Model;
@@ -226,42 +227,6 @@ pub fn features(graph: &Graph, bend_deg: f64, out: &mut Vec<Feature>) {
     }
 }
 
-/// The nearest point to `p` on the polylines of `g`, and the unit normal
-/// of the curve there: the gradient of the distance to the curves at `p`
-/// (the direction from that point to `p`), or the segment's normal when `p`
-/// is on it.
-fn nearest_on_curves(g: &Graph, p: DVec2) -> Option<(DVec2, DVec2)> {
-    let mut best: Option<(f64, DVec2, DVec2)> = None;
-    for e in &g.edges {
-        for w in g.edge_points(e).windows(2) {
-            let (a, b) = (
-                DVec2::new(w[0].x as f64, w[0].y as f64),
-                DVec2::new(w[1].x as f64, w[1].y as f64),
-            );
-            let d = b - a;
-            let t = if d.length_squared() > 0.0 {
-                ((p - a).dot(d) / d.length_squared()).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let q = a + d * t;
-            let dist = (q - p).length_squared();
-            if best.is_none_or(|b| dist < b.0) {
-                best = Some((dist, q, d));
-            }
-        }
-    }
-    let (dist, q, d) = best?;
-    let normal = if dist > 1e-12 {
-        (p - q) / dist.sqrt()
-    } else if d.length_squared() > 0.0 {
-        d.perp().normalize()
-    } else {
-        DVec2::ZERO // a one-pixel curve: a point target
-    };
-    Some((q, normal))
-}
-
 /// Bends closer than this along a polyline are one bend.
 const MERGE_PX: f64 = 12.0;
 
@@ -337,6 +302,8 @@ pub struct Tracker {
     matched: Vec<bool>,
     features: Vec<Feature>,
     hungarian: Hungarian,
+    /// The frame's curves, indexed once per frame for the chamfer targets.
+    curves: CurveIndex,
     targets: Vec<Target>,
     /// Per target: from an end or a bend (not a junction or a curve).
     from_feature: Vec<bool>,
@@ -393,6 +360,7 @@ impl Tracker {
             matched: Vec::new(),
             features: Vec::new(),
             hungarian: Hungarian::default(),
+            curves: CurveIndex::new(),
             targets: Vec::new(),
             from_feature: Vec::new(),
             solution: Solution {
@@ -568,16 +536,15 @@ impl Tracker {
         // the links decide). This is what fixes a
         // limb's direction between its features, and a nearly straight
         // limb, which has no bend.
-        if let Some(g) = curves {
+        if curves.is_some() {
+            let reach = gate.min(self.config.curve_gate_px);
             for (r, slot) in self.slots.iter().enumerate() {
                 let Slot::Pivot(j) = *slot else { continue };
                 if self.matched[r] || model.joints[j].parent.is_none() {
                     continue;
                 }
                 let p = point(model, &self.frames, Point::Joint(j)).0;
-                if let Some((q, normal)) = nearest_on_curves(g, p)
-                    .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
-                {
+                if let Some((q, normal)) = self.curves.nearest(p, reach) {
                     self.targets.push(Target {
                         normal,
                         ..Target::at(Point::Joint(j), q, self.config.curve_weight)
@@ -592,9 +559,7 @@ impl Tracker {
                 for permille in BONE_SAMPLES {
                     let at = Point::Along { joint, permille };
                     let p = point(model, &self.frames, at).0;
-                    if let Some((q, normal)) = nearest_on_curves(g, p)
-                        .filter(|(q, _)| (*q - p).length() <= gate.min(self.config.curve_gate_px))
-                    {
+                    if let Some((q, normal)) = self.curves.nearest(p, reach) {
                         self.targets.push(Target {
                             normal,
                             ..Target::at(at, q, self.config.curve_weight)
@@ -776,6 +741,9 @@ impl Tracker {
     /// Tracks one frame's features (and the curves they came from, if any,
     /// for the pivots that match no feature).
     pub fn track_features(&mut self, features: &[Feature], curves: Option<&Graph>) -> &TrackResult {
+        if let Some(g) = curves {
+            self.curves.build(g);
+        }
         let (residual, eff, piv, status) = if !self.lost {
             self.seed.copy_from_slice(&self.previous);
             let fit = self.fit_without_restarts(features, curves);

@@ -18,8 +18,12 @@ use skelstream_tracker::calibrate::{Calibrator, Step};
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
 
-/// Time kept from the tracker's budget for writing and sending the pose.
-const SEND_MARGIN_NS: u64 = 100_000;
+/// Time kept from the tracker's budget for what follows a fit stopped
+/// at its deadline (the fit's last step, writing and sending the pose):
+/// learned from the frames cut, a quarter of the way to each one's
+/// overshoot, within these bounds.
+const MIN_MARGIN_NS: i64 = 50_000;
+const FIRST_MARGIN_NS: i64 = 200_000;
 
 /// The process: `skelstream-tracker`'s `main` (its binary in `clients/cli`
 /// declares the counting allocator and calls this).
@@ -43,6 +47,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     stage.adopt(&mut output);
     let mut graph = Graph::default();
     let mut failure = None;
+    let budget_ns = stage.config.tracker.budget_us * 1000;
+    let mut margin_ns = FIRST_MARGIN_NS.min(budget_ns as i64 / 2);
     stage.serve(&input, |stage| {
         let Some(msg) = stage.newest(&input) else {
             return;
@@ -65,10 +71,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         }
         // The fit's deadline: the budget from the frame's reception, less
         // a margin for writing and sending the pose.
-        let budget_ns = stage.config.tracker.budget_us * 1000;
         tracker.set_deadline((budget_ns > 0).then(|| {
             let spent = skelstream_runtime::process::now_ns().saturating_sub(received_ns);
-            let left = budget_ns.saturating_sub(spent + SEND_MARGIN_NS);
+            let left = budget_ns.saturating_sub(spent + margin_ns as u64);
             std::time::Instant::now() + std::time::Duration::from_nanos(left)
         }));
         let r = if step == Some(Step::Gathering) {
@@ -90,8 +95,16 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             }
         };
         writer.write(r, head, sample.payload_mut());
+        let cut = r.cut;
         if let Err(e) = output.send_counted(sample, head, received_ns, &mut stage.stats) {
             stage.refuse(format_args!("{e}"));
+        }
+        if cut {
+            let end = skelstream_runtime::process::now_ns() as i64;
+            let over = end - (received_ns + budget_ns) as i64;
+            margin_ns = (margin_ns + over / 4)
+                .max(MIN_MARGIN_NS)
+                .min(budget_ns as i64 / 2);
         }
     });
     match failure {
