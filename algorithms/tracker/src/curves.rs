@@ -149,7 +149,7 @@ impl CurveIndex {
     /// within `radius` of `p` (`None` otherwise): the same point and normal
     /// (ties go to the first segment in the graph's order, as there).
     pub fn nearest(&self, p: DVec2, radius: f64) -> Option<(DVec2, DVec2)> {
-        if self.seg.is_empty() || !(radius >= 0.0) {
+        if self.seg.is_empty() || radius.is_nan() || radius < 0.0 {
             return None;
         }
         let r = DVec2::splat(radius);
