@@ -304,11 +304,24 @@ pub mod pose_status {
     pub const LOST: u32 = 2;
     /// Tracked after a re-initialisation (a jump from the previous pose).
     pub const REACQUIRED: u32 = 3;
+    /// Lost, and the re-initialisation's search was cut at the tracker's
+    /// budget: it goes on at the next frames. Not tracked; the parameters
+    /// are the search's best so far, not to be trusted.
+    pub const SEARCHING: u32 = 4;
+}
+
+/// Bits of [`Pose::flags`].
+pub mod pose_flags {
+    /// The fit stopped at the tracker's `budget_us` (its best pose then).
+    pub const CUT: u32 = 1;
+    /// The model's scale is still being estimated (`[tracker] calibrate`,
+    /// its first frames): no fit was made.
+    pub const CALIBRATING: u32 = 2;
 }
 
 /// The `pose` topic: the tracker's fit of one frame.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("skelstream::Pose/v1")]
+#[type_name("skelstream::Pose/v2")]
 #[repr(C)]
 pub struct Pose {
     pub head: Head,
@@ -320,6 +333,21 @@ pub struct Pose {
     pub matched_count: u32,
     /// RMS distance of the matched features from the fitted model, px.
     pub residual: f64,
+    /// The model's scale: 1 at its nominal size, the estimate of
+    /// `[tracker] calibrate` otherwise.
+    pub scale: f64,
+    /// How much to trust the pose, 0 to 1: the share of the model's slots
+    /// (effectors and pivots) matched, times 1 − residual / `lost_px`;
+    /// 0 when not tracked.
+    pub confidence: f64,
+    /// The frame's capture time on CLOCK_REALTIME (ns since the Unix
+    /// epoch), for fusion with other sensors and across hosts: the trace's
+    /// CLOCK_MONOTONIC capture time moved by the offset between the two
+    /// clocks when the pose was written.
+    pub capture_realtime_ns: u64,
+    /// [`pose_flags`] bits.
+    pub flags: u32,
+    pub _reserved: u32,
     /// Joint parameters in the model's order: degrees or pixels.
     pub params: [f64; MAX_DOF],
     /// Effector positions (column, row) of the fitted model.
@@ -498,7 +526,8 @@ pub mod layout {
     pub const FRAME_HEADER: usize = HEAD + 16;
     pub const DIST_HEADER: usize = HEAD + 16;
     pub const SKELETON: usize = HEAD + 40 + 20 * MAX_NODES + 20 * MAX_EDGES + 12 * MAX_POINTS;
-    pub const POSE: usize = HEAD + 32 + 16 + 8 + 8 * MAX_DOF + 16 * MAX_EFFECTORS + MAX_EFFECTORS;
+    pub const POSE: usize =
+        HEAD + 32 + 16 + 8 + 32 + 8 * MAX_DOF + 16 * MAX_EFFECTORS + MAX_EFFECTORS;
     pub const GROUND_TRUTH: usize = 24 + 8 * MAX_DOF + 16 * MAX_EFFECTORS;
     pub const STAGE_METRICS: usize = 16 + 8 * 13 + 3 * 48;
 
@@ -519,7 +548,9 @@ pub mod layout {
     const _: () = assert!(size_of::<Skeleton>() == SKELETON);
     const _: () = assert!(offset_of!(Pose, model) == HEAD);
     const _: () = assert!(offset_of!(Pose, residual) == HEAD + 48);
-    const _: () = assert!(offset_of!(Pose, params) == HEAD + 56);
+    const _: () = assert!(offset_of!(Pose, scale) == HEAD + 56);
+    const _: () = assert!(offset_of!(Pose, capture_realtime_ns) == HEAD + 72);
+    const _: () = assert!(offset_of!(Pose, params) == HEAD + 88);
     const _: () = assert!(size_of::<Pose>() == POSE);
     const _: () = assert!(offset_of!(GroundTruth, params) == 24);
     const _: () = assert!(size_of::<GroundTruth>() == GROUND_TRUTH);
@@ -627,7 +658,7 @@ pub fn layouts() -> Vec<TypeLayout> {
         ),
         describe!(
             Pose,
-            "skelstream::Pose/v1",
+            "skelstream::Pose/v2",
             [
                 head,
                 model,
@@ -636,6 +667,11 @@ pub fn layouts() -> Vec<TypeLayout> {
                 status,
                 matched_count,
                 residual,
+                scale,
+                confidence,
+                capture_realtime_ns,
+                flags,
+                _reserved,
                 params,
                 effectors,
                 matched
@@ -726,6 +762,11 @@ mod tests {
             status: 0,
             matched_count: 0,
             residual: 0.0,
+            scale: 1.0,
+            confidence: 0.0,
+            capture_realtime_ns: 0,
+            flags: 0,
+            _reserved: 0,
             params: [0.0; MAX_DOF],
             effectors: [[0.0; 2]; MAX_EFFECTORS],
             matched: [0; MAX_EFFECTORS],

@@ -270,6 +270,12 @@ pub struct TrackResult {
     /// pose is the best found in the time, a re-initialisation's search
     /// goes on at the next frame.
     pub cut: bool,
+    /// Lost, and the re-initialisation's search was cut: it goes on at the
+    /// next frames (the pose is its best so far, not a fit to trust).
+    pub searching: bool,
+    /// How much to trust the pose, 0 to 1: the share of slots matched
+    /// times 1 − residual / `lost_px`; 0 when not tracked.
+    pub confidence: f64,
 }
 
 /// Where bones are sampled for the refinement, in thousandths of a link.
@@ -378,6 +384,8 @@ impl Tracker {
                 jump: false,
                 status: Status::MaxIterations,
                 cut: false,
+                searching: false,
+                confidence: 0.0,
             },
             solver,
         }
@@ -789,6 +797,13 @@ impl Tracker {
         self.result.jump = jump && !self.lost;
         self.result.status = status;
         self.result.cut = self.solver.cut();
+        self.result.searching = self.lost && !tracked && self.result.cut;
+        self.result.confidence = if tracked {
+            (eff + piv) as f64 / self.slots.len().max(1) as f64
+                * (1.0 - residual / self.config.lost_px).max(0.0)
+        } else {
+            0.0
+        };
         self.lost = !tracked;
         if tracked {
             self.previous.copy_from_slice(&self.solution.params);

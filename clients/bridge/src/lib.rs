@@ -12,7 +12,7 @@ pub mod process;
 use skelstream_protocol::{FrameHeader, Pose, Skeleton, StageMetrics};
 
 pub const MAGIC: [u8; 4] = *b"SKS\0";
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 pub const TAG_LEN: usize = 8;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

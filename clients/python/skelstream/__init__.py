@@ -29,7 +29,8 @@ MAX_EDGES = 256
 MAX_POINTS = 4096
 MODEL_NAME_LEN = 32
 STAGES = ["source", "distmap", "skeleton", "tracker"]
-POSE_STATUS = {1: "tracked", 2: "lost", 3: "reacquired"}
+POSE_STATUS = {1: "tracked", 2: "lost", 3: "reacquired", 4: "searching"}
+POSE_FLAG_CUT, POSE_FLAG_CALIBRATING = 1, 2
 
 
 def _named(name):
@@ -124,7 +125,7 @@ class Skeleton(ctypes.Structure):
     ]
 
 
-@_named("skelstream::Pose/v1")
+@_named("skelstream::Pose/v2")
 class Pose(ctypes.Structure):
     _fields_ = [
         ("head", Head),
@@ -134,6 +135,11 @@ class Pose(ctypes.Structure):
         ("status", ctypes.c_uint32),
         ("matched_count", ctypes.c_uint32),
         ("residual", ctypes.c_double),
+        ("scale", ctypes.c_double),
+        ("confidence", ctypes.c_double),
+        ("capture_realtime_ns", ctypes.c_uint64),
+        ("flags", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
         ("params", ctypes.c_double * MAX_DOF),
         ("effectors", (ctypes.c_double * 2) * MAX_EFFECTORS),
         ("matched", ctypes.c_uint8 * MAX_EFFECTORS),
@@ -268,6 +274,14 @@ class PoseView:
     matched: List[bool]
     residual: float
     end_to_end_us: float
+    #: The model's scale (1: nominal; estimated by ``[tracker] calibrate``).
+    scale: float = 1.0
+    #: How much to trust the pose, 0 to 1 (0 when not tracked).
+    confidence: float = 0.0
+    #: Capture time on CLOCK_REALTIME, ns since the Unix epoch.
+    capture_realtime_ns: int = 0
+    #: The fit stopped at the tracker's budget.
+    cut: bool = False
 
 
 def _pose_view(p: Pose) -> PoseView:
@@ -284,6 +298,10 @@ def _pose_view(p: Pose) -> PoseView:
         matched=[bool(m) for m in p.matched[:ne]],
         residual=p.residual,
         end_to_end_us=(t.stages[3].published_ns - t.capture_ns) / 1e3,
+        scale=p.scale,
+        confidence=p.confidence,
+        capture_realtime_ns=p.capture_realtime_ns,
+        cut=bool(p.flags & POSE_FLAG_CUT),
     )
 
 
@@ -389,7 +407,7 @@ def connect(pipeline: str, prefix: str = "iox2_") -> Client:
 # 8-byte tag b"SKS\0", u16 layout version, u16 kind (little-endian), then
 # the message's own bytes.
 WIRE_MAGIC = b"SKS\0"
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 WIRE_KINDS = {1: Pose, 2: Skeleton, 3: StageMetrics, 4: FrameHeader}
 
 

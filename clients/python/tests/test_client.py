@@ -24,9 +24,17 @@ def test_poses_frames_and_distance_maps(pipeline):
     seqs = [p.seq for p in poses]
     assert seqs == sorted(seqs) and len(set(seqs)) == 30, seqs
     assert all(p.model == "arm2" and len(p.params) == 2 for p in poses)
-    tracked = sum(p.status != "lost" for p in poses)
+    tracked = sum(p.status in ("tracked", "reacquired") for p in poses)
     assert tracked >= 27, f"{tracked} of 30 tracked"
     assert all(p.end_to_end_us > 0 for p in poses)
+    # Pose/v2: nominal scale, a confidence for the tracked, a wall-clock
+    # capture time in the last minute.
+    import time
+    now = time.time_ns()
+    assert all(p.scale == 1.0 for p in poses)
+    assert all(0.0 < p.confidence <= 1.0 for p in poses if p.status == "tracked")
+    assert all(0 < now - p.capture_realtime_ns < 60e9 for p in poses), \
+        [now - p.capture_realtime_ns for p in poses]
 
     frame = next(client.frames(timeout=30.0))
     assert frame.array.shape == (480, 640) and frame.array.dtype == np.uint8

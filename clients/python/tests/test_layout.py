@@ -27,10 +27,10 @@ def test_a_field_of_another_type_at_the_same_offset_is_found(binary):
 
     assert ctypes.sizeof(Pose) == ctypes.sizeof(skelstream.Pose)
     mine = skelstream.layout()
-    mine["types"]["skelstream::Pose/v1"]["fields"]["dof"]["type"] = \
+    mine["types"]["skelstream::Pose/v2"]["fields"]["dof"]["type"] = \
         skelstream.rust_type(dict(Pose._fields_)["dof"])
     diff = skelstream.layout_differences(rust_layout(binary), mine)
-    assert diff == ["skelstream::Pose/v1.dof: Python {'offset': 120, 'type': 'f32'}, "
+    assert diff == ["skelstream::Pose/v2.dof: Python {'offset': 120, 'type': 'f32'}, "
                     "Rust {'offset': 120, 'type': 'u32'}"], diff
 
 

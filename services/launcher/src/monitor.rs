@@ -209,7 +209,7 @@ impl Monitor {
         }
         let a = &mut self.errors;
         a.poses += 1;
-        if p.status != pose_status::LOST {
+        if matches!(p.status, pose_status::TRACKED | pose_status::REACQUIRED) {
             a.tracked += 1;
         }
         let Some(t) = self.truths.iter().find(|t| t.seq == p.head.seq) else {

@@ -4,7 +4,9 @@
 
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
-use skelstream_protocol::{Head, MAX_DOF, MAX_EFFECTORS, MODEL_NAME_LEN, Pose, pose_status};
+use skelstream_protocol::{
+    Head, MAX_DOF, MAX_EFFECTORS, MODEL_NAME_LEN, Pose, pose_flags, pose_status,
+};
 use skelstream_tracker::track::TrackResult;
 
 /// Writes poses of one model.
@@ -12,6 +14,26 @@ pub struct PoseWriter {
     model: Model,
     name: [u8; MODEL_NAME_LEN],
     frames: Vec<Frame>,
+    scale: f64,
+    /// The poses written while this is set say [`pose_flags::CALIBRATING`]
+    /// (the tracker stage's scale is still being gathered).
+    pub calibrating: bool,
+}
+
+/// CLOCK_REALTIME − CLOCK_MONOTONIC now, ns: what moves a monotonic time
+/// of this host to the wall clock.
+fn realtime_offset_ns() -> i128 {
+    let clock = |id| {
+        let mut t = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: a valid clock id and a timespec to write into.
+        unsafe { libc::clock_gettime(id, &mut t) };
+        t.tv_sec as i128 * 1_000_000_000 + t.tv_nsec as i128
+    };
+    let mono = clock(libc::CLOCK_MONOTONIC);
+    clock(libc::CLOCK_REALTIME) - mono
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +63,8 @@ impl PoseWriter {
             model: model.clone(),
             name,
             frames: vec![Frame::default(); dof],
+            scale: 1.0,
+            calibrating: false,
         })
     }
 
@@ -48,6 +72,7 @@ impl PoseWriter {
     /// tracker's model).
     pub fn rescale(&mut self, nominal: &Model, s: f64) {
         self.model.scale_from(nominal, s);
+        self.scale = s;
     }
 
     /// Writes `r`, the pose of the frame of `head`, into `out` (every field).
@@ -59,7 +84,9 @@ impl PoseWriter {
             model: self.name,
             dof: dof as u32,
             effector_count: ne as u32,
-            status: if !r.tracked {
+            status: if r.searching && !r.tracked {
+                pose_status::SEARCHING
+            } else if !r.tracked {
                 pose_status::LOST
             } else if r.jump {
                 pose_status::REACQUIRED
@@ -68,6 +95,17 @@ impl PoseWriter {
             },
             matched_count: r.matched_effectors.iter().filter(|&&m| m).count() as u32,
             residual: r.residual,
+            scale: self.scale,
+            confidence: r.confidence,
+            capture_realtime_ns: (head.trace.capture_ns as i128 + realtime_offset_ns()).max(0)
+                as u64,
+            flags: if r.cut { pose_flags::CUT } else { 0 }
+                | if self.calibrating {
+                    pose_flags::CALIBRATING
+                } else {
+                    0
+                },
+            _reserved: 0,
             params: [0.0; MAX_DOF],
             effectors: [[0.0; 2]; MAX_EFFECTORS],
             matched: [0; MAX_EFFECTORS],
@@ -103,6 +141,8 @@ mod tests {
             jump: false,
             status: Status::Converged,
             cut: false,
+            searching: false,
+            confidence: 0.8,
         };
         let head = Head {
             seq: 9,
@@ -130,5 +170,56 @@ mod tests {
         r.tracked = false;
         w.write(&r, head, &mut out);
         assert_eq!(out.status, pose_status::LOST);
+        r.searching = true;
+        w.write(&r, head, &mut out);
+        assert_eq!(out.status, pose_status::SEARCHING);
+    }
+
+    /// Pose/v2's fields: the scale the writer was given, the result's
+    /// confidence and cut, calibrating, and a wall-clock capture time that
+    /// is the monotonic one moved to CLOCK_REALTIME (a capture 40 ms ago is
+    /// 40 ms before the wall clock now, within a millisecond).
+    /// Seen failing with the offset's sign turned ("capture
+    /// 1797545029952828107 ns before the wall clock") and with the scale
+    /// left at 1 after a rescale (1.0 against 1.25).
+    #[test]
+    fn a_pose_carries_its_scale_confidence_flags_and_wall_clock_time() {
+        let model = Model::preset("arm2").unwrap();
+        let mut w = PoseWriter::new(&model).unwrap();
+        w.rescale(&model, 1.25);
+        let r = TrackResult {
+            params: vec![0.3, -0.5],
+            residual: 1.5,
+            matched_effectors: vec![true; model.effectors.len()],
+            matched_pivots: 0,
+            tracked: true,
+            jump: false,
+            status: Status::Converged,
+            cut: true,
+            searching: false,
+            confidence: 0.625,
+        };
+        let mono_now = crate::process::now_ns();
+        let mut head = Head::default();
+        head.trace.capture_ns = mono_now - 40_000_000;
+        // SAFETY: a Pose is plain numbers; all-zero is a valid value.
+        let mut out: Pose = unsafe { std::mem::zeroed() };
+        w.write(&r, head, &mut out);
+        assert_eq!(out.scale, 1.25);
+        assert_eq!(out.confidence, 0.625);
+        assert_eq!(out.flags, pose_flags::CUT);
+        let wall_now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as i128;
+        let before = wall_now - out.capture_realtime_ns as i128;
+        assert!(
+            (before - 40_000_000).abs() < 1_000_000,
+            "capture {} ns before the wall clock, 40 ms expected",
+            before
+        );
+        w.calibrating = true;
+        w.write(&TrackResult { cut: false, ..r }, head, &mut out);
+        assert_eq!(out.flags, pose_flags::CALIBRATING);
     }
 }

@@ -76,6 +76,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             let left = budget_ns.saturating_sub(spent + margin_ns as u64);
             std::time::Instant::now() + std::time::Duration::from_nanos(left)
         }));
+        writer.calibrating = step == Some(Step::Gathering);
         let r = if step == Some(Step::Gathering) {
             // No scale yet: no pose.
             tracker.result.tracked = false;

@@ -24,7 +24,7 @@ fn poses_and_skeletons_of_a_spawned_pipeline() {
     assert!(poses.iter().all(|p| p.dof == 2 && p.effector_count == 1));
     let tracked = poses
         .iter()
-        .filter(|p| p.status != pose_status::LOST)
+        .filter(|p| matches!(p.status, pose_status::TRACKED | pose_status::REACQUIRED))
         .count();
     assert!(tracked >= 45, "{tracked} of 50 tracked");
     // The latency trace is complete: every stage stamped it, in order

@@ -1120,7 +1120,33 @@ fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
             }
             let (e, t) = (f(&p["effectors"][0]), f(&p["truth"]["effectors"][0]));
             eff.push(((e[0] - t[0]).powi(2) + (e[1] - t[1]).powi(2)).sqrt());
-            tracked += (p["status"] != "lost") as usize;
+            tracked += (p["status"] == "tracked" || p["status"] == "reacquired") as usize;
+            // Pose/v2: the estimated scale, and a wall-clock capture time.
+            let s = p["scale"].as_f64().unwrap();
+            assert!(
+                (s / scale - 1.0).abs() < 0.03,
+                "frame {}: scale {s} for {scale}",
+                p["seq"]
+            );
+            let wall = p["capture_realtime_ns"].as_u64().unwrap() as f64 / 1e9;
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_secs_f64();
+            assert!(
+                now - wall > 0.0 && now - wall < 120.0,
+                "captured {wall}, now {now}"
+            );
+        }
+        // The first frames gather the scale: their poses say so.
+        // (The scale is known at the 10th frame, seq 9.)
+        for p in &lines {
+            let gathering = p["seq"].as_u64().unwrap() < 9;
+            assert_eq!(p["calibrating"] == true, gathering, "{p}");
+            assert!(
+                !gathering || (p["scale"] == 1.0 && p["status"] == "lost"),
+                "{p}"
+            );
         }
         eff.sort_by(f64::total_cmp);
         let (rmse, median) = ((sq / n as f64).sqrt(), eff[eff.len() / 2]);
