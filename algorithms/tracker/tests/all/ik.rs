@@ -343,9 +343,11 @@ fn empty_solution() -> Solution {
 /// cut; without one, the same solve runs to its end and is not cut; a
 /// tracker given a past deadline flags its result `cut`, and the next
 /// frame without a deadline is not.
+/// A tracked result has a confidence; a lost tracker re-initialised past
+/// its deadline is `searching` with none.
 /// Seen failing with the deadline never checked ("a solve past its
-/// deadline not flagged") and with the tracker not passing it to its
-/// solver ("the tracker's result not cut").
+/// deadline not flagged"), with the tracker not passing it to its
+/// solver ("the tracker's result not cut"), and with `searching` never set.
 #[test]
 fn a_deadline_stops_the_solve_and_says_so() {
     let m = Model::preset("arm3").unwrap();
@@ -380,12 +382,27 @@ fn a_deadline_stops_the_solve_and_says_so() {
     assert!(!solver.cut(), "set_deadline clears the flag");
 
     use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
-    let features: Vec<Feature> = (0..m.effectors.len())
+    // The goal's end points, and a feature at every pivot: an end at the
+    // base of the chain, bends along it.
+    let frames = fk_matrices(&m, &goal);
+    let mut features: Vec<Feature> = (0..m.effectors.len())
         .map(|e| Feature {
             kind: FeatureKind::End,
             position: effector(&m, &goal, e),
         })
         .collect();
+    for j in &m.joints {
+        features.push(match j.parent {
+            None => Feature {
+                kind: FeatureKind::End,
+                position: m.base_position,
+            },
+            Some(p) => Feature {
+                kind: FeatureKind::Bend,
+                position: frames[p].transform_point2(DVec2::ZERO),
+            },
+        });
+    }
     let mut tracker = Tracker::new(
         Solver::new(m.clone(), Config::default()),
         TrackConfig::default(),
@@ -396,5 +413,25 @@ fn a_deadline_stops_the_solve_and_says_so() {
         "the tracker's result not cut"
     );
     tracker.set_deadline(None);
-    assert!(!tracker.track_features(&features, None).cut);
+    let r = tracker.track_features(&features, None);
+    assert!(!r.cut && !r.searching);
+    assert!(
+        r.tracked && r.confidence > 0.5 && r.confidence <= 1.0,
+        "{r:?}"
+    );
+    // Lost, then re-initialised past the deadline: still searching, not
+    // a confident pose.
+    let wrong: Vec<f64> = m
+        .joints
+        .iter()
+        .map(|j| j.limits.1.min(j.initial + 120.0))
+        .collect();
+    tracker.reset(&wrong);
+    tracker.set_deadline(Some(std::time::Instant::now()));
+    let r = tracker.track_features(&features, None);
+    assert!(r.tracked || (r.searching && r.confidence == 0.0), "{r:?}");
+    assert!(
+        !r.tracked,
+        "a pose found in one iteration from a wrong seed: {r:?}"
+    );
 }
