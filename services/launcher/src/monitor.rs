@@ -395,6 +395,8 @@ impl Monitor {
                     learned: self.ledger(s).map_or(0, |l| l.learned),
                     over_budget: self.ledger(s).map_or(0, |l| l.over_budget),
                     simplified: self.ledger(s).map_or(0, |l| l.simplified),
+                    empty: self.ledger(s).map_or(0, |l| l.empty),
+                    full: self.ledger(s).map_or(0, |l| l.full),
                     budget_us: self.budgets_us[s.index()],
                     cpu_percent: if m.wall_ns > 0 {
                         100.0 * m.cpu_ns as f64 / m.wall_ns as f64
@@ -520,6 +522,16 @@ impl Monitor {
                 "simplified",
                 "outputs made simpler to stay within the budget or the message",
                 Box::new(|s| self.ledger(s).map_or(0, |l| l.simplified)),
+            ),
+            (
+                "empty",
+                "source: silhouettes with no foreground",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.empty)),
+            ),
+            (
+                "full",
+                "source: silhouettes with no background (every pixel foreground)",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.full)),
             ),
             (
                 "page_faults",

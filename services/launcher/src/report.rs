@@ -115,6 +115,12 @@ pub struct StageReport {
     /// simplified).
     #[serde(default)]
     pub simplified: u64,
+    /// Source: silhouettes segmented from gray frames with no foreground
+    /// (nobody in view), and with no background (every pixel foreground).
+    #[serde(default)]
+    pub empty: u64,
+    #[serde(default)]
+    pub full: u64,
     pub cpu_percent: f64,
     pub pid: u32,
 }

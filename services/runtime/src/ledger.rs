@@ -65,6 +65,11 @@ pub struct Ledger {
     /// message (the tracker: a fit stopped at its deadline; the skeleton:
     /// a graph simplified to fit): each counted once.
     pub simplified: AtomicU64,
+    /// The source's silhouettes with no foreground (nobody in view) and
+    /// with no background (every pixel foreground: a lighting change, a
+    /// covered lens, a threshold to check), segmented from gray frames.
+    pub empty: AtomicU64,
+    pub full: AtomicU64,
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
     /// [`jitter_bucket`], and the largest, ns.
@@ -177,6 +182,8 @@ impl Ledger {
             learned: Self::get(&self.learned),
             over_budget: Self::get(&self.over_budget),
             simplified: Self::get(&self.simplified),
+            empty: Self::get(&self.empty),
+            full: Self::get(&self.full),
         }
     }
 }
@@ -197,6 +204,8 @@ pub struct Counts {
     pub learned: u64,
     pub over_budget: u64,
     pub simplified: u64,
+    pub empty: u64,
+    pub full: u64,
 }
 
 /// A ledger mapped from its file (shared with the other processes that

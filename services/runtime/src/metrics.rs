@@ -276,6 +276,19 @@ impl StageStats {
         Ledger::add(&self.ledger.simplified, 1);
     }
 
+    /// Counts a silhouette with no foreground (`full` false) or no
+    /// background (`full` true).
+    pub fn degenerate_silhouette(&self, full: bool) {
+        Ledger::add(
+            if full {
+                &self.ledger.full
+            } else {
+                &self.ledger.empty
+            },
+            1,
+        );
+    }
+
     /// Counts a gray frame the source's background model learned.
     pub fn learned_frame(&self) {
         Ledger::add(&self.ledger.learned, 1);

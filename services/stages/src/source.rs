@@ -35,6 +35,9 @@ struct Out {
     frames: Output<Frames>,
     camera: Option<Output<Camera>>,
     max_pixels: usize,
+    /// The current run of silhouettes with no foreground or no
+    /// background: whether full, its first `seq` and its length.
+    degenerate: Option<(bool, u64, u64)>,
 }
 
 impl Out {
@@ -67,6 +70,9 @@ impl Out {
         let mut sample = self.frames.loan_slice(w * h)?;
         let (segmented, gray) = fill(sample.payload_mut());
         match segmented {
+            Segmented::Mask(c) if gray.is_some() => {
+                self.watch_silhouette(stage, c.foreground, w * h)
+            }
             Segmented::Mask(_) => {}
             Segmented::Learning { left } => {
                 stage.stats.learned_frame();
@@ -115,6 +121,50 @@ impl Out {
         self.frames
             .send_counted(sample, head, received_ns, &mut stage.stats)?;
         Ok(())
+    }
+}
+
+impl Out {
+    /// Counts a silhouette with no foreground or no background, and logs
+    /// where each run of them starts and ends (not every frame: a scene
+    /// without anybody in view is common).
+    fn watch_silhouette(&mut self, stage: &mut Stage, foreground: usize, pixels: usize) {
+        let seq = self.seq();
+        let now = match foreground {
+            0 => Some(false),
+            f if f == pixels => Some(true),
+            _ => None,
+        };
+        if let Some(full) = now {
+            stage.stats.degenerate_silhouette(full);
+        }
+        match (self.degenerate, now) {
+            (Some((was, since, n)), Some(full)) if was == full => {
+                self.degenerate = Some((was, since, n + 1));
+            }
+            (previous, now) => {
+                if let Some((was, since, n)) = previous {
+                    tracing::info!(
+                        frame = seq,
+                        "{} again (frames {since} to {} had none)",
+                        if was { "a background" } else { "a foreground" },
+                        since + n - 1
+                    );
+                }
+                self.degenerate = now.map(|full| (full, seq, 1));
+                match now {
+                    Some(false) => tracing::info!(
+                        frame = seq,
+                        "the silhouette is empty: nobody in view (counted in the source's `empty`)"
+                    ),
+                    Some(true) => tracing::warn!(
+                        frame = seq,
+                        "every pixel is foreground: a lighting change, a covered lens, or a threshold to check (counted in the source's `full`)"
+                    ),
+                    None => {}
+                }
+            }
+        }
     }
 }
 
@@ -185,6 +235,7 @@ fn run(stage: &mut Stage) -> Result<()> {
             false => None,
         },
         max_pixels: cfg.max_frame_pixels(),
+        degenerate: None,
     };
     // A restarted source goes on from the frames the earlier ones
     // published: its seq and its frame count carry on.

@@ -344,6 +344,47 @@ fn a_real_clip_goes_through_within_its_budgets() {
     );
 }
 
+/// Camera frames with nobody in view (all background) or with no
+/// background left (all foreground: a lighting change, a covered lens)
+/// go through without a crash: each counted in the source's `empty` or
+/// `full`, the start and end of each run said once in the log, every
+/// frame accounted for. Seen failing with the two counts swapped.
+#[test]
+fn frames_all_background_or_all_foreground_are_counted_and_said() {
+    let (w, h) = (160, 120);
+    let disc: Vec<u8> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as i64 - 80, (i / w) as i64 - 60);
+            if x * x + y * y < 900 { 255 } else { 0 }
+        })
+        .collect();
+    let mut frames = Vec::new();
+    for _ in 0..3 {
+        frames.extend([
+            vec![0u8; w * h],
+            vec![0u8; w * h],
+            vec![255u8; w * h],
+            disc.clone(),
+        ]);
+    }
+    let (r, err) = run_y4m_with(
+        "y4mdegen",
+        y4m(&frames, w, h),
+        &["--silhouette", "threshold"],
+    );
+    assert_eq!(r.frames.published, 12, "{r:?}");
+    let s = &r.stages["source"];
+    assert_eq!((s.empty, s.full), (6, 3), "{r:?}");
+    for said in [
+        "nobody in view",
+        "every pixel is foreground",
+        "a foreground again",
+        "a background again",
+    ] {
+        assert!(err.contains(said), "{said:?} not in the log:\n{err}");
+    }
+}
+
 /// Exit codes: 2 for an input refused before any process starts, 1 for a
 /// run that made no pose, each with one line saying why. Seen failing
 /// with `Outcome::nothing_processed` always None (exit 0 after 0 poses).
