@@ -246,24 +246,18 @@ pub fn skeletonize_distmap_sampled(
             });
         }
     }
-    if f == 1 {
-        return skeletonize_distmap(
-            dist,
-            (w, h),
-            params,
-            &mut mask[..w * h],
-            &mut out[..w * h],
-            graph,
-            scratch,
-        );
-    }
-    coarse.clear();
-    let inv = 1.0 / f as f32;
-    for row in dist.chunks_exact(w).step_by(f) {
-        coarse.extend(row.iter().step_by(f).map(|&d| d * inv));
-    }
+    let map: &[f32] = if f == 1 {
+        dist
+    } else {
+        coarse.clear();
+        let inv = 1.0 / f as f32;
+        for row in dist.chunks_exact(w).step_by(f) {
+            coarse.extend(row.iter().step_by(f).map(|&d| d * inv));
+        }
+        coarse
+    };
     let spurs = skeletonize_distmap(
-        coarse,
+        map,
         (cw, ch),
         params,
         &mut mask[..cw * ch],
@@ -271,7 +265,9 @@ pub fn skeletonize_distmap_sampled(
         graph,
         scratch,
     )?;
-    graph.scale_up(f, w, h);
+    if f > 1 {
+        graph.scale_up(f, w, h);
+    }
     Ok(spurs)
 }
 

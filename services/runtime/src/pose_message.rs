@@ -124,15 +124,9 @@ mod tests {
     use super::*;
     use skelstream_tracker::Status;
 
-    /// A tracking result becomes its pose: status from `tracked`/`jump`,
-    /// the parameters, and the effector where forward kinematics puts it.
-    /// Seen failing with TRACKED and REACQUIRED swapped, and with the
-    /// effectors computed before `forward` (from the previous pose).
-    #[test]
-    fn a_result_becomes_its_pose() {
-        let model = Model::preset("arm2").unwrap();
-        let mut w = PoseWriter::new(&model).unwrap();
-        let mut r = TrackResult {
+    /// A tracked result of `model` (arm2) at (0.3°, −0.5°).
+    fn tracked(model: &Model) -> TrackResult {
+        TrackResult {
             params: vec![0.3, -0.5],
             residual: 1.5,
             matched_effectors: vec![true; model.effectors.len()],
@@ -143,7 +137,18 @@ mod tests {
             cut: false,
             searching: false,
             confidence: 0.8,
-        };
+        }
+    }
+
+    /// A tracking result becomes its pose: status from `tracked`/`jump`,
+    /// the parameters, and the effector where forward kinematics puts it.
+    /// Seen failing with TRACKED and REACQUIRED swapped, and with the
+    /// effectors computed before `forward` (from the previous pose).
+    #[test]
+    fn a_result_becomes_its_pose() {
+        let model = Model::preset("arm2").unwrap();
+        let mut w = PoseWriter::new(&model).unwrap();
+        let mut r = tracked(&model);
         let head = Head {
             seq: 9,
             ..Head::default()
@@ -188,16 +193,9 @@ mod tests {
         let mut w = PoseWriter::new(&model).unwrap();
         w.rescale(&model, 1.25);
         let r = TrackResult {
-            params: vec![0.3, -0.5],
-            residual: 1.5,
-            matched_effectors: vec![true; model.effectors.len()],
-            matched_pivots: 0,
-            tracked: true,
-            jump: false,
-            status: Status::Converged,
             cut: true,
-            searching: false,
             confidence: 0.625,
+            ..tracked(&model)
         };
         let mono_now = crate::process::now_ns();
         let mut head = Head::default();

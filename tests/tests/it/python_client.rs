@@ -17,35 +17,12 @@ fn python_env() -> std::path::PathBuf {
 
 fn make_python_env() -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let venv = root.join("target/python-venv");
-    let python = venv.join("bin/python");
-    if !python.exists() {
-        let out = run_with_timeout(
-            Command::new("python3").args(["-m", "venv"]).arg(&venv),
-            Duration::from_secs(300),
-        );
-        assert!(out.status.success(), "python3 -m venv: {}", stderr(&out));
-    }
+    let python = skelstream_tests::python_venv("python-venv");
     // (Re)install the package with its `bridge` (eclipse-zenoh at the Rust
     // side's exact version) and `test` (pytest) extras: it is small, and
     // the tests must see the working tree's version.
     let package = format!("{}[bridge,test]", root.join("clients/python").display());
-    let out = run_with_timeout(
-        Command::new(&python).args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--disable-pip-version-check",
-            &package,
-        ]),
-        Duration::from_secs(600),
-    );
-    assert!(
-        out.status.success(),
-        "pip install clients/python[bridge,test]: {}",
-        stderr(&out)
-    );
+    skelstream_tests::pip_install(&python, &[&package]);
     python
 }
 
