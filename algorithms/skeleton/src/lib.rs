@@ -233,7 +233,8 @@ pub fn skeletonize_distmap_sampled(
     scratch: &mut Scratch,
 ) -> Result<usize, SkeletonError> {
     check_len("distance map", w, h, dist.len())?;
-    let f = factor.max(1);
+    // (An empty map has nothing to sample.)
+    let f = if w == 0 || h == 0 { 1 } else { factor.max(1) };
     let (cw, ch) = (w.div_ceil(f), h.div_ceil(f));
     for (what, got) in [("mask", mask.len()), ("skeleton output", out.len())] {
         if got < cw * ch {

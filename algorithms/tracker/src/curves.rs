@@ -12,6 +12,9 @@ use skelstream_skeleton::Graph;
 /// looks at 2×2 to 3×3 cells.
 const CELL: f64 = 16.0;
 
+/// The most cells along a side of the grid.
+const MAX_SIDE: usize = 512;
+
 /// The nearest point to `p` on a segment [a, a + d], and its squared
 /// distance.
 #[inline]
@@ -63,6 +66,7 @@ pub fn nearest_brute(g: &Graph, p: DVec2) -> Option<(DVec2, DVec2)> {
 pub struct CurveIndex {
     /// Segments in the order [`nearest_brute`] visits them: start, vector.
     seg: Vec<(DVec2, DVec2)>,
+    cell: f64,
     cols: usize,
     rows: usize,
     /// Per cell, its range in `cells` (CSR: `start[c]..start[c + 1]`).
@@ -76,7 +80,7 @@ impl CurveIndex {
     }
 
     fn cell_range(&self, lo: DVec2, hi: DVec2) -> (usize, usize, usize, usize) {
-        let c = |v: f64, n: usize| ((v / CELL).floor().max(0.0) as usize).min(n - 1);
+        let c = |v: f64, n: usize| ((v / self.cell).floor().max(0.0) as usize).min(n - 1);
         (
             c(lo.x, self.cols),
             c(hi.x, self.cols),
@@ -95,15 +99,15 @@ impl CurveIndex {
                 self.seg.push((a, b - a));
             }
         }
-        // The grid covers the frame and every point (a graph's points lie
-        // in its frame; the max() only guards a hand-made one).
-        let (mut w, mut h) = (g.width as f64, g.height as f64);
-        for (a, d) in &self.seg {
-            w = w.max(a.x.max(a.x + d.x) + 1.0);
-            h = h.max(a.y.max(a.y + d.y) + 1.0);
-        }
-        self.cols = ((w / CELL).ceil() as usize).max(1);
-        self.rows = ((h / CELL).ceil() as usize).max(1);
+        // The grid covers the frame, at most MAX_SIDE cells a side (the
+        // cells grow for a huge frame, whatever a message claims). A
+        // point outside it falls in a border cell, and so does a query
+        // near it: clamping keeps every box that meets another meeting it,
+        // so the search stays exact.
+        let (w, h) = (g.width.max(1) as f64, g.height.max(1) as f64);
+        self.cell = CELL.max(w.max(h) / MAX_SIDE as f64);
+        self.cols = ((w / self.cell).ceil() as usize).clamp(1, MAX_SIDE);
+        self.rows = ((h / self.cell).ceil() as usize).clamp(1, MAX_SIDE);
         let n = self.cols * self.rows;
         self.start.clear();
         self.start.resize(n + 1, 0);
@@ -206,9 +210,11 @@ mod tests {
                     radius: 1.0,
                 });
                 let step = if rng(s) < 0.2 { 0.0 } else { 60.0 * rng(s) };
+                // Some points off the frame (a hand-made graph): they fall
+                // in the border cells.
                 p = (
-                    (p.0 + step * (rng(s) - 0.5)).clamp(0.0, w as f64 - 1.0),
-                    (p.1 + step * (rng(s) - 0.5)).clamp(0.0, h as f64 - 1.0),
+                    (p.0 + step * (rng(s) - 0.5)).clamp(-30.0, w as f64 + 30.0),
+                    (p.1 + step * (rng(s) - 0.5)).clamp(-30.0, h as f64 + 30.0),
                 );
             }
             let n = g.nodes.len() as u32;
@@ -220,6 +226,11 @@ mod tests {
                     degree: 1,
                     kind: NodeKind::End,
                 });
+            }
+            if rng(s) < 0.05 {
+                // A frame size no grid of 16 px cells could hold: the
+                // cells grow.
+                g.width = 1 << 20;
             }
             g.edges.push(Edge {
                 a: n,
@@ -237,7 +248,8 @@ mod tests {
     /// from graph to graph. Seen failing with a query looking at its own
     /// cell only ("seed 0, query 8": a nearer segment in the next cell
     /// missed) and with the fill cursors not moved back to their starts
-    /// ("seed 0, query 27": nothing found).
+    /// ("seed 0, query 27": nothing found). Points off the frame, and a
+    /// frame a million pixels wide, are found the same.
     #[test]
     fn the_index_finds_what_every_segment_finds() {
         let mut s = 0x9e3779b97f4a7c15u64;

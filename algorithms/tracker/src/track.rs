@@ -699,8 +699,16 @@ impl Tracker {
         // from where the previous frame's search stopped.
         let (spread, start) = (REINIT_SEEDS - 2, self.next_seed);
         for i in 0..REINIT_SEEDS {
+            // Past the deadline, one spread seed is still tried per frame
+            // (the initial pose skipped for it), so that the search moves
+            // on even when the last pose alone takes the whole budget.
             if i > 0 && self.solver.past_deadline() {
-                break;
+                if i > 2 {
+                    break;
+                }
+                if i == 1 {
+                    continue;
+                }
             }
             let k = if i < 2 {
                 i

@@ -347,7 +347,9 @@ fn empty_solution() -> Solution {
 /// its deadline is `searching` with none.
 /// Seen failing with the deadline never checked ("a solve past its
 /// deadline not flagged"), with the tracker not passing it to its
-/// solver ("the tracker's result not cut"), and with `searching` never set.
+/// solver ("the tracker's result not cut"), with `searching` never set,
+/// and with a re-initialisation that stops at the deadline before any
+/// spread seed ("the search stalled on one pose").
 #[test]
 fn a_deadline_stops_the_solve_and_says_so() {
     let m = Model::preset("arm3").unwrap();
@@ -434,4 +436,19 @@ fn a_deadline_stops_the_solve_and_says_so() {
         !r.tracked,
         "a pose found in one iteration from a wrong seed: {r:?}"
     );
+    // Every frame past its deadline still tries a new spread seed: the
+    // search moves on (the poses it reports differ from frame to frame)
+    // instead of solving from the failed last pose again and again.
+    let mut seen: Vec<Vec<f64>> = Vec::new();
+    for _ in 0..6 {
+        tracker.set_deadline(Some(std::time::Instant::now()));
+        let r = tracker.track_features(&features, None).clone();
+        if r.tracked {
+            break;
+        }
+        if !seen.iter().any(|p| p == &r.params) {
+            seen.push(r.params);
+        }
+    }
+    assert!(seen.len() > 1, "the search stalled on one pose: {seen:?}");
 }
