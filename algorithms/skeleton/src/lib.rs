@@ -48,6 +48,17 @@ pub enum SkeletonError {
     },
 }
 
+/// `what` holds `got` values where a `width × height` grid needs its pixels.
+fn size_error(what: &'static str, width: usize, height: usize, got: usize) -> SkeletonError {
+    SkeletonError::Size {
+        what,
+        width,
+        height,
+        needed: width * height,
+        got,
+    }
+}
+
 pub(crate) fn check_len(
     what: &'static str,
     width: usize,
@@ -55,13 +66,7 @@ pub(crate) fn check_len(
     got: usize,
 ) -> Result<(), SkeletonError> {
     if got != width * height {
-        return Err(SkeletonError::Size {
-            what,
-            width,
-            height,
-            needed: width * height,
-            got,
-        });
+        return Err(size_error(what, width, height, got));
     }
     Ok(())
 }
@@ -201,13 +206,7 @@ pub fn skeletonize_distmap(
         *o = (v > 0.0) as u8;
     }
     let got = mask.len();
-    let m = Mask::packed(mask, w, h).map_err(|_| SkeletonError::Size {
-        what: "mask",
-        width: w,
-        height: h,
-        needed: w * h,
-        got,
-    })?;
+    let m = Mask::packed(mask, w, h).map_err(|_| size_error("mask", w, h, got))?;
     skeletonize(&m, dist, params, out, graph, scratch)
 }
 
@@ -238,13 +237,7 @@ pub fn skeletonize_distmap_sampled(
     let (cw, ch) = (w.div_ceil(f), h.div_ceil(f));
     for (what, got) in [("mask", mask.len()), ("skeleton output", out.len())] {
         if got < cw * ch {
-            return Err(SkeletonError::Size {
-                what,
-                width: cw,
-                height: ch,
-                needed: cw * ch,
-                got,
-            });
+            return Err(size_error(what, cw, ch, got));
         }
     }
     let map: &[f32] = if f == 1 {

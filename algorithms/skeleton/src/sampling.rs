@@ -41,6 +41,12 @@ impl Sampler {
         }
     }
 
+    /// Whether there is a budget (without one, every frame is at full
+    /// resolution and its foreground need not be counted).
+    pub fn has_budget(&self) -> bool {
+        self.budget_ns > 0.0
+    }
+
     /// The factor for a frame of `foreground` pixels: the finest whose
     /// predicted time fits the planned share of the budget (the coarsest
     /// when none does).

@@ -68,7 +68,11 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         if let Err(why) = skelstream_runtime::validate::distmap(&h, d.len(), max_pixels) {
             return stage.refuse(format_args!("{why}"));
         }
-        let foreground = d.iter().filter(|&&v| v > 0.0).count();
+        // (A pass over the map, only when a budget needs the count.)
+        let foreground = match sampler.has_budget() {
+            true => d.iter().filter(|&&v| v > 0.0).count(),
+            false => 0,
+        };
         let factor = sampler.factor(foreground);
         let started = std::time::Instant::now();
         if let Err(e) = skeletonize_distmap_sampled(
