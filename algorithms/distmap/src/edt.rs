@@ -133,12 +133,13 @@ pub fn distance_with_features(
     )
 }
 
-/// Where the results go. Background pixels are written by `background_row`;
+/// Where the results go. Background pixels are written by `background`
+/// (columns `a..b` of row y);
 /// each foreground run of row y, from column x, by `run(y, x, d², features)`
 /// (features only when `FEATURES`).
 trait Sink {
     const FEATURES: bool;
-    fn background_row(&mut self, y: usize);
+    fn background(&mut self, y: usize, a: usize, b: usize);
     fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]);
     /// A run whose squared distances are integers held exactly in f32.
     fn run_f32(&mut self, y: usize, x: usize, d2: &[f32]);
@@ -160,8 +161,8 @@ where
     G: Fn(f32) -> T,
 {
     const FEATURES: bool = false;
-    fn background_row(&mut self, y: usize) {
-        self.out[y * self.w..][..self.w].fill(T::default());
+    fn background(&mut self, y: usize, a: usize, b: usize) {
+        self.out[y * self.w..][a..b].fill(T::default());
     }
     #[inline(always)]
     fn run(&mut self, y: usize, x: usize, d2: &[f64], _: &[u32]) {
@@ -189,11 +190,11 @@ impl Sink for FeatureSink<'_> {
     fn run_f32(&mut self, _: usize, _: usize, _: &[f32]) {
         unreachable!("features always take the envelope, which knows the nearest column")
     }
-    fn background_row(&mut self, y: usize) {
+    fn background(&mut self, y: usize, a: usize, b: usize) {
         let w = self.w;
-        self.out[y * w..][..w].fill(0.0);
-        for (x, f) in self.features[y * w..][..w].iter_mut().enumerate() {
-            *f = (y * w + x) as u32;
+        self.out[y * w..][a..b].fill(0.0);
+        for (x, f) in self.features[y * w..][a..b].iter_mut().enumerate() {
+            *f = (y * w + a + x) as u32;
         }
     }
     fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]) {
@@ -273,7 +274,7 @@ fn transform_impl<S: Sink>(
     // the frame.
     let Some((x0, x1, y0, y1)) = bounding_box(mask, ensure(u8_a, w, 0)) else {
         for y in 0..h {
-            sink.background_row(y);
+            sink.background(y, 0, w);
         }
         return Ok(());
     };
@@ -283,7 +284,8 @@ fn transform_impl<S: Sink>(
     let row = |y: usize| &mask.row(y)[cx0..cx1];
 
     let g = ensure(u16_a, cw * rh, 0);
-    let rows = ensure(u16_b, 2 * cw, 0);
+    let rows = ensure(u16_b, 2 * cw + window16_len(cw), 0);
+    let (rows, window16) = rows.split_at_mut(2 * cw);
     let (mut g_cur, mut g_below) = rows.split_at_mut(cw);
     let nearest_row = ensure(u32_b, if S::FEATURES { cw * rh } else { 0 }, 0);
     let nr_rows = ensure(u32_c, if S::FEATURES { 3 * cw } else { 0 }, 0);
@@ -295,7 +297,7 @@ fn transform_impl<S: Sink>(
     let v = ensure(usize_a, cw, 0);
     let arg = ensure(usize_b, cw, 0);
     let window = ensure(f32_a, window_len(cw), f32::INFINITY);
-    let (window, speculated) = window.split_at_mut(window_len(cw) - (cw + LANES));
+    let (window, speculated) = window.split_at_mut(window_len(cw) - (cw + LANES16));
 
     // Forward column pass: rows above.
     for (gx, &m) in g[..cw].iter_mut().zip(row(ry0)) {
@@ -324,7 +326,7 @@ fn transform_impl<S: Sink>(
     }
 
     for y in (ry1..h).chain(0..ry0) {
-        sink.background_row(y);
+        sink.background(y, 0, w);
     }
     let sr2 = spacing.row * spacing.row;
     let sc2 = spacing.col * spacing.col;
@@ -350,15 +352,19 @@ fn transform_impl<S: Sink>(
                 *c = gy.min(b.saturating_add(1));
             }
         }
-        sink.background_row(y);
         let gc: &[u16] = g_cur;
         let todo = if !S::FEATURES && unit {
             // The whole row at once, as if every pixel were within
             // `MAX_WINDOW` columns of its nearest background pixel; the
             // runs where a pixel is not are redone below, one at a time.
-            sink.run_f32(y, cx0, speculate(gc, window, speculated));
+            // It writes the box's columns, background included: only the
+            // columns outside are written as background.
+            sink.background(y, 0, cx0);
+            sink.background(y, cx1, w);
+            sink.run_f32(y, cx0, speculate(gc, window16, window, speculated));
             Todo::Unsettled(Unsettled::new(row(y), speculated))
         } else {
+            sink.background(y, 0, w);
             Todo::All(runs(row(y)))
         };
         for (a, b) in todo {
@@ -382,85 +388,167 @@ fn transform_impl<S: Sink>(
 }
 
 /// Unit spacing: `D²(x) = min over |δ| of g(x + δ)² + δ²` over the whole
-/// row, by brute force a vector of [`LANES`] columns at a time, with no
-/// regard to runs (on textured masks a row holds hundreds of short ones,
-/// and their overheads dominate). A vector is done once every lane's
-/// minimum is at most `(δ + 1)²`, since every column further out adds at
-/// least that much: a pixel costs about its distance, background nothing.
-/// Lanes not done within [`MAX_WINDOW`] (wide limbs, columns without
-/// background) are left +inf, for [`Unsettled`] to find and the envelope to
-/// redo. Writes `out[..w]` and returns it; `window` holds the candidates.
+/// row, by brute force, with no regard to runs (on textured masks a row
+/// holds hundreds of short ones, and their overheads dominate). A vector of
+/// columns is done once every lane's minimum is at most `(δ + 1)²`, since
+/// every column further out adds at least that much: a pixel costs about
+/// its distance, background nothing.
+///
+/// First in 16-bit lanes, [`LANES16`] columns at a time (twice the columns
+/// of f32 lanes per instruction), for every pixel within [`MAX16`] of its
+/// nearest background pixel: squares saturate at `u16::MAX`, which is above
+/// every minimum a lane is settled with (at most `(MAX16 + 1)²`), so a
+/// saturated candidate never wins and a settled minimum is exact. Vectors
+/// with a lane left are done again in f32 lanes ([`brute_f32`]), up to
+/// [`MAX_WINDOW`]; lanes not done by then (wide limbs, columns without
+/// background) are left +inf, for [`Unsettled`] to find and the envelope
+/// to redo. Writes `out[..w]` and returns it; `window16` and `window` hold
+/// the candidates.
 #[inline(always)]
-fn speculate<'o>(g: &[u16], window: &mut [f32], out: &'o mut [f32]) -> &'o [f32] {
+fn speculate<'o>(
+    g: &[u16],
+    window16: &mut [u16],
+    window: &mut [f32],
+    out: &'o mut [f32],
+) -> &'o [f32] {
     let w = g.len();
-    let (row, _) = window.split_at_mut(WINDOW_PAD + w + WINDOW_PAD);
-    row[..WINDOW_PAD].fill(f32::INFINITY);
-    row[WINDOW_PAD + w..].fill(f32::INFINITY);
-    for (o, &gx) in row[WINDOW_PAD..WINDOW_PAD + w].iter_mut().zip(g) {
-        *o = gx as f32 * gx as f32;
+    let (row16, _) = window16.split_at_mut(PAD16 + w + PAD16);
+    row16[..PAD16].fill(u16::MAX);
+    row16[PAD16 + w..].fill(u16::MAX);
+    for (o, &gx) in row16[PAD16..PAD16 + w].iter_mut().zip(g) {
+        *o = (gx as u32 * gx as u32).min(u16::MAX as u32) as u16;
     }
-    let row: &[f32] = row;
-    let n = w.div_ceil(LANES) * LANES;
-    for (c, o) in out[..n].chunks_exact_mut(LANES).enumerate() {
-        let base = WINDOW_PAD + c * LANES;
-        let mut m = [0f32; LANES];
-        m.copy_from_slice(&row[base..base + LANES]);
+    let row16: &[u16] = row16;
+    let n = w.div_ceil(LANES16) * LANES16;
+    let mut row32 = false;
+    for (c, o) in out[..n].chunks_exact_mut(LANES16).enumerate() {
+        let base = PAD16 + c * LANES16;
+        let (m, settled) = brute_u16(row16, base);
+        for (o, &m) in o.iter_mut().zip(&m) {
+            *o = m as f32;
+        }
+        if settled {
+            continue;
+        }
+        // A lane further than MAX16: both halves again in f32, from the
+        // candidate row built once for the row.
+        if !row32 {
+            let row = &mut window[..WINDOW_PAD + w + WINDOW_PAD];
+            row[..WINDOW_PAD].fill(f32::INFINITY);
+            row[WINDOW_PAD + w..].fill(f32::INFINITY);
+            for (o, &gx) in row[WINDOW_PAD..WINDOW_PAD + w].iter_mut().zip(g) {
+                *o = gx as f32 * gx as f32;
+            }
+            row32 = true;
+        }
+        let row: &[f32] = window;
+        for (h, o) in o.chunks_exact_mut(LANES).enumerate() {
+            o.copy_from_slice(&brute_f32(row, WINDOW_PAD + c * LANES16 + h * LANES));
+        }
+    }
+    &out[..w]
+}
+
+/// [`speculate`]'s 16-bit pass over the [`LANES16`] columns from `base` of
+/// the padded candidate row: the minima, and whether every lane is settled
+/// (within [`MAX16`]).
+#[inline(always)]
+fn brute_u16(row: &[u16], base: usize) -> ([u16; LANES16], bool) {
+    let mut m = [0u16; LANES16];
+    m.copy_from_slice(&row[base..base + LANES16]);
+    // The first shift alone: on noise, most pixels are done by it.
+    if m.iter().fold(false, |any, &v| any | (v > 1)) {
+        let (l, r) = (
+            &row[base - 1..base - 1 + LANES16],
+            &row[base + 1..base + 1 + LANES16],
+        );
+        for i in 0..LANES16 {
+            m[i] = m[i].min(l[i].min(r[i]).saturating_add(1));
+        }
+    }
+    let (mut delta, mut settled) = (1usize, true);
+    loop {
+        let next = ((delta + 1) * (delta + 1)) as u16;
+        if m.iter().fold(true, |all, &v| all & (v <= next)) {
+            break;
+        }
+        if delta + 4 > MAX16 {
+            settled = false;
+            break;
+        }
         // Four shifts at a time between tests (the minimum's dependency
         // chain and the exit test are paid once for the four).
-        // The first shift alone: on noise, most pixels are done by it.
-        if m.iter().fold(false, |any, &v| any | (v > 1.0)) {
-            // SAFETY: as below, with d = 1.
+        let mut c = [u16::MAX; LANES16];
+        for k in 1..=4 {
+            let d = delta + k;
+            let dd = (d * d) as u16;
+            // SAFETY: base - d >= PAD16 - MAX16 > 0, and base + d + LANES16
+            // <= PAD16 + n + MAX16, within the row's PAD16 + w + PAD16
+            // (n < w + LANES16).
             let (l, r) = unsafe {
                 (
-                    row.get_unchecked(base - 1..base - 1 + LANES),
-                    row.get_unchecked(base + 1..base + 1 + LANES),
+                    row.get_unchecked(base - d..base - d + LANES16),
+                    row.get_unchecked(base + d..base + d + LANES16),
+                )
+            };
+            for i in 0..LANES16 {
+                let lr = l[i].min(r[i]).saturating_add(dd);
+                c[i] = c[i].min(lr);
+            }
+        }
+        for i in 0..LANES16 {
+            m[i] = m[i].min(c[i]);
+        }
+        delta += 4;
+    }
+    (m, settled)
+}
+
+/// [`speculate`]'s f32 pass over the [`LANES`] columns from `base` of the
+/// padded f32 candidate row, up to [`MAX_WINDOW`]; lanes not settled by
+/// then are +inf.
+#[inline(always)]
+fn brute_f32(row: &[f32], base: usize) -> [f32; LANES] {
+    let mut m = [0f32; LANES];
+    m.copy_from_slice(&row[base..base + LANES]);
+    let (mut delta, mut df) = (0, 0f32);
+    loop {
+        let next = (df + 1.0) * (df + 1.0);
+        if m.iter().fold(true, |all, &v| all & (v <= next)) {
+            break;
+        }
+        if delta + 4 > MAX_WINDOW {
+            for v in &mut m {
+                if *v > next {
+                    *v = f32::INFINITY;
+                }
+            }
+            break;
+        }
+        let mut c = [f32::INFINITY; LANES];
+        for k in 1..=4 {
+            let d = delta + k;
+            let dd = (df + k as f32) * (df + k as f32);
+            // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW = LANES, and
+            // base + d + LANES <= WINDOW_PAD + n + MAX_WINDOW, below the
+            // row's WINDOW_PAD + w + WINDOW_PAD (n < w + LANES16).
+            let (l, r) = unsafe {
+                (
+                    row.get_unchecked(base - d..base - d + LANES),
+                    row.get_unchecked(base + d..base + d + LANES),
                 )
             };
             for i in 0..LANES {
-                let lr = if l[i] < r[i] { l[i] } else { r[i] } + 1.0;
-                m[i] = if lr < m[i] { lr } else { m[i] };
+                let lr = if l[i] < r[i] { l[i] } else { r[i] } + dd;
+                c[i] = if lr < c[i] { lr } else { c[i] };
             }
         }
-        let (mut delta, mut df) = (1, 1f32);
-        loop {
-            let next = (df + 1.0) * (df + 1.0);
-            if m.iter().fold(true, |all, &v| all & (v <= next)) {
-                break;
-            }
-            if delta == MAX_WINDOW {
-                for v in &mut m {
-                    if *v > next {
-                        *v = f32::INFINITY;
-                    }
-                }
-                break;
-            }
-            let mut c = [f32::INFINITY; LANES];
-            for k in 1..=4 {
-                let d = delta + k;
-                let dd = (df + k as f32) * (df + k as f32);
-                // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW = LANES, and
-                // base + d + LANES <= WINDOW_PAD + n + MAX_WINDOW, below
-                // the row's WINDOW_PAD + w + WINDOW_PAD (n < w + LANES).
-                let (l, r) = unsafe {
-                    (
-                        row.get_unchecked(base - d..base - d + LANES),
-                        row.get_unchecked(base + d..base + d + LANES),
-                    )
-                };
-                for i in 0..LANES {
-                    let lr = if l[i] < r[i] { l[i] } else { r[i] } + dd;
-                    c[i] = if lr < c[i] { lr } else { c[i] };
-                }
-            }
-            for i in 0..LANES {
-                m[i] = if c[i] < m[i] { c[i] } else { m[i] };
-            }
-            (delta, df) = (delta + 4, df + 4.0);
+        for i in 0..LANES {
+            m[i] = if c[i] < m[i] { c[i] } else { m[i] };
         }
-        o.copy_from_slice(&m);
+        (delta, df) = (delta + 4, df + 4.0);
     }
-    &out[..w]
+    m
 }
 
 /// The runs of a row that hold a pixel [`speculate`] could not settle.
@@ -531,9 +619,17 @@ impl Iterator for Todo<'_> {
     }
 }
 
-/// The furthest shift [`speculate`] tries (1 plus a multiple of 4); pixels
+/// The furthest shift [`speculate`] tries (a multiple of 4); pixels
 /// further from background than that go to the envelope.
-const MAX_WINDOW: usize = 513;
+const MAX_WINDOW: usize = 512;
+
+/// The furthest shift of [`speculate`]'s 16-bit pass (1 plus a multiple of
+/// 4): `(MAX16 + 1)²` must be below `u16::MAX`.
+const MAX16: usize = 253;
+/// Lanes of the 16-bit pass (u16 lanes of AVX2).
+const LANES16: usize = 16;
+/// Margin of the 16-bit candidate row on each side.
+const PAD16: usize = MAX16 + LANES16;
 
 /// Margin of [`speculate`]'s candidate row on each side: the furthest shift
 /// plus one vector.
@@ -544,7 +640,12 @@ const LANES: usize = 8;
 /// Length of the scratch [`speculate`] needs for rows of `w` columns: the
 /// padded candidate row, then the results.
 fn window_len(w: usize) -> usize {
-    (WINDOW_PAD + w + WINDOW_PAD) + (w + LANES)
+    (WINDOW_PAD + w + WINDOW_PAD) + (w + LANES16)
+}
+
+/// Length of the 16-bit candidate row for rows of `w` columns.
+fn window16_len(w: usize) -> usize {
+    PAD16 + w + PAD16
 }
 
 /// The lower envelope of the parabolas over the foreground run `a..b` and
@@ -713,6 +814,12 @@ mod tests {
         let mut out = vec![7u32; w * h];
         squared(&m, &mut out, &mut Scratch::new()).unwrap();
         let want = crate::brute::euclidean_squared(&m, Spacing::UNIT);
+        // Every pass is met: 16-bit lanes, f32 lanes, the envelope.
+        let band = |lo: usize, hi: usize| {
+            want.iter()
+                .any(|&d| d > (lo * lo) as f64 && d <= (hi * hi) as f64)
+        };
+        assert!(band(1, MAX16) && band(MAX16 + 1, MAX_WINDOW));
         assert!(want.iter().any(|&d| d > (MAX_WINDOW * MAX_WINDOW) as f64));
         for (i, (&o, &d)) in out.iter().zip(&want).enumerate() {
             assert_eq!(o as f64, d, "pixel ({}, {})", i % w, i / w);
