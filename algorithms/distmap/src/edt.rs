@@ -16,8 +16,9 @@
 //! The backward column pass of row y is fused with the row pass of row y,
 //! into a row buffer, so the column buffer (u16) is written once and read
 //! once. With unit spacing, a whole row first takes a vectorised brute
-//! force, eight columns at a time, over shifts that grow until no column
-//! can be nearer (a pixel costs about its distance, background nothing;
+//! force over shifts that grow until no column can be nearer, sixteen
+//! columns at a time in 16-bit lanes up to 253 px, eight in f32 lanes
+//! beyond (a pixel costs about its distance, background nothing;
 //! runs are not looked for, which on textured masks of hundreds of short
 //! runs a row is most of the cost); pixels further than [`MAX_WINDOW`] go,
 //! with their runs, to the envelope, which leaves out every parabola whose
