@@ -163,15 +163,39 @@ impl Scheduling {
     }
 }
 
+/// Frames of more pixels than this (1280×720) spread the stages over two
+/// CPUs by default ([`default_cpu`]).
+pub const SPREAD_ABOVE_PIXELS: usize = 1280 * 720;
+
+/// The CPU of a stage whose `[launcher.stage.<name>] cpu` is not set, for
+/// frames of `pixels` on a machine of `cores` CPUs: the last CPU, but for
+/// the distance map above [`SPREAD_ABOVE_PIXELS`], which goes to the first.
+/// On one core the stages take turns with each frame: at 1280×720 that
+/// keeps up with a real clip at 60 fps and is quicker than two cores (the
+/// hop across cores and the map's 3.7 MB read from the other core's
+/// cache); at 1920×1080 it does not (Big Buck Bunny scaled up: 18.7 %
+/// dropped on one core, 0.07 % with the map on a core of its own; the
+/// figures in bench/README.md, "Both cores").
+pub fn default_cpu(stage: StageId, pixels: usize, cores: usize) -> usize {
+    let last = cores.saturating_sub(1);
+    if stage == StageId::Distmap && cores >= 2 && pixels > SPREAD_ABOVE_PIXELS {
+        0
+    } else {
+        last
+    }
+}
+
 /// How the launcher starts one process.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StageLaunch {
     /// The CPU it is pinned to; -1 leaves it unpinned. Absent: the last
-    /// CPU. The stages work one after the other on each frame, and a
-    /// wake-up on the same core is cheaper than across cores (measured in
-    /// bench/README.md), which leaves the other cores to the launcher and
-    /// the consumers.
+    /// CPU ([`default_cpu`]). The stages work one after the other on each
+    /// frame, and a wake-up on the same core is cheaper than across cores
+    /// (measured in bench/README.md), which leaves the other cores to the
+    /// launcher and the consumers; but above 1280×720 one core no longer
+    /// holds a real frame's work at 60 fps, and the distance map goes to
+    /// the first CPU.
     pub cpu: Option<i32>,
     /// Another binary (a build of your own, or a test fixture); by default
     /// `skelstream-<stage>` beside the `skelstream` binary.
@@ -474,7 +498,11 @@ impl PipelineConfig {
     pub fn cpu_of(&self, stage: StageId) -> Option<usize> {
         match self.launch_of(stage).cpu {
             Some(c) => usize::try_from(c).ok(),
-            None => Some(crate::process::cpu_count() - 1),
+            None => Some(default_cpu(
+                stage,
+                self.max_frame_pixels(),
+                crate::process::cpu_count(),
+            )),
         }
     }
 
@@ -522,6 +550,32 @@ mod tests {
         assert!(err("[pipeline]\nmodel = \"arm9\"").contains("pipeline.model"));
         assert!(err("[launcher.stage.tracker]\ncpu = 4096").contains("launcher.stage.tracker.cpu"));
         assert!(err("[launcher.stage.tracer]\ncpu = 0").contains("launcher.stage.tracer"));
+    }
+
+    /// Above 1280×720 the distance map goes to the first CPU, every other
+    /// process stays on the last; at 1280×720 and below, and on one core,
+    /// all stay together. Seen failing with `>=` for `>` (1280×720 spread)
+    /// and with the tracker moved instead of the map.
+    #[test]
+    fn large_frames_put_the_distance_map_on_a_cpu_of_its_own() {
+        let big = 1920 * 1080;
+        for s in StageId::ALL {
+            let want = if s == StageId::Distmap { 0 } else { 1 };
+            assert_eq!(default_cpu(s, big, 2), want, "{s:?} at 1920x1080");
+            assert_eq!(default_cpu(s, 1280 * 720, 2), 1, "{s:?} at 1280x720");
+            assert_eq!(default_cpu(s, 640 * 480, 4), 3, "{s:?} at 640x480");
+            assert_eq!(default_cpu(s, big, 1), 0, "{s:?} on one core");
+        }
+        let mut c = PipelineConfig::default();
+        (c.pipeline.max_width, c.pipeline.max_height) = (1920, 1080);
+        c.launcher.stage.insert(
+            "distmap".into(),
+            StageLaunch {
+                cpu: Some(-1),
+                ..Default::default()
+            },
+        );
+        assert_eq!(c.cpu_of(StageId::Distmap), None, "an explicit -1 is kept");
         assert!(err("[bogus]\n").contains("bogus"));
         assert!(err("[skeleton]\nbudget_us = 20000000").contains("skeleton.budget_us"));
         let c =

@@ -270,3 +270,73 @@ fn with_the_real_time_settings_every_frame_is_counted_and_nothing_faults() {
     );
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
+
+/// The CPUs a process may run on (`Cpus_allowed_list` of /proc).
+fn cpus_allowed(pid: u32) -> String {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap_or("")
+        .trim()
+        .to_string()
+}
+
+/// At 1920×1080 the distance map runs on the first CPU and the other
+/// stages on the last (one core no longer holds a real frame's work at
+/// 60 fps; `default_cpu`); at 640×480 they all share the last. Read from
+/// the running processes' affinity, so it checks that the stages pin
+/// themselves as configured. Seen failing with the stages' pinning taken
+/// out of `Stage::start` (every stage on "0-1").
+#[test]
+fn above_720p_the_distance_map_runs_on_a_cpu_of_its_own() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let last = (cores - 1).to_string();
+    for (w, h, distmap_cpu) in [("1920", "1080", "0"), ("640", "480", last.as_str())] {
+        let (name, prefix) = names(&format!("cpus{w}"));
+        let dir = scratch_dir(&format!("cpus{w}"));
+        let report = dir.join("report.json");
+        let mut args = run_args(&name, &prefix, &report);
+        args.extend(
+            [
+                "--width", w, "--height", h, "--frames", "300", "--fps", "60",
+            ]
+            .map(String::from),
+        );
+        let launcher = spawn(&args);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut seen = Vec::new();
+        for (binary, want) in [
+            ("skelstream-source", last.as_str()),
+            ("skelstream-distmap", distmap_cpu),
+            ("skelstream-skeleton", last.as_str()),
+            ("skelstream-tracker", last.as_str()),
+        ] {
+            let pid = loop {
+                if let Some(p) = child_running(launcher.id(), binary) {
+                    break p;
+                }
+                assert!(
+                    Instant::now() < deadline,
+                    "{binary} did not start at {w}x{h}"
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            };
+            // A stage pins itself as it starts: wait for it (a little:
+            // the run lasts 5 s).
+            let pinned_by = Instant::now() + Duration::from_secs(2);
+            let cpus = loop {
+                let c = cpus_allowed(pid);
+                if c == want || Instant::now() > pinned_by {
+                    break c;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            };
+            seen.push(format!("{binary} on {cpus}"));
+            assert_eq!(cpus, want, "{binary} at {w}x{h} ({cores} CPUs): {seen:?}");
+        }
+        let out = wait_with_timeout(launcher, TIMEOUT);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(read_report(&report).frames.published, 300);
+    }
+}
