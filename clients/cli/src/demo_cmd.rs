@@ -67,9 +67,68 @@ pub struct Args {
     /// Accuracy over the frames from this one on (time to calibrate).
     #[arg(long, default_value_t = 0)]
     settle: usize,
+    /// The figure moves this many times faster: frame t shows the
+    /// trajectory at step speed × t (a harder sequence, same ground truth).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10))]
+    speed: u32,
+    /// Gaps in the sequence, `EVERY:SKIP`: after every EVERY frames shown,
+    /// SKIP frames of the trajectory are not (a camera that stalls).
+    #[arg(long, value_parser = parse_gaps)]
+    gaps: Option<(usize, usize)>,
+    /// Each frame of the trajectory is not shown with this probability
+    /// (seeded by --seed): frames dropped at random.
+    #[arg(long, default_value_t = 0.0)]
+    drop: f64,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
+}
+
+fn parse_gaps(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("{s:?}: expected EVERY:SKIP, two whole numbers with EVERY >= 1");
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (every, skip) = (a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?);
+    if every == 0 {
+        return Err(bad());
+    }
+    Ok((every, skip))
+}
+
+/// The trajectory step each shown frame is at: `speed` steps a frame,
+/// `skip` more after every `every` frames (`gaps`), and one more with
+/// probability `drop` (a splitmix64 stream of `seed`).
+struct Sequence {
+    speed: usize,
+    gaps: Option<(usize, usize)>,
+    drop: f64,
+    state: u64,
+    step: usize,
+}
+
+impl Sequence {
+    fn next_random(&mut self) -> f64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as f64 / u64::MAX as f64
+    }
+
+    /// The step of shown frame `t` (called for t = 0, 1, 2, ...).
+    fn at(&mut self, t: usize) -> usize {
+        if t > 0 {
+            self.step += self.speed;
+            if let Some((every, skip)) = self.gaps
+                && t.is_multiple_of(every)
+            {
+                self.step += skip * self.speed;
+            }
+            while self.drop > 0.0 && self.next_random() < self.drop {
+                self.step += self.speed;
+            }
+        }
+        self.step
+    }
 }
 
 fn percentiles(v: &mut [f64]) -> serde_json::Value {
@@ -92,6 +151,16 @@ pub fn run(args: Args) -> Result<()> {
     {
         bail!("--fps {fps}: expected a rate in (0, 10000] frames per second");
     }
+    if !(0.0..=0.5).contains(&args.drop) {
+        bail!("--drop {}: expected a probability in 0..=0.5", args.drop);
+    }
+    let mut sequence = Sequence {
+        speed: args.speed as usize,
+        gaps: args.gaps,
+        drop: args.drop,
+        state: args.seed ^ 0xD1B5_4A32_D192_ED03,
+        step: 0,
+    };
     let model = load_model(&args.model)?;
     if !(args.scale.is_finite() && (0.1..=10.0).contains(&args.scale)) {
         bail!("--scale {}: expected 0.1 to 10", args.scale);
@@ -143,6 +212,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut times: [Vec<f64>; 5] = Default::default();
     let mut last_tracked = false;
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
+    let mut per_joint = vec![0.0; n];
     // Paced: frames that could not start at their slot (the previous one
     // ran past it), so that a rate too high for the machine shows.
     let (start, mut late) = (Instant::now(), 0usize);
@@ -156,8 +226,9 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
         let t0 = Instant::now();
-        tr.params(t, &mut truth);
-        radii(&model, &style, args.seed, t, &mut r);
+        let step = sequence.at(t);
+        tr.params(step, &mut truth);
+        radii(&model, &style, args.seed, step, &mut r);
         r.iter_mut().for_each(|r| *r *= args.scale);
         match &mut camera {
             None => render(&drawn, &truth, &r, &mut fr, &mut mask, w, h),
@@ -211,8 +282,9 @@ pub fn run(args: Args) -> Result<()> {
             continue;
         }
         tracked += res.tracked as usize;
-        for (a, b) in res.params.iter().zip(&truth) {
+        for ((a, b), j) in res.params.iter().zip(&truth).zip(&mut per_joint) {
             sq += (a - b) * (a - b);
+            *j += (a - b) * (a - b);
             count += 1;
         }
         forward(&drawn, &truth, &mut fr);
@@ -227,6 +299,13 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     eff_err.sort_by(f64::total_cmp);
+    let scored = args.frames.saturating_sub(args.settle).max(1) as f64;
+    let joints: serde_json::Map<String, serde_json::Value> = model
+        .joints
+        .iter()
+        .zip(&per_joint)
+        .map(|(j, &e)| (j.name.clone(), (e / scored).sqrt().into()))
+        .collect();
     let summary = serde_json::json!({
         "model": model.name,
         "frames": args.frames,
@@ -236,6 +315,10 @@ pub fn run(args: Args) -> Result<()> {
         "drawn_scale": args.scale,
         "estimated_scale": calibrator.as_ref().and_then(|c| c.scale()),
         "late_frames": late,
+        "speed": args.speed,
+        "gaps": args.gaps.map(|(every, skip)| serde_json::json!({"every": every, "skip": skip})),
+        "drop": args.drop,
+        "sequence_steps": sequence.step + 1,
         "latency_us": {
             "source": percentiles(&mut times[0]),
             "distmap": percentiles(&mut times[1]),
@@ -245,6 +328,7 @@ pub fn run(args: Args) -> Result<()> {
         },
         "accuracy": {
             "joint_rmse_deg": (sq / count as f64).sqrt(),
+            "per_joint_rmse": joints,
             "effector_error_px": {"median": eff_err[eff_err.len() / 2], "p95": eff_err[(eff_err.len() - 1) * 95 / 100]},
             "tracked_fraction": tracked as f64 / args.frames.saturating_sub(args.settle).max(1) as f64,
         },
@@ -287,5 +371,17 @@ pub fn run(args: Args) -> Result<()> {
         a["effector_error_px"]["p95"].as_f64().unwrap_or(f64::NAN),
         100.0 * a["tracked_fraction"].as_f64().unwrap_or(f64::NAN)
     );
+    if let Some((name, e)) = model
+        .joints
+        .iter()
+        .zip(&per_joint)
+        .max_by(|a, b| a.1.total_cmp(b.1))
+    {
+        println!(
+            "worst joint: {} at {:.3}° RMSE",
+            name.name,
+            (e / scored).sqrt()
+        );
+    }
     Ok(())
 }

@@ -60,3 +60,66 @@ fn demo_paces_frames_at_fps() {
         assert!(stderr(&out).contains("--fps"), "{}", stderr(&out));
     }
 }
+
+/// Harder sequences of the same ground truth: `--speed 3` shows every
+/// third step of the trajectory, `--gaps 20:25` leaves 25 steps out after
+/// every 20 frames, `--drop` leaves steps out at random; the summary says
+/// how many steps the frames covered, and gives each joint's RMSE, whose
+/// mean square is the overall one. Seen failing with the speed ignored
+/// (60 steps, not 178); with every joint's error summed into the first,
+/// only the test that each joint has an error of its own fails (the mean
+/// square holds by construction).
+#[test]
+fn demo_plays_faster_sequences_with_gaps_and_drops_and_scores_each_joint() {
+    let run = |extra: &[&str]| {
+        let mut args = vec!["demo", "--model", "arm3", "--frames", "60", "--json"];
+        args.extend_from_slice(extra);
+        let out = skelstream(&args);
+        assert!(out.status.success(), "{extra:?}: {}", stderr(&out));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let plain = run(&[]);
+    assert_eq!(plain["sequence_steps"], 60);
+    let fast = run(&["--speed", "3"]);
+    assert_eq!(fast["sequence_steps"], 1 + 59 * 3);
+    // Frames 20 and 40 come after a gap of 25 steps each.
+    let gaps = run(&["--gaps", "20:25"]);
+    assert_eq!(gaps["sequence_steps"], 60 + 2 * 25);
+    let dropped = run(&["--drop", "0.2"]);
+    let steps = dropped["sequence_steps"].as_u64().unwrap();
+    assert!(
+        (65..=100).contains(&steps),
+        "{steps} steps for 60 frames at 20 % dropped"
+    );
+    assert_eq!(run(&["--drop", "0.2"])["sequence_steps"], steps, "seeded");
+    for v in [&plain, &fast, &gaps] {
+        let a = &v["accuracy"];
+        let all = a["joint_rmse_deg"].as_f64().unwrap();
+        let each: Vec<f64> = a["per_joint_rmse"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|e| e.as_f64().unwrap())
+            .collect();
+        assert_eq!(each.len(), 3, "{a}");
+        // Every joint is fitted with some error of its own.
+        assert!(each.iter().all(|&e| e > 0.0), "{a}");
+        let mean_square = each.iter().map(|e| e * e).sum::<f64>() / each.len() as f64;
+        assert!((mean_square.sqrt() - all).abs() < 1e-9, "{a}");
+    }
+    // A faster figure is harder to follow, not easier.
+    let (p, f) = (
+        plain["accuracy"]["joint_rmse_deg"].as_f64().unwrap(),
+        fast["accuracy"]["joint_rmse_deg"].as_f64().unwrap(),
+    );
+    assert!(f >= p, "speed 3: {f}°, speed 1: {p}°");
+    for bad in [
+        ["--gaps", "0:5"],
+        ["--gaps", "20"],
+        ["--drop", "0.9"],
+        ["--speed", "0"],
+    ] {
+        let out = skelstream(&[&["demo", "--frames", "5"][..], &bad[..]].concat());
+        assert_eq!(out.status.code(), Some(2), "{bad:?}: {}", stderr(&out));
+    }
+}
