@@ -530,9 +530,10 @@ fn brute_f32(row: &[f32], base: usize) -> [f32; LANES] {
         for k in 1..=4 {
             let d = delta + k;
             let dd = (df + k as f32) * (df + k as f32);
-            // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW = LANES, and
-            // base + d + LANES <= WINDOW_PAD + n + MAX_WINDOW, below the
-            // row's WINDOW_PAD + w + WINDOW_PAD (n < w + LANES16).
+            // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW > 0, and base + d
+            // + LANES <= WINDOW_PAD + n + MAX_WINDOW, below the row's
+            // WINDOW_PAD + w + WINDOW_PAD (n < w + LANES16, WINDOW_PAD =
+            // MAX_WINDOW + LANES16).
             let (l, r) = unsafe {
                 (
                     row.get_unchecked(base - d..base - d + LANES),
@@ -633,8 +634,9 @@ const LANES16: usize = 16;
 const PAD16: usize = MAX16 + LANES16;
 
 /// Margin of [`speculate`]'s candidate row on each side: the furthest shift
-/// plus one vector.
-const WINDOW_PAD: usize = MAX_WINDOW + LANES;
+/// plus one 16-bit vector (the f32 pass works on the sixteen columns of a
+/// 16-bit vector, up to 15 past the row's end).
+const WINDOW_PAD: usize = MAX_WINDOW + LANES16;
 /// The vector width (f32 lanes of AVX2); rows are padded to it.
 const LANES: usize = 8;
 
