@@ -329,6 +329,22 @@ pub fn child_running(launcher: u32, binary: &str) -> Option<u32> {
     })
 }
 
+/// Waits (bounded) for a child process of `parent` running `binary`, and
+/// returns its pid; panics naming it when none starts within `timeout`.
+pub fn wait_for_child(parent: u32, binary: &str, timeout: Duration) -> u32 {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        if let Some(p) = child_running(parent, binary) {
+            return p;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{binary} did not start within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// For a test that made an iceoryx2 node of its own (not a client's):
 /// once that node is gone, removes the prefix's node counter if no node of
 /// the prefix is left (what a launcher or a client does as it goes).

@@ -14,7 +14,7 @@
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use skelstream_tests::*;
 
@@ -98,14 +98,7 @@ fn one_cargo_install_gives_a_skelstream_whose_run_works() {
         ),
     };
     // Its stages are the installed ones.
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let stage = loop {
-        if let Some(p) = child_running(launcher.id(), "skelstream-tracker") {
-            break p;
-        }
-        assert!(Instant::now() < deadline, "no tracker stage started");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let stage = wait_for_child(launcher.id(), "skelstream-tracker", Duration::from_secs(60));
     let exe = std::fs::read_link(format!("/proc/{stage}/exe")).unwrap_or_default();
     assert!(
         exe.starts_with(&installed),

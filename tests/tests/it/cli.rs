@@ -132,13 +132,7 @@ fn wrapped_bridge(name: &str, prefix: &str, zport: u16) -> (Spawned, u32) {
         .map(String::from),
     );
     let deadline = Instant::now() + Duration::from_secs(30);
-    let bridge = loop {
-        if let Some(b) = child_running(wrapper.id(), "skelstream-bridge") {
-            break b;
-        }
-        assert!(Instant::now() < deadline, "the bridge did not start");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let bridge = wait_for_child(wrapper.id(), "skelstream-bridge", Duration::from_secs(30));
     while std::net::TcpStream::connect(("127.0.0.1", zport)).is_err() {
         assert!(Instant::now() < deadline, "the bridge does not listen");
         std::thread::sleep(Duration::from_millis(50));

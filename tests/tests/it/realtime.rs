@@ -304,7 +304,6 @@ fn above_720p_the_distance_map_runs_on_a_cpu_of_its_own() {
             .map(String::from),
         );
         let launcher = spawn(&args);
-        let deadline = Instant::now() + Duration::from_secs(60);
         let mut seen = Vec::new();
         for (binary, want) in [
             ("skelstream-source", last.as_str()),
@@ -312,16 +311,7 @@ fn above_720p_the_distance_map_runs_on_a_cpu_of_its_own() {
             ("skelstream-skeleton", last.as_str()),
             ("skelstream-tracker", last.as_str()),
         ] {
-            let pid = loop {
-                if let Some(p) = child_running(launcher.id(), binary) {
-                    break p;
-                }
-                assert!(
-                    Instant::now() < deadline,
-                    "{binary} did not start at {w}x{h}"
-                );
-                std::thread::sleep(Duration::from_millis(20));
-            };
+            let pid = wait_for_child(launcher.id(), binary, Duration::from_secs(60));
             // A stage pins itself as it starts: wait for it (a little:
             // the run lasts 5 s).
             let pinned_by = Instant::now() + Duration::from_secs(2);
