@@ -174,7 +174,7 @@ pub struct Trace {
 
 /// What every message starts with.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("skelstream::Head/v1")]
+#[type_name("skelstream::Head/v2")]
 #[repr(C)]
 pub struct Head {
     /// The frame's sequence number, given by the source (from 0).
@@ -182,7 +182,73 @@ pub struct Head {
     /// How many messages this publisher sent before this one: a subscriber
     /// that sees it jump by more than 1 counts the gap as dropped.
     pub index: u64,
+    /// Where the frame entered the pipeline ([`origin`]): 0 for the
+    /// pipeline's own source, else the stage that took it from another
+    /// publisher on its topic and that publisher's slot there. Written by
+    /// every stage's output port; a publisher outside the pipeline may
+    /// leave it 0 (the stage of entry gives it its code).
+    pub origin: u32,
+    pub _reserved: u32,
+    /// How many messages of this `origin` this publisher sent before this
+    /// one: a jump counts the gap as dropped for that origin.
+    pub origin_index: u64,
     pub trace: Trace,
+}
+
+/// The codes of [`Head::origin`]: where a frame entered the pipeline.
+/// Frames of other publishers on a stage's topic (an injector, a replay,
+/// the bridge's remote frames) are told apart by their iceoryx2
+/// publisher id at the stage they enter, which gives each such publisher
+/// one of its [`SLOTS`] (the last one shared when more come) and stamps
+/// the code on its outputs, so that every stage after it can count that
+/// publisher's frames apart.
+pub mod origin {
+    use super::StageId;
+
+    /// The pipeline's own source.
+    pub const OWN: u32 = 0;
+    /// Foreign publishers told apart per stage of entry.
+    pub const SLOTS: u32 = 4;
+    /// Every code there is: the source's, then `SLOTS` per worker stage.
+    pub const CODES: usize = 1 + SLOTS as usize * (super::STAGES - 1);
+
+    /// The code of slot `slot` (< [`SLOTS`]) of worker `stage`.
+    pub const fn foreign(stage: StageId, slot: u32) -> u32 {
+        (stage as u32) << 8 | (slot + 1)
+    }
+
+    /// The place of `code` among the [`CODES`] (0 for [`OWN`]); None for
+    /// a code no stage gives.
+    pub fn row(code: u32) -> Option<usize> {
+        if code == OWN {
+            return Some(0);
+        }
+        let (stage, slot) = (code >> 8, (code & 0xff).checked_sub(1)?);
+        if !(1..super::STAGES as u32).contains(&stage) || slot >= SLOTS {
+            return None;
+        }
+        Some(1 + ((stage - 1) * SLOTS + slot) as usize)
+    }
+
+    /// The code at place `row` of [`CODES`] (the inverse of [`row`]).
+    pub fn code(row: usize) -> u32 {
+        if row == 0 {
+            return OWN;
+        }
+        let r = (row - 1) as u32;
+        foreign(StageId::ALL[1 + (r / SLOTS) as usize], r % SLOTS)
+    }
+
+    /// The stage a code's frames entered at (the source for [`OWN`]).
+    pub fn entry(code: u32) -> Option<StageId> {
+        row(code).map(|r| {
+            StageId::ALL[if r == 0 {
+                0
+            } else {
+                1 + (r - 1) / SLOTS as usize
+            }]
+        })
+    }
 }
 
 /// Pixel formats of a frame.
@@ -196,7 +262,7 @@ pub mod pixel {
 /// The user header of the `frames` topic; the payload is `[u8]` of
 /// `stride * height` bytes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("skelstream::FrameHeader/v1")]
+#[type_name("skelstream::FrameHeader/v2")]
 #[repr(C)]
 pub struct FrameHeader {
     pub head: Head,
@@ -211,7 +277,7 @@ pub struct FrameHeader {
 /// `width * height` distances (0 on background, +inf where no background
 /// exists), row-major.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("skelstream::DistHeader/v1")]
+#[type_name("skelstream::DistHeader/v2")]
 #[repr(C)]
 pub struct DistHeader {
     pub head: Head,
@@ -277,7 +343,7 @@ pub mod overflow {
 /// fields say how much there was, and `overflow` says which overflowed:
 /// a reader is never left with a silently truncated graph.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("skelstream::Skeleton/v1")]
+#[type_name("skelstream::Skeleton/v2")]
 #[repr(C)]
 pub struct Skeleton {
     pub head: Head,
@@ -321,7 +387,7 @@ pub mod pose_flags {
 
 /// The `pose` topic: the tracker's fit of one frame.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("skelstream::Pose/v2")]
+#[type_name("skelstream::Pose/v3")]
 #[repr(C)]
 pub struct Pose {
     pub head: Head,
@@ -522,7 +588,7 @@ pub fn model_name(pose: &Pose) -> std::borrow::Cow<'_, str> {
 /// The layout, fixed: these numbers are what other languages mirror.
 pub mod layout {
     use super::*;
-    pub const HEAD: usize = 88;
+    pub const HEAD: usize = 104;
     pub const FRAME_HEADER: usize = HEAD + 16;
     pub const DIST_HEADER: usize = HEAD + 16;
     pub const SKELETON: usize = HEAD + 40 + 20 * MAX_NODES + 20 * MAX_EDGES + 12 * MAX_POINTS;
@@ -534,7 +600,9 @@ pub mod layout {
     const _: () = assert!(size_of::<Stamp>() == 16);
     const _: () = assert!(size_of::<Trace>() == 8 + 16 * STAGES);
     const _: () = assert!(size_of::<Head>() == HEAD);
-    const _: () = assert!(offset_of!(Head, trace) == 16);
+    const _: () = assert!(offset_of!(Head, origin) == 16);
+    const _: () = assert!(offset_of!(Head, origin_index) == 24);
+    const _: () = assert!(offset_of!(Head, trace) == 32);
     const _: () = assert!(size_of::<FrameHeader>() == FRAME_HEADER);
     const _: () = assert!(offset_of!(FrameHeader, width) == HEAD);
     const _: () = assert!(offset_of!(FrameHeader, format) == HEAD + 12);
@@ -614,15 +682,19 @@ pub fn layouts() -> Vec<TypeLayout> {
     vec![
         describe!(Stamp, "skelstream::Stamp/v1", [received_ns, published_ns]),
         describe!(Trace, "skelstream::Trace/v1", [capture_ns, stages]),
-        describe!(Head, "skelstream::Head/v1", [seq, index, trace]),
+        describe!(
+            Head,
+            "skelstream::Head/v2",
+            [seq, index, origin, _reserved, origin_index, trace]
+        ),
         describe!(
             FrameHeader,
-            "skelstream::FrameHeader/v1",
+            "skelstream::FrameHeader/v2",
             [head, width, height, stride, format]
         ),
         describe!(
             DistHeader,
-            "skelstream::DistHeader/v1",
+            "skelstream::DistHeader/v2",
             [head, width, height, method, _reserved]
         ),
         describe!(
@@ -638,7 +710,7 @@ pub fn layouts() -> Vec<TypeLayout> {
         describe!(SkelPoint, "skelstream::SkelPoint/v1", [x, y, radius]),
         describe!(
             Skeleton,
-            "skelstream::Skeleton/v1",
+            "skelstream::Skeleton/v2",
             [
                 head,
                 width,
@@ -658,7 +730,7 @@ pub fn layouts() -> Vec<TypeLayout> {
         ),
         describe!(
             Pose,
-            "skelstream::Pose/v2",
+            "skelstream::Pose/v3",
             [
                 head,
                 model,
@@ -739,6 +811,28 @@ mod tests {
         }
         assert_eq!(StageId::WORKERS.len(), STAGES - 1);
         assert!(StageId::WORKERS.iter().all(|w| w.upstream().is_some()));
+    }
+
+    /// Every origin code has its own place and its stage of entry, and
+    /// codes no stage gives have none. Seen failing with the slot taken
+    /// from the stage's byte (two stages' codes on one place).
+    #[test]
+    fn origin_codes_have_one_place_each() {
+        let mut codes = std::collections::BTreeSet::new();
+        for r in 0..origin::CODES {
+            let c = origin::code(r);
+            assert_eq!(origin::row(c), Some(r), "code {c:#x}");
+            assert!(codes.insert(c), "code {c:#x} twice");
+        }
+        assert_eq!(origin::entry(origin::OWN), Some(StageId::Source));
+        for w in StageId::WORKERS {
+            for slot in 0..origin::SLOTS {
+                assert_eq!(origin::entry(origin::foreign(w, slot)), Some(w));
+            }
+        }
+        for bad in [1, 0x100, 0x105, 0x401, 0x501, u32::MAX] {
+            assert_eq!(origin::row(bad), None, "{bad:#x}");
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use skelstream_launcher::report::Report;
-use skelstream_protocol::StageId;
+use skelstream_protocol::{StageId, origin};
 
 /// The workspace's target directory for this profile (`target/debug`),
 /// found from the test executable (`target/debug/deps/<test>`).
@@ -392,6 +392,8 @@ pub fn spawn_cmd(cmd: &mut Command) -> Spawned {
 #[derive(Clone, Copy, Debug)]
 pub struct SeenPose {
     pub seq: u64,
+    /// Where its frame entered the pipeline (`Head::origin`).
+    pub origin: u32,
     pub status: u32,
     pub trace: skelstream_protocol::Trace,
 }
@@ -565,6 +567,7 @@ fn record(
             while let Ok(Some(p)) = stream.next(if stopping { Duration::ZERO } else { tick }) {
                 seen.lock().unwrap().poses.push(SeenPose {
                     seq: p.head.seq,
+                    origin: p.head.origin,
                     status: p.status,
                     trace: p.head.trace,
                 });
@@ -676,23 +679,29 @@ impl Recorded {
             })
             .count() as u64;
         assert_eq!(late, r.deadline.late_poses, "late poses: {:?}", r.deadline);
-        for w in self.poses.windows(2) {
-            assert!(
-                w[0].seq < w[1].seq,
-                "pose of frame {} after frame {}",
-                w[1].seq,
-                w[0].seq
-            );
+        // In order per publisher (their `seq`s are each their own).
+        let mut last_seq = std::collections::BTreeMap::new();
+        for p in &self.poses {
+            if let Some(before) = last_seq.insert(p.origin, p.seq) {
+                assert!(
+                    before < p.seq,
+                    "pose of frame {} after frame {before} (origin {:#x})",
+                    p.seq,
+                    p.origin
+                );
+            }
         }
         for p in &self.poses {
             assert!(
-                p.seq < published,
+                p.origin != origin::OWN || p.seq < published,
                 "a pose of frame {} never published",
                 p.seq
             );
+            // Stamped from the stage the frame entered at.
+            let entry = origin::entry(p.origin).map_or(0, |s| s.index());
             let t = &p.trace;
-            let mut last = t.capture_ns;
-            for (i, st) in t.stages.iter().enumerate() {
+            let mut last = if entry == 0 { t.capture_ns } else { 0 };
+            for (i, st) in t.stages.iter().enumerate().skip(entry) {
                 assert!(
                     last <= st.received_ns && st.received_ns <= st.published_ns,
                     "frame {}: stage {i}'s stamps out of order: {t:?}",
@@ -706,7 +715,15 @@ impl Recorded {
     /// Every frame a stage lost it counted itself (`dropped =
     /// dropped_seen`): none vanished unseen, which holds unless a stage was
     /// down when its last inputs came.
+    ///
+    /// Per publisher, the source's frames too: every one a stage dropped
+    /// was a gap of their `origin_index` (in the tests that call this the
+    /// source publishes last; a publisher that stops first leaves its last
+    /// drops unseen, found at the end from the ledgers).
     pub fn assert_every_drop_seen(&self, r: &Report) {
+        if let Some(p) = r.frames.publishers.get("source") {
+            assert_eq!(p.unseen, 0, "source: frames lost unseen: {p:?}");
+        }
         for s in StageId::WORKERS {
             let st = r.stage(s);
             assert_eq!(
@@ -729,6 +746,70 @@ impl Recorded {
         assert_eq!(
             frames_in, accounted,
             "published + injected = poses + dropped + refused + in flight: {f:?}"
+        );
+        self.assert_counts_per_publisher(r);
+    }
+
+    /// Per publisher (see `Frames::publishers`): the poses seen of each
+    /// origin are the report's, each publisher's frames are accounted for
+    /// exactly once, and the publishers add up to the pipeline's figures
+    /// (each stage's per-origin counts, from the `origin_index` of its
+    /// inputs, against its own, from their `index`). Seen failing with the
+    /// entry stage not giving foreign frames their code (their poses then
+    /// counted as the source's), and with a foreign frame's pose counted
+    /// under its slot and the source's both (a double count).
+    pub fn assert_counts_per_publisher(&self, r: &Report) {
+        let f = &r.frames;
+        assert!(f.publishers.contains_key("source"), "{f:?}");
+        let mut sum = skelstream_launcher::report::Frames::default();
+        for (name, p) in &f.publishers {
+            let seen = self.poses.iter().filter(|q| q.origin == p.origin).count() as u64;
+            assert_eq!(seen, p.poses, "{name}: poses, observed vs reported: {p:?}");
+            assert_eq!(p.balance(), 0, "{name}: frames not accounted for: {p:?}");
+            sum.poses += p.poses;
+            if name == "source" {
+                sum.published += p.frames;
+            } else {
+                *sum.injected.entry(p.entered_at.clone()).or_default() += p.frames;
+            }
+            for (s, n) in &p.dropped_at {
+                *sum.dropped_at.entry(s.clone()).or_default() += n;
+            }
+            for (s, n) in &p.errors_at {
+                *sum.errors_at.entry(s.clone()).or_default() += n;
+            }
+            sum.in_flight_at_stop += p.in_flight_at_stop;
+        }
+        let unknown: Vec<_> = self
+            .poses
+            .iter()
+            .filter(|q| !f.publishers.values().any(|p| p.origin == q.origin))
+            .collect();
+        assert!(unknown.is_empty(), "poses of no publisher: {unknown:?}");
+        let nonzero = |m: &std::collections::BTreeMap<String, u64>| {
+            m.iter()
+                .filter(|(_, n)| **n > 0)
+                .map(|(s, n)| (s.clone(), *n))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            (
+                sum.published,
+                nonzero(&sum.injected),
+                sum.poses,
+                nonzero(&sum.dropped_at),
+                nonzero(&sum.errors_at),
+                sum.in_flight_at_stop
+            ),
+            (
+                f.published,
+                nonzero(&f.injected),
+                f.poses,
+                nonzero(&f.dropped_at),
+                nonzero(&f.errors_at),
+                f.in_flight_at_stop
+            ),
+            "the publishers' sums against the pipeline's figures: {f:?}"
         );
     }
 }

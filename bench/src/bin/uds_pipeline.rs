@@ -132,6 +132,7 @@ fn stage_main(a: &Args) -> Result<()> {
                     seq: t,
                     index: t,
                     trace,
+                    ..Head::default()
                 };
                 send(&mut output, &head, &mask)?;
                 output.flush()?;

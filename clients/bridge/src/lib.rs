@@ -2,7 +2,7 @@
 //! remote consumer (Rust here; other languages read the same bytes, see
 //! ARCHITECTURE.md).
 //!
-//! A message is the 8-byte tag `b"SKS"`, `0`, `u16` layout version (1),
+//! A message is the 8-byte tag `b"SKS"`, `0`, `u16` layout version ([`VERSION`]),
 //! `u16` kind, all little-endian, then the protocol's own `#[repr(C)]`
 //! bytes of the message (a frame: its `FrameHeader`, then its pixels).
 //! Key expressions are `skelstream/<pipeline>/<topic>`.
@@ -12,7 +12,7 @@ pub mod process;
 use skelstream_protocol::{FrameHeader, Pose, Skeleton, StageMetrics};
 
 pub const MAGIC: [u8; 4] = *b"SKS\0";
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;
 pub const TAG_LEN: usize = 8;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -51,12 +51,14 @@ class Trace(ctypes.Structure):
     _fields_ = [("capture_ns", ctypes.c_uint64), ("stages", Stamp * 4)]
 
 
-@_named("skelstream::Head/v1")
+@_named("skelstream::Head/v2")
 class Head(ctypes.Structure):
-    _fields_ = [("seq", ctypes.c_uint64), ("index", ctypes.c_uint64), ("trace", Trace)]
+    _fields_ = [("seq", ctypes.c_uint64), ("index", ctypes.c_uint64),
+                ("origin", ctypes.c_uint32), ("_reserved", ctypes.c_uint32),
+                ("origin_index", ctypes.c_uint64), ("trace", Trace)]
 
 
-@_named("skelstream::FrameHeader/v1")
+@_named("skelstream::FrameHeader/v2")
 class FrameHeader(ctypes.Structure):
     _fields_ = [
         ("head", Head),
@@ -67,7 +69,7 @@ class FrameHeader(ctypes.Structure):
     ]
 
 
-@_named("skelstream::DistHeader/v1")
+@_named("skelstream::DistHeader/v2")
 class DistHeader(ctypes.Structure):
     _fields_ = [
         ("head", Head),
@@ -105,7 +107,7 @@ class SkelPoint(ctypes.Structure):
     _fields_ = [("x", ctypes.c_float), ("y", ctypes.c_float), ("radius", ctypes.c_float)]
 
 
-@_named("skelstream::Skeleton/v1")
+@_named("skelstream::Skeleton/v2")
 class Skeleton(ctypes.Structure):
     _fields_ = [
         ("head", Head),
@@ -125,7 +127,7 @@ class Skeleton(ctypes.Structure):
     ]
 
 
-@_named("skelstream::Pose/v2")
+@_named("skelstream::Pose/v3")
 class Pose(ctypes.Structure):
     _fields_ = [
         ("head", Head),
@@ -282,6 +284,9 @@ class PoseView:
     capture_realtime_ns: int = 0
     #: The fit stopped at the tracker's budget.
     cut: bool = False
+    #: Where its frame entered the pipeline: 0 for the pipeline's own
+    #: source, else the stage and slot of another publisher (Head.origin).
+    origin: int = 0
 
 
 def _pose_view(p: Pose) -> PoseView:
@@ -302,6 +307,7 @@ def _pose_view(p: Pose) -> PoseView:
         confidence=p.confidence,
         capture_realtime_ns=p.capture_realtime_ns,
         cut=bool(p.flags & POSE_FLAG_CUT),
+        origin=p.head.origin,
     )
 
 
@@ -407,7 +413,7 @@ def connect(pipeline: str, prefix: str = "iox2_") -> Client:
 # 8-byte tag b"SKS\0", u16 layout version, u16 kind (little-endian), then
 # the message's own bytes.
 WIRE_MAGIC = b"SKS\0"
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 WIRE_KINDS = {1: Pose, 2: Skeleton, 3: StageMetrics, 4: FrameHeader}
 
 

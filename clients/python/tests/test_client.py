@@ -35,6 +35,8 @@ def test_poses_frames_and_distance_maps(pipeline):
     assert all(0.0 < p.confidence <= 1.0 for p in poses if p.status == "tracked")
     assert all(0 < now - p.capture_realtime_ns < 60e9 for p in poses), \
         [now - p.capture_realtime_ns for p in poses]
+    # Head/v2: the pipeline's own frames (no injector here).
+    assert all(p.origin == 0 for p in poses), [p.origin for p in poses]
 
     frame = next(client.frames(timeout=30.0))
     assert frame.array.shape == (480, 640) and frame.array.dtype == np.uint8

@@ -27,11 +27,11 @@ def test_a_field_of_another_type_at_the_same_offset_is_found(binary):
 
     assert ctypes.sizeof(Pose) == ctypes.sizeof(skelstream.Pose)
     mine = skelstream.layout()
-    mine["types"]["skelstream::Pose/v2"]["fields"]["dof"]["type"] = \
+    mine["types"]["skelstream::Pose/v3"]["fields"]["dof"]["type"] = \
         skelstream.rust_type(dict(Pose._fields_)["dof"])
     diff = skelstream.layout_differences(rust_layout(binary), mine)
-    assert diff == ["skelstream::Pose/v2.dof: Python {'offset': 120, 'type': 'f32'}, "
-                    "Rust {'offset': 120, 'type': 'u32'}"], diff
+    assert diff == ["skelstream::Pose/v3.dof: Python {'offset': 136, 'type': 'f32'}, "
+                    "Rust {'offset': 136, 'type': 'u32'}"], diff
 
 
 def test_a_capacity_that_differs_is_found(binary):

@@ -357,11 +357,13 @@ impl Injector {
         fill(sample.payload_mut());
         let head = Head {
             seq,
-            index: 0,
             trace: Trace {
                 capture_ns: received_ns,
                 ..Trace::default()
             },
+            // index and origin: this client's port, and the stage it
+            // enters, write them.
+            ..Head::default()
         };
         *sample.user_header_mut() = FrameHeader {
             head,

@@ -2,16 +2,17 @@
 //! processes' metrics, and the poses against the ground truth. It turns
 //! them into the status line, the [`Report`] and the Prometheus text.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 use hdrhistogram::Histogram;
-use skelstream_protocol::{GroundTruth, Pose, StageId, StageMetrics, pose_status};
+use skelstream_protocol::{GroundTruth, Pose, StageId, StageMetrics, origin, pose_status};
 use skelstream_protocol::{STAGES, Trace};
 use skelstream_runtime::ledger::{self, LedgerMap};
 use skelstream_runtime::metrics::quantiles;
 
 use crate::report::{
-    Accuracy, BridgeReport, EffectorError, Frames, Report, StageReport, SteadyState, Tracking,
+    Accuracy, BridgeReport, EffectorError, Frames, PublisherFrames, Report, StageReport,
+    SteadyState, Tracking,
 };
 
 const PROCESSES: usize = StageId::ALL.len();
@@ -304,6 +305,67 @@ impl Monitor {
         }
     }
 
+    /// The frames of each origin (see [`Frames::publishers`]), from every
+    /// stage's ledger rows of that origin: what it took and refused, the
+    /// gaps of the origin's `origin_index` it skipped, what it held when
+    /// it died or at the stop; with `final_run`, what its upstream sent of
+    /// that origin after its last input (never seen) counts as dropped
+    /// there too. Empty unless every stage has a ledger.
+    fn publishers(&self, final_run: bool) -> BTreeMap<String, PublisherFrames> {
+        let mut out = BTreeMap::new();
+        let Some(ledgers) = StageId::STAGES
+            .iter()
+            .map(|&s| self.ledger(s))
+            .collect::<Option<Vec<_>>>()
+        else {
+            return out;
+        };
+        for row in 0..origin::CODES {
+            let code = origin::code(row);
+            let entry = origin::entry(code).expect("a code of its row");
+            let at_entry = &ledgers[entry.index()];
+            let mut p = PublisherFrames {
+                origin: code,
+                entered_at: entry.name().into(),
+                frames: match entry {
+                    StageId::Source => at_entry.origins[row].published,
+                    _ => at_entry.origins[row].taken,
+                },
+                poses: ledgers[StageId::Tracker.index()].origins[row].published,
+                ..PublisherFrames::default()
+            };
+            if entry != StageId::Source {
+                let k = row - 1 - (entry.index() - 1) * origin::SLOTS as usize;
+                p.publisher = Some(match at_entry.foreign_ids[k] {
+                    u128::MAX => "shared".into(),
+                    id => format!("{id:032x}"),
+                });
+            }
+            for s in StageId::WORKERS.into_iter().filter(|&s| s >= entry) {
+                let o = &ledgers[s.index()].origins[row];
+                let up = &ledgers[s.upstream().expect("a worker").index()].origins[row];
+                let unseen = if final_run && s > entry {
+                    up.published.saturating_sub(o.taken + o.skipped + o.pending)
+                } else {
+                    0
+                };
+                p.unseen += unseen;
+                p.dropped_at
+                    .insert(s.name().into(), o.skipped + o.crashed + unseen);
+                p.errors_at.insert(s.name().into(), o.errors);
+                p.in_flight_at_stop += o.pending + o.busy;
+            }
+            if row == 0 || p.frames > 0 {
+                let name = match entry {
+                    StageId::Source => "source".to_string(),
+                    _ => format!("{}/{}", entry.name(), (code & 0xff) - 1),
+                };
+                out.insert(name, p);
+            }
+        }
+        out
+    }
+
     /// Whether a finite source is done and every frame it sent has been
     /// accounted for by every stage.
     pub fn drained(&self) -> bool {
@@ -435,6 +497,7 @@ impl Monitor {
                 r.hangs.insert(s.name().into(), hangs(s));
             }
         }
+        frames.publishers = self.publishers(final_run);
         r.frames = frames;
         r.deadline = crate::report::Deadline {
             period_us: self.period_ns as f64 / 1000.0,

@@ -52,6 +52,49 @@ pub struct Frames {
     pub errors_at: BTreeMap<String, u64>,
     /// Frames in a stage's buffer or in its hands when the run stopped.
     pub in_flight_at_stop: u64,
+    /// The same accounting per publisher, by the origin code its frames
+    /// carry (`source`: the pipeline's own; `<stage>/<slot>`: a publisher
+    /// outside the pipeline on that stage's topic), each with
+    /// `frames = poses + Σ dropped_at + Σ errors_at + in_flight_at_stop`;
+    /// their sums are the figures above. Empty when a stage ran without a
+    /// ledger.
+    #[serde(default)]
+    pub publishers: BTreeMap<String, PublisherFrames>,
+}
+
+/// What became of one publisher's frames (see [`Frames::publishers`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PublisherFrames {
+    /// The code its frames carry (`Head::origin`).
+    pub origin: u32,
+    /// The stage its frames entered at (`source` for the pipeline's own).
+    pub entered_at: String,
+    /// Its iceoryx2 publisher id, in hex; `shared` for the last slot of a
+    /// stage when more publishers came than it has slots; none for the
+    /// pipeline's source.
+    pub publisher: Option<String>,
+    /// Frames it published (the source), or that its stage of entry took.
+    pub frames: u64,
+    pub poses: u64,
+    pub dropped_at: BTreeMap<String, u64>,
+    pub errors_at: BTreeMap<String, u64>,
+    pub in_flight_at_stop: u64,
+    /// Of `dropped_at`, frames a stage never saw go missing: published by
+    /// its upstream after the last one of this origin it took (it was
+    /// down, or it is the end of a run cut short); the rest were gaps of
+    /// the origin's `origin_index`, each seen.
+    pub unseen: u64,
+}
+
+impl PublisherFrames {
+    /// Frames in minus frames accounted for: 0 when exact.
+    pub fn balance(&self) -> i64 {
+        self.frames as i64
+            - (self.poses
+                + self.dropped_at.values().sum::<u64>()
+                + self.errors_at.values().sum::<u64>()
+                + self.in_flight_at_stop) as i64
+    }
 }
 
 impl Frames {
@@ -244,6 +287,22 @@ impl Report {
             f.errors(),
             f.in_flight_at_stop
         );
+        if injected > 0 {
+            for (name, p) in &f.publishers {
+                let _ = writeln!(
+                    o,
+                    "  {name}{}: {} frames, {} poses, {} dropped, {} refused, {} in flight",
+                    p.publisher
+                        .as_ref()
+                        .map_or(String::new(), |id| format!(" (publisher {id})")),
+                    p.frames,
+                    p.poses,
+                    p.dropped_at.values().sum::<u64>(),
+                    p.errors_at.values().sum::<u64>(),
+                    p.in_flight_at_stop
+                );
+            }
+        }
         let _ = writeln!(
             o,
             "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9}",

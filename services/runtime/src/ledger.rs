@@ -14,7 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skelstream_protocol::StageId;
+use skelstream_protocol::{StageId, origin};
 
 /// `last_index` when no input was taken yet.
 pub const NONE: u64 = u64::MAX;
@@ -70,12 +70,42 @@ pub struct Ledger {
     /// covered lens, a threshold to check), segmented from gray frames.
     pub empty: AtomicU64,
     pub full: AtomicU64,
+    /// The counts above again, per origin of the frames (the place of
+    /// their [`Head::origin`](skelstream_protocol::Head::origin) code):
+    /// each publisher's frames accounted for apart.
+    pub origins: [OriginRow; origin::CODES],
+    /// The place in `origins` of the input held (`busy`), or of the last.
+    pub busy_row: AtomicU64,
+    /// The iceoryx2 ids (low, high 64 bits) of the foreign publishers that
+    /// took this stage's slots (0: free; [`SHARED`] in both halves: the
+    /// last slot, taken by more than one).
+    pub foreign_ids: [[AtomicU64; 2]; origin::SLOTS as usize],
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
     /// [`jitter_bucket`], and the largest, ns.
     pub jitter: [AtomicU64; JITTER_BUCKETS],
     pub jitter_max_ns: AtomicU64,
 }
+
+/// One origin's counts in a stage's ledger (see [`Ledger`]'s fields of
+/// the same names). `taken` counts the inputs of a foreign publisher too
+/// at the stage it entered.
+#[repr(C)]
+#[derive(Debug)]
+pub struct OriginRow {
+    pub published: AtomicU64,
+    pub taken: AtomicU64,
+    pub errors: AtomicU64,
+    pub skipped: AtomicU64,
+    pub crashed: AtomicU64,
+    pub pending: AtomicU64,
+    /// The next `origin_index` expected from the upstream (0: none taken
+    /// yet), so that a jump counts as skipped.
+    pub next_index: AtomicU64,
+}
+
+/// A foreign slot shared by more publishers than there are slots.
+pub const SHARED: u64 = u64::MAX;
 
 /// Buckets of the clock-jitter histogram: under 1 µs, then 8 per doubling
 /// from 1 µs (each at most 9 % wide) up to 55 ms, the last one open.
@@ -184,8 +214,39 @@ impl Ledger {
             simplified: Self::get(&self.simplified),
             empty: Self::get(&self.empty),
             full: Self::get(&self.full),
+            origins: std::array::from_fn(|r| {
+                let o = &self.origins[r];
+                OriginCounts {
+                    published: Self::get(&o.published),
+                    taken: Self::get(&o.taken),
+                    errors: Self::get(&o.errors),
+                    skipped: Self::get(&o.skipped),
+                    crashed: Self::get(&o.crashed),
+                    pending: Self::get(&o.pending),
+                    busy: u64::from(
+                        Self::get(&self.busy) == 1 && Self::get(&self.busy_row) == r as u64,
+                    ),
+                }
+            }),
+            foreign_ids: std::array::from_fn(|k| {
+                let [lo, hi] = &self.foreign_ids[k];
+                (Self::get(hi) as u128) << 64 | Self::get(lo) as u128
+            }),
         }
     }
+}
+
+/// One origin's counts, copied out (`busy`: 1 when the input held is of
+/// this origin).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OriginCounts {
+    pub published: u64,
+    pub taken: u64,
+    pub errors: u64,
+    pub skipped: u64,
+    pub crashed: u64,
+    pub pending: u64,
+    pub busy: u64,
 }
 
 /// What a ledger holds, copied out.
@@ -206,6 +267,9 @@ pub struct Counts {
     pub simplified: u64,
     pub empty: u64,
     pub full: u64,
+    pub origins: [OriginCounts; origin::CODES],
+    /// The publisher ids of the foreign slots (0: free; all ones: shared).
+    pub foreign_ids: [u128; origin::SLOTS as usize],
 }
 
 /// A ledger mapped from its file (shared with the other processes that

@@ -2,7 +2,7 @@
 //! `metrics` message. Recording allocates nothing.
 
 use hdrhistogram::Histogram;
-use skelstream_protocol::{Quantiles, StageId, StageMetrics, Trace};
+use skelstream_protocol::{Head, Quantiles, StageId, StageMetrics, Trace, origin};
 
 use crate::ledger::{self, Ledger, LedgerMap};
 use crate::process::{allocations, cpu_ns, now_ns};
@@ -10,6 +10,12 @@ use crate::process::{allocations, cpu_ns, now_ns};
 /// Frames processed before the allocation count starts: the first frames
 /// grow the reused buffers to their working size.
 pub const WARM_UP_FRAMES: u64 = 30;
+
+/// The place in [`Ledger::origins`] of the input held (in range even
+/// on a ledger file written by something else).
+fn busy_row(l: &Ledger) -> usize {
+    (Ledger::get(&l.busy_row) as usize).min(origin::CODES - 1)
+}
 
 fn histogram() -> Histogram<u64> {
     // 1 ns to 100 s, 3 significant digits: ~30 kB, allocated once.
@@ -81,6 +87,7 @@ impl StageStats {
     ) -> Self {
         let busy = Ledger::get(&ledger.busy);
         Ledger::add(&ledger.crashed, busy);
+        Ledger::add(&ledger.origins[busy_row(&ledger)].crashed, busy);
         Ledger::set(&ledger.busy, 0);
         Ledger::add(&ledger.incarnations, 1);
         StageStats {
@@ -147,15 +154,27 @@ impl StageStats {
     /// before (a topic's history, replayed to a restarted consumer) and
     /// is not taken: false. From another publisher it is a frame entering
     /// the pipeline here (`foreign`).
-    pub fn input(&mut self, publisher: u128, index: u64) -> bool {
+    ///
+    /// Each input is counted again under its origin (see
+    /// [`Ledger::origins`]): from the upstream stage, the `origin` of its
+    /// head, whose `origin_index` jumps count as skipped for that origin
+    /// alone; from another publisher, the code of the slot this stage
+    /// gives that publisher.
+    pub fn input(&mut self, publisher: u128, head: &Head) -> bool {
         if !self.is_upstream(publisher) {
-            Ledger::add(&self.ledger.foreign, 1);
-            Ledger::set(&self.ledger.busy, 1);
+            let row = origin::row(origin::foreign(self.stage, self.foreign_slot(publisher)))
+                .expect("a worker's slot has a code");
+            let l = &self.ledger;
+            Ledger::add(&l.foreign, 1);
+            Ledger::add(&l.origins[row].taken, 1);
+            Ledger::set(&l.busy_row, row as u64);
+            Ledger::set(&l.busy, 1);
             self.dirty = true;
             return true;
         }
         let l = &self.ledger;
         let last = Ledger::get(&l.last_index);
+        let index = head.index;
         let gap = match last {
             // The first input: the inputs before it were never taken.
             ledger::NONE => index,
@@ -165,15 +184,46 @@ impl StageStats {
         Ledger::add(&l.skipped, gap);
         Ledger::set(&l.last_index, index);
         Ledger::add(&l.taken, 1);
+        // The upstream is a stage of this pipeline: its codes are valid.
+        let row = origin::row(head.origin).unwrap_or(0);
+        let o = &l.origins[row];
+        let next = Ledger::get(&o.next_index);
+        Ledger::add(&o.skipped, head.origin_index.saturating_sub(next));
+        Ledger::set(&o.next_index, head.origin_index.max(next) + 1);
+        Ledger::add(&o.taken, 1);
+        Ledger::set(&l.busy_row, row as u64);
         Ledger::set(&l.busy, 1);
         self.dirty = true;
         true
     }
 
+    /// The slot of foreign publisher `publisher`: the one it took before,
+    /// else the first free one, else the last (then shared).
+    fn foreign_slot(&self, publisher: u128) -> u32 {
+        let ids = &self.ledger.foreign_ids;
+        let id =
+            |k: usize| (Ledger::get(&ids[k][1]) as u128) << 64 | Ledger::get(&ids[k][0]) as u128;
+        let last = ids.len() - 1;
+        let k = (0..ids.len())
+            .find(|&k| id(k) == publisher || id(k) == 0)
+            .unwrap_or(last);
+        let now = id(k);
+        if now == 0 {
+            Ledger::set(&ids[k][0], publisher as u64);
+            Ledger::set(&ids[k][1], (publisher >> 64) as u64);
+        } else if now != publisher {
+            Ledger::set(&ids[k][0], ledger::SHARED);
+            Ledger::set(&ids[k][1], ledger::SHARED);
+        }
+        k as u32
+    }
+
     /// An input left in the buffer at a stop (it stays in flight).
-    pub fn pending(&mut self, publisher: u128) {
+    pub fn pending(&mut self, publisher: u128, head: &Head) {
         if self.is_upstream(publisher) {
             Ledger::add(&self.ledger.pending, 1);
+            let row = origin::row(head.origin).unwrap_or(0);
+            Ledger::add(&self.ledger.origins[row].pending, 1);
         }
     }
 
@@ -184,7 +234,15 @@ impl StageStats {
 
     /// An input refused (or, for the source, a frame it could not make).
     pub fn error(&mut self) {
+        // An error without an input held (a receive error, the source's)
+        // is the pipeline's own.
+        let row = if Ledger::get(&self.ledger.busy) == 1 {
+            busy_row(&self.ledger)
+        } else {
+            0
+        };
         Ledger::add(&self.ledger.errors, 1);
+        Ledger::add(&self.ledger.origins[row].errors, 1);
         Ledger::set(&self.ledger.busy, 0);
         self.dirty = true;
     }
@@ -201,15 +259,25 @@ impl StageStats {
     /// done), just before it is sent: a process killed in the middle of a
     /// send then leaves a count the next stage agrees with (it sees the
     /// index, or its gap), not one short.
-    pub fn count_output(&mut self) {
+    ///
+    /// Returns the output's origin (its input's; the source's own frames
+    /// are [`origin::OWN`]) and its `origin_index`, for its head.
+    pub fn count_output(&mut self) -> (u32, u64) {
+        let row = busy_row(&self.ledger);
+        let o = &self.ledger.origins[row];
+        let origin_index = Ledger::get(&o.published);
         Ledger::set(&self.ledger.busy, 0);
         Ledger::add(&self.ledger.published, 1);
+        Ledger::add(&o.published, 1);
+        (origin::code(row), origin_index)
     }
 
     /// Takes back [`StageStats::count_output`] after a send that failed.
     pub fn uncount_output(&mut self) {
         let p = Ledger::get(&self.ledger.published);
         Ledger::set(&self.ledger.published, p.saturating_sub(1));
+        let o = &self.ledger.origins[busy_row(&self.ledger)].published;
+        Ledger::set(o, Ledger::get(o).saturating_sub(1));
     }
 
     /// Records an output sent (counted by [`StageStats::count_output`]):
@@ -345,11 +413,26 @@ mod tests {
     /// Seen failing with the gap computed as `index - last` (one too
     /// many per jump) and with another publisher's frames taken for the
     /// upstream's.
+    /// The head of an upstream's message `index` of the source's own
+    /// frames only (so its `origin_index` is its `index`).
+    fn own(index: u64) -> Head {
+        at(index, origin::OWN, index)
+    }
+
+    fn at(index: u64, origin: u32, origin_index: u64) -> Head {
+        Head {
+            index,
+            origin,
+            origin_index,
+            ..Head::default()
+        }
+    }
+
     #[test]
     fn gaps_in_the_upstream_index_count_as_skipped() {
         let mut s = StageStats::new(StageId::Distmap, 0);
         for i in [1, 2, 5, 6, 10] {
-            s.input(7, i);
+            s.input(7, &own(i));
         }
         assert_eq!(
             s.dropped(),
@@ -360,13 +443,13 @@ mod tests {
         // Another publisher (an injector) beside the upstream: its frames
         // enter here, and make no gap in the upstream's.
         for (p, i) in [(9, 0), (7, 11), (9, 1), (7, 12), (9, 3)] {
-            s.input(p, i);
+            s.input(p, &own(i));
         }
         assert_eq!(s.dropped(), 6);
         assert_eq!(Ledger::get(&s.ledger().foreign), 3);
         assert_eq!(Ledger::get(&s.ledger().taken), 7);
         // A message seen before (history) is not taken again.
-        assert!(!s.input(7, 12));
+        assert!(!s.input(7, &own(12)));
         assert_eq!(Ledger::get(&s.ledger().taken), 7);
     }
 
@@ -384,11 +467,79 @@ mod tests {
         Ledger::set(&l.busy, 1);
         let mut s = StageStats::with_ledger(StageId::Distmap, 1, l, None);
         assert_eq!(s.dropped(), 1, "frame 41, held by the dead incarnation");
-        s.input(3, 50);
+        s.input(3, &own(50));
         assert_eq!(s.dropped(), 1 + 8, "frames 42..=49, sent while it was down");
         s.published_output(&Trace::default(), 1, 2);
         assert_eq!(s.published(), 42);
         assert_eq!(Ledger::get(&s.ledger().busy), 0);
+    }
+
+    /// Each origin's frames are counted apart, from what the stage saw:
+    /// a jump of an origin's `origin_index` is skipped for that origin
+    /// only, the sum over origins is the stage's own count (from the
+    /// `index`), outputs carry their input's origin and a count of its
+    /// own, errors and a crash go to the origin of the input held, and
+    /// foreign publishers get a slot each, the last one shared. Seen
+    /// failing with the gap taken from `index` for every origin (a double
+    /// count), with the output's origin taken from the slot instead of the
+    /// input, and with the crash counted under the source's frames.
+    #[test]
+    fn every_origin_is_accounted_for_apart() {
+        let foreign = origin::foreign(StageId::Distmap, 0);
+        let fr = origin::row(foreign).unwrap();
+        let l = LedgerMap::private();
+        let mut s = StageStats::with_ledger(StageId::Skeleton, 0, l, None);
+        // The upstream sent (index, origin, origin_index): own 0, 1, 2,
+        // foreign 0, own 3, foreign 1, 2, own 4; this stage saw these.
+        // Its outputs are numbered per origin: own 0, 1, 2; foreign 0, 1.
+        let seen = [
+            (0, 0, 0, 0),
+            (2, 0, 2, 1),
+            (3, foreign, 0, 0),
+            (6, foreign, 2, 1),
+            (7, 0, 4, 2),
+        ];
+        for (i, o, oi, out) in seen {
+            assert!(s.input(7, &at(i, o, oi)));
+            assert_eq!(s.count_output(), (o, out));
+            // A send that failed is taken back.
+            s.uncount_output();
+            assert_eq!(s.count_output(), (o, out));
+        }
+        let c = s.ledger().counts();
+        assert_eq!(c.skipped, 3, "indices 1, 4, 5");
+        assert_eq!(c.origins[0].skipped, 2, "own 1 and 3");
+        assert_eq!(c.origins[fr].skipped, 1, "foreign 1");
+        assert_eq!((c.origins[0].taken, c.origins[fr].taken), (3, 2));
+        assert_eq!((c.origins[0].published, c.origins[fr].published), (3, 2));
+        // An error and a crash fall to the origin of the input held.
+        s.input(7, &at(8, foreign, 3));
+        s.error();
+        s.input(7, &at(9, foreign, 4));
+        let l = std::mem::replace(&mut s.ledger, LedgerMap::private());
+        let s = StageStats::with_ledger(StageId::Skeleton, 1, l, None);
+        let c = s.ledger().counts();
+        assert_eq!((c.origins[fr].errors, c.origins[fr].crashed), (1, 1));
+        assert_eq!((c.origins[0].errors, c.origins[0].crashed), (0, 0));
+        assert_eq!((c.errors, c.crashed), (1, 1));
+
+        // Five foreign publishers at the distance map: four slots, the
+        // last shared.
+        let mut d = StageStats::new(StageId::Distmap, 0);
+        d.input(1, &own(0));
+        for p in [10u128, 11, 12, 13, 14, 10] {
+            d.input(p << 64 | 5, &own(0));
+            let (o, _) = d.count_output();
+            assert_eq!(origin::entry(o), Some(StageId::Distmap));
+        }
+        let c = d.ledger().counts();
+        let taken: Vec<u64> = (0..origin::SLOTS)
+            .map(|k| c.origins[origin::row(origin::foreign(StageId::Distmap, k)).unwrap()].taken)
+            .collect();
+        assert_eq!(taken, [2, 1, 1, 2]);
+        assert_eq!(c.foreign_ids[0], 10 << 64 | 5);
+        assert_eq!(c.foreign_ids[3], u128::MAX, "shared by 13 and 14");
+        assert_eq!(c.foreign, 6);
     }
 
     #[test]

@@ -259,7 +259,8 @@ impl<C: Channel> Output<C> {
         received_ns: u64,
         stats: &mut StageStats,
     ) -> Result<(), PortError> {
-        stats.count_output();
+        let mut head = head;
+        (head.origin, head.origin_index) = stats.count_output();
         match self.send(sample, head, received_ns) {
             Ok(s) => {
                 stats.record_output(&s.trace, s.received_ns, s.published_ns);
@@ -383,7 +384,7 @@ impl<C: Channel> Input<C> {
     /// upstream's as pending (in flight).
     pub fn release_pending(&self, stats: &mut StageStats) {
         while let Ok(Some(s)) = self.receive() {
-            stats.pending(s.origin().value());
+            stats.pending(s.origin().value(), C::head(&s));
         }
     }
 
@@ -430,11 +431,9 @@ impl<C: Channel> Input<C> {
         if self.origin.replace(origin) != origin {
             self.new_origin.set(true);
         }
-        stats
-            .input(origin, C::head(&sample).index)
-            .then_some(Taken {
-                sample,
-                received_ns,
-            })
+        stats.input(origin, C::head(&sample)).then_some(Taken {
+            sample,
+            received_ns,
+        })
     }
 }

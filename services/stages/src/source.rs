@@ -98,11 +98,11 @@ impl Out {
         }
         let head = Head {
             seq: self.seq(),
-            index: 0,
             trace: Trace {
                 capture_ns,
                 ..Trace::default()
             },
+            ..Head::default()
         };
         let header = |format| FrameHeader {
             head,

@@ -3,7 +3,10 @@
 
 use std::time::{Duration, Instant};
 
-use skelstream_protocol::{FrameHeader, Head, MAX_EDGES, StageId, StageMetrics, Topic, pixel};
+use skelstream_protocol::{
+    FrameHeader, Head, MAX_EDGES, SkelEdge, SkelNode, StageId, StageMetrics, Topic, node_kind,
+    pixel,
+};
 use skelstream_runtime::Ipc;
 use skelstream_runtime::ipc::notify;
 use skelstream_tests::*;
@@ -428,4 +431,126 @@ fn chaos_kills_and_a_hang_lose_only_what_they_must() {
         times[times.len() / 2] / 1000,
         times[times.len() - 1] / 1000,
     );
+}
+
+/// Frames of other publishers beside the pipeline's own, while the
+/// synthetic source plays 600 frames at 60 fps: an injector on the frames
+/// topic (steady at 200 fps, with bursts of 3) and one on the skeleton
+/// topic (a two-node skeleton at about 140 fps, one in four of them
+/// refused: an edge to a node that does not exist). Each enters at its
+/// stage (the distance map, the tracker), every stage counts each
+/// origin's frames apart (by the `origin_index` of its inputs), and the
+/// report's per-publisher accounting is exact for each and matches the
+/// observer's poses per origin; the injected frames outrun the pipeline,
+/// so some are dropped past their stage of entry, and those drops and the
+/// refusals are theirs. Seen failing with the entry stage not stamping
+/// its code on foreign frames (their poses counted as the source's) and
+/// with a skipped origin index not counted (`unseen` at `source`).
+#[test]
+fn every_publishers_frames_are_accounted_for_apart() {
+    use skelstream_client::Client;
+    use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+    let dir = scratch_dir("publishers");
+    let (name, prefix) = names("publishers");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "600", "--fps", "60"].map(String::from));
+    let observer = Recorder::start(&name, &prefix);
+    let child = spawn(&args);
+    observer.wait_for_poses(10);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let frames = {
+        let (name, prefix, stop) = (name.clone(), prefix.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let (w, h) = (640usize, 480usize);
+            let mut bar = vec![0u8; w * h];
+            for y in 232..=248 {
+                bar[y * w + 312..=y * w + 500].fill(1);
+            }
+            let client = Client::connect(&name, &prefix).unwrap();
+            let mut injector = client.injector(w * h).unwrap();
+            let mut sent = 0u64;
+            while !stop.load(Relaxed) {
+                let burst = if sent.is_multiple_of(20) { 3 } else { 1 };
+                for _ in 0..burst {
+                    injector.send(1_000_000 + sent, &bar, w, h).unwrap();
+                    sent += 1;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            sent
+        })
+    };
+    let skeletons = {
+        let (name, prefix, stop) = (name.clone(), prefix.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let ipc = Ipc::new(&name, "skelinj", &prefix).unwrap();
+            let publisher = ipc.publisher(&ipc.skeleton().unwrap()).unwrap();
+            let notifier = ipc.notifier(Topic::Skeleton).unwrap();
+            let mut sent = 0u64;
+            while !stop.load(Relaxed) {
+                let sample = publisher.loan_uninit().unwrap();
+                // SAFETY: shared memory is initialised and a Skeleton is
+                // plain numbers.
+                let mut sample = unsafe { sample.assume_init() };
+                let m = sample.payload_mut();
+                m.head.seq = 2_000_000 + sent;
+                (m.width, m.height, m.node_count, m.edge_count, m.point_count) =
+                    (640, 480, 2, 1, 0);
+                m.nodes[0] = SkelNode {
+                    x: 320.0,
+                    y: 240.0,
+                    radius: 8.0,
+                    degree: 1,
+                    kind: node_kind::END,
+                };
+                m.nodes[1] = SkelNode {
+                    x: 500.0,
+                    ..m.nodes[0]
+                };
+                m.edges[0] = SkelEdge {
+                    a: 0,
+                    b: if sent % 4 == 3 { 9 } else { 1 },
+                    length: 180.0,
+                    points_start: 0,
+                    points_end: 0,
+                };
+                sample.send().unwrap();
+                notify(&notifier);
+                sent += 1;
+                std::thread::sleep(Duration::from_millis(7));
+            }
+            sent
+        })
+    };
+    std::thread::sleep(Duration::from_secs(4));
+    stop.store(true, Relaxed);
+    let sent = [frames.join().unwrap(), skeletons.join().unwrap()];
+    let out = wait_with_timeout(child, TIMEOUT);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    observer.finish().assert_observed(&r);
+    let p = &r.frames.publishers;
+    let keys: Vec<&str> = p.keys().map(String::as_str).collect();
+    assert_eq!(keys, ["distmap/0", "source", "tracker/0"], "{p:?}");
+    assert_eq!(p["source"].frames, 600, "{p:?}");
+    for (k, stage, sent) in [
+        ("distmap/0", "distmap", sent[0]),
+        ("tracker/0", "tracker", sent[1]),
+    ] {
+        let f = &p[k];
+        assert_eq!(f.entered_at, stage, "{k}: {f:?}");
+        assert!(
+            f.publisher.as_ref().is_some_and(|id| id.len() == 32),
+            "{k}: {f:?}"
+        );
+        assert!(f.poses > 0 && f.frames <= sent, "{k}: {sent} sent: {f:?}");
+    }
+    let f = &p["distmap/0"];
+    assert!(
+        f.dropped_at["skeleton"] + f.dropped_at["tracker"] > 0,
+        "no injected frame dropped past the distance map: {f:?}"
+    );
+    assert!(p["tracker/0"].errors_at["tracker"] > 0, "{p:?}");
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
