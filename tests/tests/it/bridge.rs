@@ -233,6 +233,20 @@ fn remote_frames_are_tracked_and_a_killed_bridge_comes_back_without_the_pipeline
         assert_eq!(r.restarts[s], 0, "{s}: {r:?}");
     }
     assert!(r.stages["distmap"].processed >= 2, "{r:?}");
+    // The remote frames are accounted for per publisher: each bridge
+    // incarnation's publisher has its own slot at the distance map, and
+    // each one's frames add up.
+    let bridges: Vec<_> = r
+        .frames
+        .publishers
+        .iter()
+        .filter(|(k, _)| k.starts_with("distmap/"))
+        .collect();
+    assert_eq!(bridges.len(), 2, "{:?}", r.frames.publishers);
+    for (k, p) in &r.frames.publishers {
+        assert_eq!(p.balance(), 0, "{k}: {p:?}");
+    }
+    assert!(bridges.iter().all(|(_, p)| p.poses >= 1), "{bridges:?}");
 }
 
 #[test]
