@@ -140,6 +140,14 @@ pub struct Params {
     pub budget_us: u64,
     /// y4m: hold the input to `pipeline.fps` instead of its own rate.
     pub pace: bool,
+    /// y4m: the input runs at its own rate (a camera, a network stream,
+    /// `ffmpeg -re`), so the frames it queued while the pipeline started
+    /// are stale: those that arrive back to back (within a quarter of the
+    /// stream's frame period of the next) before the first is published
+    /// are skipped and counted (`frames.skipped_at_start`), and the
+    /// pipeline starts on a live frame. Off: every frame of the input is
+    /// published (a file processed as fast as it decodes).
+    pub live: bool,
     /// Publish each gray frame on the `camera` topic beside its
     /// silhouette (same `seq`), for `record` and `viewer` to draw over
     /// (gray sources only).
@@ -176,6 +184,7 @@ impl Default for Params {
             empty_frames: 0,
             budget_us: 0,
             pace: false,
+            live: false,
             publish_gray: false,
             stream_header: String::new(),
         }

@@ -37,6 +37,11 @@ pub struct Args {
     /// the real image.
     #[arg(long)]
     publish_gray: bool,
+    /// The y4m input runs at its own rate (a camera, a stream, `ffmpeg
+    /// -re`): the frames it queued while the pipeline started are skipped
+    /// and counted (`source.live`, `frames.skipped_at_start`).
+    #[arg(long)]
+    live: bool,
     /// The model: a preset (arm2, arm3, arm6, stick-figure) or a TOML file.
     #[arg(long)]
     model: Option<String>,
@@ -136,6 +141,7 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     if args.publish_gray {
         c.source.publish_gray = true;
     }
+    c.source.live |= args.live;
     if let Some(v) = &args.metrics_addr {
         c.metrics.addr = v.clone();
     }
@@ -173,6 +179,17 @@ pub fn run(args: Args) -> Result<()> {
     let lock = skelstream_launcher::exclusive::lock(&p.name, &p.ipc_prefix)?;
     if size_and_validate(&args, &mut config)? == Sized::Stopped {
         return Ok(());
+    }
+    let budgets = config.auto_budgets();
+    if !budgets.is_empty() {
+        let said: Vec<String> = budgets
+            .iter()
+            .map(|(s, us)| format!("{s} {us} µs"))
+            .collect();
+        tracing::info!(
+            "budgets per frame from the input's frame rate: {} ([pipeline] budgets = \"none\" to run without)",
+            said.join(", ")
+        );
     }
     // A real-time policy this process may not have: refused here (exit 2)
     // when required, else said once and the stages run at normal priority.

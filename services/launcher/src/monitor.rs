@@ -498,6 +498,7 @@ impl Monitor {
             }
         }
         frames.publishers = self.publishers(final_run);
+        frames.skipped_at_start = self.ledger(StageId::Source).map_or(0, |l| l.stale);
         r.frames = frames;
         r.deadline = crate::report::Deadline {
             period_us: self.period_ns as f64 / 1000.0,
@@ -605,6 +606,11 @@ impl Monitor {
                 "learned",
                 "source: gray frames the background model learned (not published)",
                 Box::new(|s| self.ledger(s).map_or(0, |l| l.learned)),
+            ),
+            (
+                "stale",
+                "source: a live input's frames queued while the pipeline started, skipped (not published)",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.stale)),
             ),
             (
                 "restarts",

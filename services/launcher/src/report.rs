@@ -60,6 +60,11 @@ pub struct Frames {
     /// ledger.
     #[serde(default)]
     pub publishers: BTreeMap<String, PublisherFrames>,
+    /// A live input's frames queued while the pipeline started, skipped by
+    /// the source before its first (`[source] live`): never published, so
+    /// outside the equation.
+    #[serde(default)]
+    pub skipped_at_start: u64,
 }
 
 /// What became of one publisher's frames (see [`Frames::publishers`]).
@@ -277,10 +282,11 @@ impl Report {
             "skelstream run `{}`: {} frames published{}, {} poses, {} dropped, {} refused, {} in flight at the stop\n",
             self.pipeline,
             f.published,
-            if injected > 0 {
-                format!(" (and {injected} injected)")
-            } else {
-                String::new()
+            match (injected, f.skipped_at_start) {
+                (0, 0) => String::new(),
+                (i, 0) => format!(" (and {i} injected)"),
+                (0, k) => format!(" ({k} queued before the start skipped)"),
+                (i, k) => format!(" (and {i} injected; {k} queued before the start skipped)"),
             },
             f.poses,
             f.dropped(),

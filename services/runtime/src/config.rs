@@ -81,7 +81,28 @@ pub struct Pipeline {
     /// The iceoryx2 resource prefix (files in /dev/shm and /tmp/iceoryx2):
     /// a test or a deployment isolates its shared memory by changing it.
     pub ipc_prefix: String,
+    /// Time budgets per frame for a camera or a file (the y4m and images
+    /// sources): `auto` gives the skeleton and the tracker a share of the
+    /// frame period ([`PipelineConfig::auto_budgets`]) unless their
+    /// `budget_us` says otherwise; `none` leaves every budget as
+    /// configured (0: none). The synthetic source gets none either way.
+    pub budgets: Budgets,
 }
+
+/// See [`Pipeline::budgets`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Budgets {
+    #[default]
+    Auto,
+    None,
+}
+
+/// The skeleton's and the tracker's shares of the frame period under
+/// `budgets = "auto"`: 6 and 3 ms at 60 fps, what keeps a 1280×720 real
+/// clip at 0 % dropped on one core with the distance map's 3–4 ms and the
+/// source's ~1 ms (README, "A time budget per frame").
+pub const AUTO_SHARES: [(StageId, f64); 2] = [(StageId::Skeleton, 0.36), (StageId::Tracker, 0.18)];
 
 impl Default for Pipeline {
     fn default() -> Self {
@@ -96,6 +117,7 @@ impl Default for Pipeline {
             frames: 0,
             consumers: 3,
             ipc_prefix: crate::ipc::DEFAULT_PREFIX.into(),
+            budgets: Budgets::Auto,
         }
     }
 }
@@ -271,6 +293,43 @@ impl PipelineConfig {
             path: path.into(),
             why: e.to_string(),
         })
+    }
+
+    /// Under `budgets = "auto"`, with a y4m or images source: gives each
+    /// stage of [`AUTO_SHARES`] whose `budget_us` is 0 its share of the
+    /// frame period, the period of the y4m stream's own rate (its header's
+    /// `F`, unless `source.pace` holds it to `pipeline.fps`) or else of
+    /// `pipeline.fps`. Returns the budgets it set, µs, for the log.
+    pub fn auto_budgets(&mut self) -> Vec<(StageId, u64)> {
+        use skelstream_source::SourceKind;
+        if self.pipeline.budgets == Budgets::None || self.source.kind == SourceKind::Synthetic {
+            return Vec::new();
+        }
+        let stream_fps = match self.source.kind {
+            SourceKind::Y4m if !self.source.pace => {
+                skelstream_source::y4m::parse_header(self.source.stream_header.as_bytes())
+                    .ok()
+                    .and_then(|h| h.fps)
+            }
+            _ => None,
+        };
+        let fps = stream_fps
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .unwrap_or(self.pipeline.fps);
+        let period_us = 1e6 / fps;
+        let mut set = Vec::new();
+        for (s, share) in AUTO_SHARES {
+            let b = match s {
+                StageId::Skeleton => &mut self.skeleton.budget_us,
+                StageId::Tracker => &mut self.tracker.budget_us,
+                _ => unreachable!("AUTO_SHARES holds the skeleton and the tracker"),
+            };
+            if *b == 0 {
+                *b = ((period_us * share).round() as u64).clamp(1, MAX_BUDGET_US);
+                set.push((s, *b));
+            }
+        }
+        set
     }
 
     /// Stage `s`'s time budget per frame, µs (`[<stage>] budget_us`; 0:
@@ -530,6 +589,38 @@ mod tests {
         assert_eq!(c.pipeline.max_width, 640);
         let back = PipelineConfig::from_toml(&c.to_toml()).unwrap();
         assert_eq!(back, c);
+    }
+
+    /// A camera or a file gets budgets from its frame period (the y4m
+    /// header's rate first), an explicit budget stays, `budgets = "none"`
+    /// and the synthetic source get none. Seen failing with the shares of
+    /// the two stages swapped and with the header's rate ignored.
+    #[test]
+    fn a_camera_or_a_file_gets_budgets_from_its_frame_period() {
+        let budgets = |toml: &str, header: &str| {
+            let mut c = PipelineConfig::from_toml(toml).unwrap();
+            c.source.stream_header = header.into();
+            c.auto_budgets();
+            (
+                c.budget_us(StageId::Skeleton),
+                c.budget_us(StageId::Tracker),
+                c.budget_us(StageId::Distmap),
+            )
+        };
+        let y4m = "[source]\nkind = \"y4m\"\n";
+        assert_eq!(budgets(y4m, ""), (6000, 3000, 0), "60 fps");
+        assert_eq!(budgets(y4m, "YUV4MPEG2 W64 H48 F30:1"), (12000, 6000, 0));
+        assert_eq!(budgets(y4m, "YUV4MPEG2 W64 H48 F25:1"), (14400, 7200, 0));
+        let paced = format!("{y4m}pace = true\n[pipeline]\nfps = 30.0\n");
+        assert_eq!(budgets(&paced, "YUV4MPEG2 W64 H48 F60:1"), (12000, 6000, 0));
+        let explicit = format!("{y4m}[tracker]\nbudget_us = 4000\n");
+        assert_eq!(budgets(&explicit, ""), (6000, 4000, 0));
+        let none = format!("{y4m}[pipeline]\nbudgets = \"none\"\n");
+        assert_eq!(budgets(&none, ""), (0, 0, 0));
+        let images = "[source]\nkind = \"images\"\n[pipeline]\nfps = 120.0\n";
+        assert_eq!(budgets(images, ""), (3000, 1500, 0));
+        assert_eq!(budgets("", ""), (0, 0, 0), "the synthetic source");
+        assert!(err("[pipeline]\nbudgets = \"some\"").contains("budgets"));
     }
 
     #[test]

@@ -58,6 +58,9 @@ pub struct Ledger {
     /// The source's gray frames learned by its background model (not
     /// published: the model's bootstrap).
     pub learned: AtomicU64,
+    /// The source's input frames skipped before its first (a live input's
+    /// frames queued while the pipeline started; not published).
+    pub stale: AtomicU64,
     /// Outputs that took longer than the stage's `budget_us` (received →
     /// published).
     pub over_budget: AtomicU64,
@@ -210,6 +213,7 @@ impl Ledger {
             incarnations: Self::get(&self.incarnations),
             faults: Self::get(&self.faults),
             learned: Self::get(&self.learned),
+            stale: Self::get(&self.stale),
             over_budget: Self::get(&self.over_budget),
             simplified: Self::get(&self.simplified),
             empty: Self::get(&self.empty),
@@ -263,6 +267,7 @@ pub struct Counts {
     pub incarnations: u64,
     pub faults: u64,
     pub learned: u64,
+    pub stale: u64,
     pub over_budget: u64,
     pub simplified: u64,
     pub empty: u64,

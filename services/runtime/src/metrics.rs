@@ -357,6 +357,12 @@ impl StageStats {
         );
     }
 
+    /// Counts a live input's frame skipped before the first (queued while
+    /// the pipeline started).
+    pub fn stale_frame(&self) {
+        Ledger::add(&self.ledger.stale, 1);
+    }
+
     /// Counts a gray frame the source's background model learned.
     pub fn learned_frame(&self) {
         Ledger::add(&self.ledger.learned, 1);

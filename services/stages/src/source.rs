@@ -419,7 +419,8 @@ fn images(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Resul
 
 /// What the stdin reader thread hands over.
 enum Y4mEvent {
-    Header(usize, usize),
+    /// The frame size, and the stream's rate if its header says.
+    Header(usize, usize, Option<f64>),
     Frame(Vec<u8>),
     Failed(skelstream_source::y4m::Y4mError),
     End,
@@ -452,7 +453,10 @@ fn y4m_reader(
         Err(e) => return drop(events.send(Y4mEvent::Failed(e))),
     };
     let (w, h) = (reader.header.width, reader.header.height);
-    if events.send(Y4mEvent::Header(w, h)).is_err() {
+    if events
+        .send(Y4mEvent::Header(w, h, reader.header.fps))
+        .is_err()
+    {
         return;
     }
     while let Ok(mut buf) = buffers.recv() {
@@ -483,17 +487,57 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
     // (A restarted y4m source reads on from where stdin is.)
     let (mut size, mut t) = (None, out.seq());
     let mut pacer = Pacer::new(period_ns, t);
+    // A live input: until the first frame is published, a frame followed
+    // within `backlog` by the next is one it queued while the pipeline
+    // started (skipped and counted); the newest is held until `backlog`
+    // passes without another, then published. A restarted source reads on.
+    let mut starting = stage.config.source.live && !stage.config.source.pace && t == 0;
+    let mut backlog = std::time::Duration::from_nanos(period_ns / 4);
+    let mut held: Option<(Vec<u8>, std::time::Instant)> = None;
+    let mut pending_event = None;
     while t < limit && !stop_requested() {
-        let event = match events.recv_timeout(tick) {
-            Ok(e) => e,
-            Err(RecvTimeoutError::Timeout) => {
-                stage.tick();
+        let wait = match &held {
+            Some((_, at)) => (*at + backlog).saturating_duration_since(std::time::Instant::now()),
+            None => tick,
+        };
+        let received = match pending_event.take() {
+            Some(e) => Ok(e),
+            None => events.recv_timeout(wait),
+        };
+        let event = match received {
+            Ok(Y4mEvent::Frame(gray)) if starting => {
+                if let Some((stale, _)) = held.replace((gray, std::time::Instant::now())) {
+                    stage.stats.stale_frame();
+                    let _ = buffers.send(stale);
+                }
                 continue;
             }
+            Ok(e) => e,
+            Err(RecvTimeoutError::Timeout) => match held.take() {
+                // Nothing came after it: it is live.
+                Some((gray, _)) => {
+                    starting = false;
+                    Y4mEvent::Frame(gray)
+                }
+                None => {
+                    stage.tick();
+                    continue;
+                }
+            },
             Err(RecvTimeoutError::Disconnected) => break,
         };
+        // The stream ended or failed while a frame was held: the frame
+        // first.
+        let event = match (held.take(), event) {
+            (Some((gray, _)), e @ (Y4mEvent::End | Y4mEvent::Failed(_))) => {
+                starting = false;
+                pending_event = Some(e);
+                Y4mEvent::Frame(gray)
+            }
+            (_, e) => e,
+        };
         match event {
-            Y4mEvent::Header(w, h) if w * h > out.max_pixels => {
+            Y4mEvent::Header(w, h, _) if w * h > out.max_pixels => {
                 let (mw, mh) = (
                     stage.config.pipeline.max_width,
                     stage.config.pipeline.max_height,
@@ -503,7 +547,12 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
                 ));
                 break;
             }
-            Y4mEvent::Header(w, h) => size = Some((w, h)),
+            Y4mEvent::Header(w, h, fps) => {
+                size = Some((w, h));
+                if let Some(f) = fps.filter(|f| f.is_finite() && *f > 0.0) {
+                    backlog = std::time::Duration::from_secs_f64(0.25 / f);
+                }
+            }
             Y4mEvent::Frame(gray) => {
                 let Some((w, h)) = size else { break };
                 if stage.config.source.pace && pacer.wait(t, stage).is_none() {
@@ -525,6 +574,10 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
             }
             Y4mEvent::End => break,
         }
+    }
+    // A frame still held at a stop was not published either.
+    if held.is_some() {
+        stage.stats.stale_frame();
     }
     Ok(())
 }

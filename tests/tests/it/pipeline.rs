@@ -265,6 +265,16 @@ fn y4m_run_with(
     stream: Vec<u8>,
     extra: &[&str],
 ) -> (std::process::Output, std::path::PathBuf, Recorded) {
+    y4m_run_timed(test, vec![(stream, Duration::ZERO)], extra)
+}
+
+/// `y4m_run_with` fed in chunks, each written and then followed by its
+/// pause (a live input's pace).
+fn y4m_run_timed(
+    test: &str,
+    chunks: Vec<(Vec<u8>, Duration)>,
+    extra: &[&str],
+) -> (std::process::Output, std::path::PathBuf, Recorded) {
     let dir = scratch_dir(test);
     let (name, prefix) = names(test);
     let report = dir.join("report.json");
@@ -279,7 +289,12 @@ fn y4m_run_with(
     );
     let mut stdin = child.stdin.take().unwrap();
     let writer = std::thread::spawn(move || {
-        let _ = stdin.write_all(&stream);
+        for (bytes, pause) in chunks {
+            if stdin.write_all(&bytes).is_err() {
+                return;
+            }
+            std::thread::sleep(pause);
+        }
     });
     let out = wait_with_timeout(child, TIMEOUT);
     writer.join().unwrap();
@@ -298,6 +313,61 @@ fn a_y4m_stream_of_any_size_is_sized_from_its_header() {
     assert_eq!(r.frames.published, 12, "{r:?}");
     assert_eq!(r.stages["source"].errors, 0, "{r:?}\n{err}");
     assert!(r.frames.poses > 0, "{r:?}");
+}
+
+/// A live input (`--live`): a y4m stream at 5 fps (slow, so that a busy
+/// machine's scheduling does not look like a live frame's gap) whose first
+/// 10 frames come at once (queued while the pipeline started, as `ffmpeg
+/// -re` or a camera's ring does) and the next 10 at its rate. The queued frames but
+/// the newest are skipped and counted (`frames.skipped_at_start`), the rest
+/// published; every input frame is either, and the observer agrees. The
+/// same stream without `--live` publishes all 20. Seen failing with the
+/// skipped frames not counted (21 of 30, at 25 fps) and with the held
+/// frame never let go while the stream goes on (29 skipped, 1 published
+/// at its end).
+#[test]
+fn a_live_input_skips_what_it_queued_before_the_start() {
+    let (w, h) = (160, 120);
+    let frames = gray_frames(20, w, h);
+    let one = |f: &Vec<u8>| {
+        let mut s = b"FRAME\n".to_vec();
+        s.extend_from_slice(f);
+        s.extend(std::iter::repeat_n(128u8, 2 * (w / 2) * (h / 2)));
+        s
+    };
+    let chunks = || {
+        let mut backlog = format!("YUV4MPEG2 W{w} H{h} F5:1 Ip A1:1 C420jpeg\n").into_bytes();
+        frames[..10].iter().for_each(|f| backlog.extend(one(f)));
+        let mut c = vec![(backlog, Duration::from_millis(200))];
+        c.extend(
+            frames[10..]
+                .iter()
+                .map(|f| (one(f), Duration::from_millis(200))),
+        );
+        c
+    };
+    let (out, report, seen) = y4m_run_timed("y4mlive", chunks(), &["--live"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    seen.assert_observed(&r);
+    let f = &r.frames;
+    assert_eq!(f.published + f.skipped_at_start, 20, "{f:?}");
+    // The writer blocks on the pipe (two frames fit) until the source
+    // reads: at most those two of the paced frames join the backlog.
+    assert!(
+        (9..=12).contains(&f.skipped_at_start),
+        "the 9 stale frames of the backlog (and any the source was too late for): {f:?}"
+    );
+    let (out, report, seen) = y4m_run_timed("y4mnotlive", chunks(), &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = read_report(&report);
+    seen.assert_observed(&r);
+    assert_eq!(
+        (r.frames.published, r.frames.skipped_at_start),
+        (20, 0),
+        "{:?}",
+        r.frames
+    );
 }
 
 /// A real clip, as the README's recipe plays it: Big Buck Bunny (real
