@@ -10,10 +10,14 @@ Each clip is played in a loop as a gray y4m stream into
 stream), paced at --fps, once without budgets and once with the budgets
 of --budgets (the real-video recipe of README.md), and the report's
 per-stage p50/p99, drops and simplified counts are printed as one
-markdown table (and written as JSON with --out).
+markdown table (and written as JSON with --out). With --own-rate each clip
+is also played as README.md's recipe plays it: `ffmpeg -re` at the clip's
+own rate (looped --own-rate-loops times) into `skelstream run --live` with
+no budget and no size flag, so with the default budgets of a camera or a
+file (row "own rate").
 
     bench/.venv/bin/python bench/peers/real_video.py --skelstream target/release/skelstream \
-        --frames 2000 --fps 60 --out bench/out/real-video
+        --frames 2000 --fps 60 --own-rate --out bench/out/real-video
 """
 
 import argparse
@@ -67,6 +71,27 @@ def run(skelstream, y4m, fps, config, report, model):
         return json.load(f)
 
 
+def run_own_rate(skelstream, src, vf, loops, report, model):
+    """`ffmpeg -re` at the clip's own rate into `skelstream run --live`,
+    default budgets."""
+    ff = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-re",
+          "-stream_loop", str(loops - 1), "-i", src, "-an"]
+    if vf:
+        ff += ["-vf", vf]
+    ff += ["-f", "yuv4mpegpipe", "-pix_fmt", "gray", "-"]
+    dec = subprocess.Popen(ff, stdout=subprocess.PIPE)
+    p = subprocess.run(
+        [skelstream, "run", "--quiet", "--live", "--pipeline", f"realvideo{os.getpid()}",
+         "--source", "y4m", "--silhouette", "otsu", "--model", model, "--report", report],
+        stdin=dec.stdout, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    dec.stdout.close()
+    dec.wait()
+    if p.returncode != 0:
+        raise SystemExit(f"skelstream run failed ({p.returncode}): {p.stderr[-2000:]}")
+    with open(report) as f:
+        return json.load(f)
+
+
 def row(clip, label, r):
     fr = r["frames"]
     dropped = sum(fr["dropped_at"].values())
@@ -93,6 +118,9 @@ def main():
                     help="stage=µs,... for the budgeted runs")
     ap.add_argument("--clips", default=",".join(c[0] for c in CLIPS))
     ap.add_argument("--out", help="write OUT.json and OUT.md")
+    ap.add_argument("--own-rate", action="store_true",
+                    help="also play each clip at its own rate into `run --live`, default budgets")
+    ap.add_argument("--own-rate-loops", type=int, default=4)
     a = ap.parse_args()
     wanted = a.clips.split(",")
     data = clip_dir()
@@ -100,7 +128,8 @@ def main():
     plain = os.path.join(tmp, "plain.toml")
     budgeted = os.path.join(tmp, "budgets.toml")
     with open(plain, "w") as f:
-        f.write("[source]\npace = true\n")
+        # Without budgets: not even a file's default ones.
+        f.write("[pipeline]\nbudgets = \"none\"\n[source]\npace = true\n")
     with open(budgeted, "w") as f:
         f.write("[source]\npace = true\n")
         for kv in a.budgets.split(","):
@@ -128,6 +157,13 @@ def main():
                 lines.append(row(name, label, r))
                 print(lines[-1], flush=True)
             os.remove(y4m)
+            if a.own_rate:
+                r = run_own_rate(a.skelstream, os.path.join(data, file), vf, a.own_rate_loops,
+                                 os.path.join(tmp, "r.json"), a.model)
+                results[f"{name}/own-rate"] = r
+                skipped = r["frames"].get("skipped_at_start", 0)
+                lines.append(row(name, f"own rate ({skipped} skipped at start)", r))
+                print(lines[-1], flush=True)
     finally:
         for f in os.listdir(tmp):
             os.remove(os.path.join(tmp, f))
