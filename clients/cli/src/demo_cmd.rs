@@ -15,7 +15,7 @@ use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
 use skelstream_source::{Appearance, Silhouette};
-use skelstream_tracker::calibrate::{Calibrator, Step};
+use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -167,9 +167,14 @@ pub fn run(args: Args) -> Result<()> {
     }
     // What the source draws: the subject at its own size.
     let drawn = model.scaled(args.scale);
-    let mut calibrator = args.calibrate.then(|| Calibrator::new(&model));
     let (w, h, n) = (args.width, args.height, model.dof());
     let style = Style::default();
+    let mut calibrator = args.calibrate.then(|| {
+        Calibrator::with_figure(
+            &model,
+            Figure::new(&model, style.radius, &Params::default()),
+        )
+    });
     let tr = Trajectory::new(&model, &style, args.seed);
     let mut tracker = Tracker::new(
         Solver::new(model.clone(), Config::default()),
@@ -258,7 +263,8 @@ pub fn run(args: Args) -> Result<()> {
             &mut sk,
         )?;
         let t3 = Instant::now();
-        let step = calibrator.as_mut().map(|c| c.observe(&graph, last_tracked));
+        let previous = last_tracked.then_some(&tracker.result.params[..]);
+        let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
         if let Some(Step::Changed(s)) = step {
             tracker.rescale(&model, s);
         }

@@ -14,7 +14,7 @@ use skelstream_runtime::port::{Input, Output, Poses, Skeletons};
 use skelstream_runtime::pose_message::PoseWriter;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
-use skelstream_tracker::calibrate::{Calibrator, Step};
+use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
 
@@ -34,11 +34,13 @@ pub fn main() -> ExitCode {
 fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let model = Model::load(&stage.config.pipeline.model)?;
     let mut writer = PoseWriter::new(&model)?;
-    let mut calibrator = stage
-        .config
-        .tracker
-        .calibrate
-        .then(|| Calibrator::new(&model));
+    // The model's own figure as the synthetic source draws it (its limb
+    // radius), skeletonized as the skeleton stage does: the reference a
+    // frame's skeleton is measured against.
+    let mut calibrator = stage.config.tracker.calibrate.then(|| {
+        let radius = skelstream_source::synthetic::Style::default().radius;
+        Calibrator::with_figure(&model, Figure::new(&model, radius, &stage.config.skeleton))
+    });
     let mut last_tracked = false;
     let nominal = model.clone();
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
@@ -59,7 +61,8 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         }
         let received_ns = msg.received_ns;
         drop(msg);
-        let step = calibrator.as_mut().map(|c| c.observe(&graph, last_tracked));
+        let previous = last_tracked.then_some(&tracker.result.params[..]);
+        let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
         if let Some(Step::Changed(s)) = step {
             tracker.rescale(&nominal, s);
             writer.rescale(&nominal, s);

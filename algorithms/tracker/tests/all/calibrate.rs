@@ -9,7 +9,7 @@ use skelstream_distmap::{
 use skelstream_model::{JointKind, Model};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
 use skelstream_source::synthetic::{Style, Trajectory, radii, render};
-use skelstream_tracker::calibrate::{Calibrator, FIRST_FRAMES, Step};
+use skelstream_tracker::calibrate::{Calibrator, FIRST_FRAMES, Figure, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -47,7 +47,8 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         Solver::new(m.clone(), Config::default()),
         TrackConfig::default(),
     );
-    let mut calibrator = Calibrator::new(&m);
+    let mut calibrator =
+        Calibrator::with_figure(&m, Figure::new(&m, style.radius, &Params::default()));
     if size == Size::Known {
         tracker.rescale(&m, scale);
     }
@@ -74,7 +75,7 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         )
         .unwrap();
         let step = if size == Size::Calibrated {
-            calibrator.observe(&graph, last_tracked)
+            calibrator.observe(&graph, last_tracked.then_some(&tracker.result.params[..]))
         } else {
             Step::Kept(1.0)
         };
@@ -130,6 +131,38 @@ fn the_scale_of_a_subject_is_estimated_from_its_first_skeletons() {
             );
         }
     }
+}
+
+/// A body is not a chain: the stick figure's skeleton is 5 % shorter
+/// than its links (the shoulders inside the torso, the junctions). Against
+/// its own figure's skeleton (at the initial pose first, then at each pose
+/// tracked, on the frames that show every limb apart) the estimate is
+/// within 1 % at 0.7 to 1.3, and a calibrated figure of the nominal size
+/// tracks within 1.2× (and 0.2°) of one of known size. Seen failing with
+/// the link lengths as the reference (first estimate 0.681 at 0.7), and
+/// with the initial pose's figure as the reference of every refinement
+/// (moving limbs shortcut more: 2.06° against 1.34° with the size known).
+#[test]
+fn a_body_is_calibrated_against_its_own_figure() {
+    for scale in [0.7, 1.0, 1.3] {
+        let c = calibrated_run("stick-figure", scale, Size::Calibrated, 240);
+        for (what, s) in [("first estimate", c.first), ("after 240 frames", c.last)] {
+            assert!(
+                (s / scale - 1.0).abs() < 0.01,
+                "stick figure at {scale}: {what} {s:.3}"
+            );
+        }
+    }
+    let c = calibrated_run("stick-figure", 1.0, Size::Calibrated, 300);
+    let known = calibrated_run("stick-figure", 1.0, Size::Known, 300);
+    let what = format!(
+        "stick figure: {:.2}° ({:.1} % tracked); size known {:.2}°",
+        c.rmse_deg,
+        100.0 * c.tracked,
+        known.rmse_deg
+    );
+    assert!(c.rmse_deg <= 1.2 * known.rmse_deg + 0.2, "{what}");
+    assert!(c.tracked >= 0.98, "{what}");
 }
 
 /// Tracked after calibration at 0.6 to 1.6 of the model's size, from
