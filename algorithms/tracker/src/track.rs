@@ -54,6 +54,11 @@ use skelstream_model::JointKind;
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 
+/// The largest step per frame the motion prior carries on, in each
+/// parameter's unit (degrees, pixels): three times the fastest joint of
+/// the synthetic trajectories at their own speed.
+const MAX_VELOCITY: f64 = 5.0;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FeatureKind {
     End,
@@ -106,6 +111,12 @@ pub struct TrackConfig {
     /// refine it while tracking ([`crate::calibrate`]); the poses of the
     /// first frames are `lost` meanwhile.
     pub calibrate: bool,
+    /// The motion prior: the share of the last frame's change of pose (over
+    /// two frames tracked in a row) added to the last pose to start the
+    /// next frame's fit from (1: constant velocity; 0: from the last pose).
+    /// A limb the skeleton stops showing (over the torso, against the
+    /// other) then goes on along its motion instead of staying behind.
+    pub velocity: f64,
 }
 
 impl Default for TrackConfig {
@@ -124,6 +135,7 @@ impl Default for TrackConfig {
             suspect_px: 4.0,
             budget_us: 0,
             calibrate: false,
+            velocity: 1.0,
         }
     }
 }
@@ -163,6 +175,10 @@ impl TrackConfig {
                     .iter()
                     .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
                     .map(|&(f, v)| (f, format!("{v} must be finite and >= 0")))
+            })
+            .or_else(|| {
+                let v = self.velocity;
+                (!(0.0..=1.0).contains(&v)).then(|| ("velocity", format!("{v} must be in [0, 1]")))
             });
         match bad {
             Some((field, why)) => Err(InvalidParam { field, why }),
@@ -293,6 +309,9 @@ pub struct Tracker {
     /// Per slot: a pivot where three or more limbs meet.
     meeting: Vec<bool>,
     previous: Vec<f64>,
+    /// The pose's change over the last two tracked frames in a row (zero
+    /// after a loss): the constant-velocity prediction's step.
+    velocity: Vec<f64>,
     seed: Vec<f64>,
     best: Vec<f64>,
     /// The frame-to-frame fit, while a suspect frame is searched again.
@@ -354,6 +373,7 @@ impl Tracker {
             meeting,
             slots,
             previous: model.initial(),
+            velocity: vec![0.0; model.dof()],
             seed: model.initial(),
             best: model.initial(),
             first: model.initial(),
@@ -412,6 +432,7 @@ impl Tracker {
     /// Forgets the pose (as after a loss): the next frame re-initialises.
     pub fn reset(&mut self, pose: &[f64]) {
         self.previous.copy_from_slice(pose);
+        self.velocity.iter_mut().for_each(|v| *v = 0.0);
         self.lost = true;
     }
 
@@ -761,7 +782,13 @@ impl Tracker {
             self.curves.build(g);
         }
         let (residual, eff, piv, status) = if !self.lost {
-            self.seed.copy_from_slice(&self.previous);
+            // The motion prior: from where the last frame's motion, carried
+            // on, puts the pose (constant velocity), inside the limits.
+            let k = self.config.velocity;
+            for ((s, p), v) in self.seed.iter_mut().zip(&self.previous).zip(&self.velocity) {
+                *s = p + k * v;
+            }
+            self.solver.model().clamp(&mut self.seed);
             let fit = self.fit_without_restarts(features, curves);
             let first = self.feature_residual().unwrap_or(fit.0);
             if first <= self.config.suspect_px || self.solver.past_deadline() {
@@ -812,6 +839,22 @@ impl Tracker {
         } else {
             0.0
         };
+        // A jump (a gap in the frames, a limb that flipped) is no motion to
+        // carry on, and no step carried on exceeds MAX_VELOCITY (a gap
+        // shorter than a jump would be carried on whole).
+        let steady = tracked && !self.lost && !jump;
+        for ((v, new), old) in self
+            .velocity
+            .iter_mut()
+            .zip(&self.solution.params)
+            .zip(&self.previous)
+        {
+            *v = if steady {
+                (new - old).clamp(-MAX_VELOCITY, MAX_VELOCITY)
+            } else {
+                0.0
+            };
+        }
         self.lost = !tracked;
         if tracked {
             self.previous.copy_from_slice(&self.solution.params);

@@ -37,9 +37,6 @@ fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) 
     run_with_gaps(model_name, frames_n, lose_at, style, None)
 }
 
-/// `gaps: Some((every, skip))`: after every `every` frames, `skip` frames
-/// of the sequence are never shown (a pipeline dropping frames, or a stage
-/// restarting).
 fn run_with_gaps(
     model_name: &str,
     frames_n: usize,
@@ -47,14 +44,32 @@ fn run_with_gaps(
     style: Style,
     gaps: Option<(usize, usize)>,
 ) -> Run {
+    run_configured(
+        model_name,
+        frames_n,
+        lose_at,
+        style,
+        gaps,
+        TrackConfig::default(),
+    )
+}
+
+/// `gaps: Some((every, skip))`: after every `every` frames, `skip` frames
+/// of the sequence are never shown (a pipeline dropping frames, or a stage
+/// restarting).
+fn run_configured(
+    model_name: &str,
+    frames_n: usize,
+    lose_at: Option<usize>,
+    style: Style,
+    gaps: Option<(usize, usize)>,
+    config: TrackConfig,
+) -> Run {
     let m = Model::preset(model_name).unwrap();
     let (w, h) = (640, 480);
     let n = m.dof();
     let tr = Trajectory::new(&m, &style, 42);
-    let mut tracker = Tracker::new(
-        Solver::new(m.clone(), Config::default()),
-        TrackConfig::default(),
-    );
+    let mut tracker = Tracker::new(Solver::new(m.clone(), Config::default()), config);
     let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
     let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
     let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
@@ -175,6 +190,57 @@ fn tracks_rendered_arms_within_the_accuracy_bounds() {
 
 /// Frames missing from the sequence (20 shown, 25 skipped, over and over):
 /// the motion between two frames is then large, and tracking must hold.
+/// The motion prior carries fast motion: the stick figure at three times
+/// the demo's speed (its trajectory's period a third as long), from the
+/// pose the last motion predicts, tracks with at most 0.8× the joint RMSE
+/// of the same run started from the last pose (2.72° against 3.83° in
+/// `skelstream demo --speed 3`), and no worse at its own speed. Seen
+/// failing with the prediction's step taken with the wrong sign (8.64°
+/// against 4.13°); without the step's cap of 5 per frame,
+/// `tracks_across_gaps_in_the_sequence` fails instead (arm3 2.72°: a
+/// 25-frame gap carried on whole).
+#[test]
+fn the_motion_prior_carries_fast_motion() {
+    let fast = Style {
+        period: Style::default().period / 3.0,
+        ..Style::default()
+    };
+    let still = TrackConfig {
+        velocity: 0.0,
+        ..TrackConfig::default()
+    };
+    let with = run_configured(
+        "stick-figure",
+        600,
+        None,
+        fast,
+        None,
+        TrackConfig::default(),
+    );
+    let without = run_configured("stick-figure", 600, None, fast, None, still);
+    assert!(
+        with.rmse_deg <= 0.8 * without.rmse_deg,
+        "3x speed: {:.2}° with the prior, {:.2}° without",
+        with.rmse_deg,
+        without.rmse_deg
+    );
+    let with = run_configured(
+        "stick-figure",
+        600,
+        None,
+        Style::default(),
+        None,
+        TrackConfig::default(),
+    );
+    let without = run_configured("stick-figure", 600, None, Style::default(), None, still);
+    assert!(
+        with.rmse_deg <= without.rmse_deg * 1.02,
+        "own speed: {:.2}° with the prior, {:.2}° without",
+        with.rmse_deg,
+        without.rmse_deg
+    );
+}
+
 #[test]
 fn tracks_across_gaps_in_the_sequence() {
     // (The stick figure does not hold across such gaps: 25 frames move its
