@@ -792,23 +792,19 @@ impl Recorded {
                 .map(|(s, n)| (s.clone(), *n))
                 .collect::<Vec<_>>()
         };
-        assert_eq!(
-            (
-                sum.published,
-                nonzero(&sum.injected),
-                sum.poses,
-                nonzero(&sum.dropped_at),
-                nonzero(&sum.errors_at),
-                sum.in_flight_at_stop
-            ),
+        let figures = |f: &skelstream_launcher::report::Frames| {
             (
                 f.published,
                 nonzero(&f.injected),
                 f.poses,
                 nonzero(&f.dropped_at),
                 nonzero(&f.errors_at),
-                f.in_flight_at_stop
-            ),
+                f.in_flight_at_stop,
+            )
+        };
+        assert_eq!(
+            figures(&sum),
+            figures(f),
             "the publishers' sums against the pipeline's figures: {f:?}"
         );
     }
