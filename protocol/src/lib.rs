@@ -239,6 +239,12 @@ pub mod origin {
         foreign(StageId::ALL[1 + (r / SLOTS) as usize], r % SLOTS)
     }
 
+    /// The slot of a foreign code at its stage of entry (None for [`OWN`]
+    /// and for a code no stage gives).
+    pub fn slot(code: u32) -> Option<u32> {
+        row(code).filter(|&r| r > 0).map(|r| (r as u32 - 1) % SLOTS)
+    }
+
     /// The stage a code's frames entered at (the source for [`OWN`]).
     pub fn entry(code: u32) -> Option<StageId> {
         row(code).map(|r| {
@@ -825,9 +831,11 @@ mod tests {
             assert!(codes.insert(c), "code {c:#x} twice");
         }
         assert_eq!(origin::entry(origin::OWN), Some(StageId::Source));
+        assert_eq!(origin::slot(origin::OWN), None);
         for w in StageId::WORKERS {
             for slot in 0..origin::SLOTS {
                 assert_eq!(origin::entry(origin::foreign(w, slot)), Some(w));
+                assert_eq!(origin::slot(origin::foreign(w, slot)), Some(slot));
             }
         }
         for bad in [1, 0x100, 0x105, 0x401, 0x501, u32::MAX] {

@@ -334,10 +334,10 @@ impl Monitor {
                 poses: ledgers[StageId::Tracker.index()].origins[row].published,
                 ..PublisherFrames::default()
             };
-            if entry != StageId::Source {
-                let k = row - 1 - (entry.index() - 1) * origin::SLOTS as usize;
-                p.publisher = Some(match at_entry.foreign_ids[k] {
-                    u128::MAX => "shared".into(),
+            let slot = origin::slot(code);
+            if let Some(k) = slot {
+                p.publisher = Some(match at_entry.foreign_ids[k as usize] {
+                    ledger::SHARED => "shared".into(),
                     id => format!("{id:032x}"),
                 });
             }
@@ -356,9 +356,9 @@ impl Monitor {
                 p.in_flight_at_stop += o.pending + o.busy;
             }
             if row == 0 || p.frames > 0 {
-                let name = match entry {
-                    StageId::Source => "source".to_string(),
-                    _ => format!("{}/{}", entry.name(), (code & 0xff) - 1),
+                let name = match slot {
+                    None => "source".to_string(),
+                    Some(k) => format!("{}/{k}", entry.name()),
                 };
                 out.insert(name, p);
             }

@@ -103,6 +103,8 @@ pub enum Budgets {
 /// clip at 0 % dropped on one core with the distance map's 3–4 ms and the
 /// source's ~1 ms (README, "A time budget per frame").
 pub const AUTO_SHARES: [(StageId, f64); 2] = [(StageId::Skeleton, 0.36), (StageId::Tracker, 0.18)];
+const _: () = assert!(matches!(AUTO_SHARES[0].0, StageId::Skeleton));
+const _: () = assert!(matches!(AUTO_SHARES[1].0, StageId::Tracker));
 
 impl Default for Pipeline {
     fn default() -> Self {
@@ -318,12 +320,8 @@ impl PipelineConfig {
             .unwrap_or(self.pipeline.fps);
         let period_us = 1e6 / fps;
         let mut set = Vec::new();
-        for (s, share) in AUTO_SHARES {
-            let b = match s {
-                StageId::Skeleton => &mut self.skeleton.budget_us,
-                StageId::Tracker => &mut self.tracker.budget_us,
-                _ => unreachable!("AUTO_SHARES holds the skeleton and the tracker"),
-            };
+        let budgets = [&mut self.skeleton.budget_us, &mut self.tracker.budget_us];
+        for ((s, share), b) in AUTO_SHARES.into_iter().zip(budgets) {
             if *b == 0 {
                 *b = ((period_us * share).round() as u64).clamp(1, MAX_BUDGET_US);
                 set.push((s, *b));

@@ -80,8 +80,8 @@ pub struct Ledger {
     /// The place in `origins` of the input held (`busy`), or of the last.
     pub busy_row: AtomicU64,
     /// The iceoryx2 ids (low, high 64 bits) of the foreign publishers that
-    /// took this stage's slots (0: free; [`SHARED`] in both halves: the
-    /// last slot, taken by more than one).
+    /// took this stage's slots (0: free; [`SHARED`]: the last slot, taken
+    /// by more than one).
     pub foreign_ids: [[AtomicU64; 2]; origin::SLOTS as usize],
     /// The source's clock: how late each frame was made after its
     /// planned time (actual − planned capture time), as counts per
@@ -108,7 +108,7 @@ pub struct OriginRow {
 }
 
 /// A foreign slot shared by more publishers than there are slots.
-pub const SHARED: u64 = u64::MAX;
+pub const SHARED: u128 = u128::MAX;
 
 /// Buckets of the clock-jitter histogram: under 1 µs, then 8 per doubling
 /// from 1 µs (each at most 9 % wide) up to 55 ms, the last one open.
@@ -155,13 +155,22 @@ impl Ledger {
         v.store(v.load(Ordering::Relaxed) + x, Ordering::Release);
     }
 
+    /// A 128-bit id kept as its low and high 64 bits.
+    pub fn get_id(lo: &AtomicU64, hi: &AtomicU64) -> u128 {
+        (Self::get(hi) as u128) << 64 | Self::get(lo) as u128
+    }
+
+    pub fn set_id(lo: &AtomicU64, hi: &AtomicU64, id: u128) {
+        Self::set(lo, id as u64);
+        Self::set(hi, (id >> 64) as u64);
+    }
+
     pub fn publisher(&self) -> u128 {
-        (Self::get(&self.publisher_hi) as u128) << 64 | Self::get(&self.publisher_lo) as u128
+        Self::get_id(&self.publisher_lo, &self.publisher_hi)
     }
 
     pub fn set_publisher(&self, id: u128) {
-        Self::set(&self.publisher_lo, id as u64);
-        Self::set(&self.publisher_hi, (id >> 64) as u64);
+        Self::set_id(&self.publisher_lo, &self.publisher_hi, id);
     }
 
     /// Records that a frame was made `ns` after its planned time.
@@ -234,7 +243,7 @@ impl Ledger {
             }),
             foreign_ids: std::array::from_fn(|k| {
                 let [lo, hi] = &self.foreign_ids[k];
-                (Self::get(hi) as u128) << 64 | Self::get(lo) as u128
+                Self::get_id(lo, hi)
             }),
         }
     }

@@ -201,19 +201,14 @@ impl StageStats {
     /// else the first free one, else the last (then shared).
     fn foreign_slot(&self, publisher: u128) -> u32 {
         let ids = &self.ledger.foreign_ids;
-        let id =
-            |k: usize| (Ledger::get(&ids[k][1]) as u128) << 64 | Ledger::get(&ids[k][0]) as u128;
-        let last = ids.len() - 1;
+        let id = |k: usize| Ledger::get_id(&ids[k][0], &ids[k][1]);
         let k = (0..ids.len())
             .find(|&k| id(k) == publisher || id(k) == 0)
-            .unwrap_or(last);
-        let now = id(k);
-        if now == 0 {
-            Ledger::set(&ids[k][0], publisher as u64);
-            Ledger::set(&ids[k][1], (publisher >> 64) as u64);
-        } else if now != publisher {
-            Ledger::set(&ids[k][0], ledger::SHARED);
-            Ledger::set(&ids[k][1], ledger::SHARED);
+            .unwrap_or(ids.len() - 1);
+        match id(k) {
+            0 => Ledger::set_id(&ids[k][0], &ids[k][1], publisher),
+            now if now != publisher => Ledger::set_id(&ids[k][0], &ids[k][1], ledger::SHARED),
+            _ => {}
         }
         k as u32
     }

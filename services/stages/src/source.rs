@@ -510,6 +510,8 @@ fn y4m(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Result<(
                     stage.stats.stale_frame();
                     let _ = buffers.send(stale);
                 }
+                // (Metrics and the heartbeat go on through a long backlog.)
+                stage.tick();
                 continue;
             }
             Ok(e) => e,
