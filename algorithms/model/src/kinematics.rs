@@ -15,12 +15,23 @@ pub struct Frame {
     /// This joint's frame after its motion and its link: origin and angle.
     pub origin: DVec2,
     pub angle: f64,
+    /// `(cos, sin)` of `angle` and of `parent_angle`, computed once by
+    /// [`forward`] (every point and Jacobian column of the frame turns by
+    /// them: the solver's evaluations would compute them per target).
+    pub turn: DVec2,
+    pub parent_turn: DVec2,
 }
 
 #[inline]
 pub fn rotate(v: DVec2, angle: f64) -> DVec2 {
     let (s, c) = angle.sin_cos();
-    DVec2::new(c * v.x - s * v.y, s * v.x + c * v.y)
+    turn(v, DVec2::new(c, s))
+}
+
+/// `v` turned by the rotation `(cos, sin)`.
+#[inline]
+pub fn turn(v: DVec2, cs: DVec2) -> DVec2 {
+    DVec2::new(cs.x * v.x - cs.y * v.y, cs.y * v.x + cs.x * v.y)
 }
 
 /// A point of the model that a target can name.
@@ -41,22 +52,32 @@ pub enum Point {
 /// parents, so one pass suffices).
 pub fn forward(model: &Model, params: &[f64], frames: &mut [Frame]) {
     for (i, j) in model.joints.iter().enumerate() {
-        let (pivot, parent_angle) = match j.parent {
-            None => (model.base_position, model.base_angle),
-            Some(p) => (frames[p].origin, frames[p].angle),
+        let (pivot, parent_angle, parent_turn) = match j.parent {
+            None => {
+                let (s, c) = model.base_angle.sin_cos();
+                (model.base_position, model.base_angle, DVec2::new(c, s))
+            }
+            Some(p) => (frames[p].origin, frames[p].angle, frames[p].turn),
         };
-        let (moved, angle) = match j.kind {
-            JointKind::Revolute => (pivot, parent_angle + params[i].to_radians()),
+        let (moved, angle, cs) = match j.kind {
+            JointKind::Revolute => {
+                let angle = parent_angle + params[i].to_radians();
+                let (s, c) = angle.sin_cos();
+                (pivot, angle, DVec2::new(c, s))
+            }
             JointKind::Prismatic => (
-                pivot + rotate(j.axis * params[i], parent_angle),
+                pivot + turn(j.axis * params[i], parent_turn),
                 parent_angle,
+                parent_turn,
             ),
         };
         frames[i] = Frame {
             pivot,
             parent_angle,
-            origin: moved + rotate(j.link, angle),
+            origin: moved + turn(j.link, cs),
             angle,
+            turn: cs,
+            parent_turn,
         };
     }
 }
@@ -68,12 +89,12 @@ pub fn point(model: &Model, frames: &[Frame], p: Point) -> (DVec2, Option<usize>
         Point::Effector(e) => {
             let eff = &model.effectors[e];
             let f = &frames[eff.joint];
-            (f.origin + rotate(eff.offset, f.angle), Some(eff.joint))
+            (f.origin + turn(eff.offset, f.turn), Some(eff.joint))
         }
         Point::Joint(j) => (frames[j].pivot, model.joints[j].parent),
         Point::Along { joint, permille } => {
             let f = &frames[joint];
-            let link = rotate(model.joints[joint].link, f.angle);
+            let link = turn(model.joints[joint].link, f.turn);
             (
                 f.origin - link * (1.0 - permille as f64 / 1000.0),
                 Some(joint),
@@ -102,7 +123,7 @@ pub fn column(model: &Model, frames: &[Frame], i: usize, p: DVec2) -> DVec2 {
             let r = p - f.pivot;
             DVec2::new(-r.y, r.x) * std::f64::consts::PI / 180.0
         }
-        JointKind::Prismatic => rotate(model.joints[i].axis, f.parent_angle),
+        JointKind::Prismatic => turn(model.joints[i].axis, f.parent_turn),
     }
 }
 

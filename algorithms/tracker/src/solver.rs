@@ -19,6 +19,7 @@
 //! least-squares nearest pose without jitter.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::evd::{ComputeEigenvectors, self_adjoint_evd, self_adjoint_evd_scratch};
 use faer::linalg::svd::{ComputeSvdVectors, svd, svd_scratch};
 use faer::{Mat, Par};
 use glam::DVec2;
@@ -216,6 +217,14 @@ struct SvdBuffers {
     u: Mat<f64>,
     v: Mat<f64>,
     mem: MemBuffer,
+    /// The normal equations' buffers (n×n): JᵀJ, its eigenvalues and
+    /// vectors, and JᵀE.
+    ata: Mat<f64>,
+    eig: Mat<f64>,
+    vec: Mat<f64>,
+    evd_mem: MemBuffer,
+    gram: Vec<f64>,
+    g: Vec<f64>,
 }
 
 impl SvdBuffers {
@@ -228,6 +237,12 @@ impl SvdBuffers {
             u: Mat::zeros(0, 0),
             v: Mat::zeros(0, 0),
             mem: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
+            ata: Mat::zeros(0, 0),
+            eig: Mat::zeros(0, 0),
+            vec: Mat::zeros(0, 0),
+            evd_mem: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
+            gram: Vec::new(),
+            g: Vec::new(),
         }
     }
     /// Buffers for an m×n Jacobian: they only grow (to the largest row
@@ -252,6 +267,19 @@ impl SvdBuffers {
             Par::Seq,
             Default::default(),
         ));
+        if self.n != n {
+            self.ata = Mat::zeros(n, n);
+            self.eig = Mat::zeros(n, n);
+            self.vec = Mat::zeros(n, n);
+            self.evd_mem = MemBuffer::new(self_adjoint_evd_scratch::<f64>(
+                n,
+                ComputeEigenvectors::Yes,
+                Par::Seq,
+                Default::default(),
+            ));
+            self.gram = vec![0.0; n * n];
+            self.g = vec![0.0; n];
+        }
         (self.m, self.n) = (m, n);
     }
 }
@@ -429,6 +457,15 @@ impl Solver {
             return s0;
         }
         self.svd.ensure(m, n);
+        if m >= 2 * n {
+            return self.step_normal(m, factor);
+        }
+        self.step_svd(m, factor)
+    }
+
+    /// The truncated pseudo-inverse step from faer's SVD of J.
+    fn step_svd(&mut self, m: usize, factor: impl Fn(f64, f64) -> f64) -> f64 {
+        let n = self.model.dof();
         let SvdBuffers {
             a, s, u, v, mem, ..
         } = &mut self.svd;
@@ -460,6 +497,73 @@ impl Solver {
             let ue: f64 = (0..m).map(|r| u[(r, i)] * self.err[r]).sum();
             for col in 0..n {
                 self.lambda[col] += f * ue * v[(col, i)];
+            }
+        }
+        s0
+    }
+
+    /// The same step from the normal equations, for a tall J (m ≥ 2n, as
+    /// with an outline's many targets): J = U S Vᵀ gives JᵀJ = V S² Vᵀ
+    /// and Uᵀ E = S⁻¹ Vᵀ (JᵀE), so the singular values and right vectors
+    /// come from the n×n eigen-decomposition of JᵀJ, m n² / 2 operations
+    /// to form, instead of an m×n SVD. The truncation at `sv_ratio · s₀`
+    /// is unchanged (s² against `sv_ratio² · s₀²`, well above f64's
+    /// rounding for the ratio of 0.005).
+    fn step_normal(&mut self, m: usize, factor: impl Fn(f64, f64) -> f64) -> f64 {
+        let n = self.model.dof();
+        let SvdBuffers {
+            ata,
+            eig,
+            vec,
+            evd_mem,
+            gram,
+            g,
+            ..
+        } = &mut self.svd;
+        gram.iter_mut().for_each(|x| *x = 0.0);
+        g.iter_mut().for_each(|x| *x = 0.0);
+        for (row, &e) in self.jac[..m * n].chunks_exact(n).zip(&self.err[..m]) {
+            for (i, &ji) in row.iter().enumerate() {
+                if ji == 0.0 {
+                    continue;
+                }
+                g[i] += ji * e;
+                for (acc, &jj) in gram[i * n..i * n + i + 1].iter_mut().zip(row) {
+                    *acc += ji * jj;
+                }
+            }
+        }
+        for i in 0..n {
+            for j in 0..=i {
+                ata[(i, j)] = gram[i * n + j];
+                ata[(j, i)] = gram[i * n + j];
+            }
+        }
+        let ok = self_adjoint_evd(
+            ata.as_ref(),
+            eig.as_mut().diagonal_mut(),
+            Some(vec.as_mut()),
+            Par::Seq,
+            MemStack::new(evd_mem),
+            Default::default(),
+        );
+        if ok.is_err() {
+            return 0.0;
+        }
+        let s0 = (0..n)
+            .map(|i| eig[(i, i)].max(0.0))
+            .fold(0.0, f64::max)
+            .sqrt();
+        for i in 0..n {
+            let si = eig[(i, i)].max(0.0).sqrt();
+            let f = factor(si, s0);
+            if f == 0.0 || si == 0.0 {
+                continue;
+            }
+            let vg: f64 = (0..n).map(|r| vec[(r, i)] * g[r]).sum();
+            let coef = f * vg / si;
+            for col in 0..n {
+                self.lambda[col] += coef * vec[(col, i)];
             }
         }
         s0
@@ -872,4 +976,62 @@ fn two_link(a1: DVec2, a2: DVec2, goal: DVec2) -> [([f64; 2], bool); 2] {
         let t2 = wrap((b2 - al2 + al1).to_degrees());
         ([t1, t2], reach)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The normal equations' step is the SVD's: on random Jacobians, tall
+    /// and rank-deficient (a column of zeros: a locked joint; two equal
+    /// columns: no rank between them), truncated and damped.
+    #[test]
+    fn the_normal_equations_give_the_svds_step() {
+        let model = Model::preset("stick-figure").unwrap();
+        let n = model.dof();
+        let mut solver = Solver::new(model, Config::default());
+        let mut state = 0x9e3779b97f4a7c15u64;
+        let mut rand = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for (m, damping) in [(2 * n, 0.0), (100, 0.0), (321, 0.0), (100, 5.0)] {
+            solver.jac = (0..m * n).map(|_| rand() * 40.0).collect();
+            for r in 0..m {
+                solver.jac[r * n + 3] = 0.0;
+                solver.jac[r * n + 5] = solver.jac[r * n + 4];
+            }
+            solver.err = (0..m).map(|_| rand() * 10.0).collect();
+            solver.svd.ensure(m, n);
+            let ratio = solver.config.sv_ratio;
+            let factor = |s: f64, s0: f64| {
+                if damping > 0.0 {
+                    s / (s * s + damping * damping)
+                } else if s > ratio * s0 && s > 1e-12 {
+                    1.0 / s
+                } else {
+                    0.0
+                }
+            };
+            solver.lambda.iter_mut().for_each(|l| *l = 0.0);
+            let s_svd = solver.step_svd(m, factor);
+            let by_svd = solver.lambda.clone();
+            solver.lambda.iter_mut().for_each(|l| *l = 0.0);
+            let s_normal = solver.step_normal(m, factor);
+            assert!(
+                (s_svd - s_normal).abs() < 1e-9 * s_svd,
+                "{s_svd} {s_normal}"
+            );
+            let scale = by_svd.iter().map(|x| x.abs()).fold(0.0, f64::max);
+            for (a, b) in by_svd.iter().zip(&solver.lambda) {
+                assert!(
+                    (a - b).abs() < 1e-8 * scale,
+                    "m {m}: {by_svd:?}\n{:?}",
+                    solver.lambda
+                );
+            }
+        }
+    }
 }
