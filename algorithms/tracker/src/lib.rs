@@ -6,6 +6,7 @@
 //! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
 //! | [`track`] | features of a skeleton graph, association (Hungarian), tracking from frame to frame |
 //! | [`assign`] | optimal assignment |
+//! | [`silhouette`] | the silhouette term: the model's capsules fitted to the outline read from the distance map |
 //! | [`calibrate`] | the model's scale from the skeletons of the first frames, refined while tracking |
 //! | [`chains`] | generated chains and trees, for tests and benchmarks |
 
@@ -13,6 +14,7 @@ pub mod assign;
 pub mod calibrate;
 pub mod chains;
 pub mod curves;
+pub mod silhouette;
 pub mod solver;
 pub mod track;
 

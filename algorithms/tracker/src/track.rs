@@ -49,6 +49,7 @@ use skelstream_skeleton::{Graph, NodeKind};
 
 use crate::assign::Hungarian;
 use crate::curves::CurveIndex;
+use crate::silhouette::{self, Map, Outline, Widths};
 use crate::{Solution, Solver, Status, Target};
 use skelstream_model::JointKind;
 use skelstream_model::Model;
@@ -117,6 +118,15 @@ pub struct TrackConfig {
     /// A limb the skeleton stops showing (over the torso, against the
     /// other) then goes on along its motion instead of staying behind.
     pub velocity: f64,
+    /// Weight of each outline sample of the silhouette term
+    /// ([`crate::silhouette`]; 0: the skeleton alone). Used on the frames
+    /// that come with their distance map.
+    pub silhouette_weight: f64,
+    /// Outline samples per frame, at most.
+    pub silhouette_samples: usize,
+    /// An outline sample further than this (px) from every capsule's
+    /// surface pulls none.
+    pub silhouette_gate_px: f64,
 }
 
 impl Default for TrackConfig {
@@ -136,6 +146,9 @@ impl Default for TrackConfig {
             budget_us: 0,
             calibrate: false,
             velocity: 1.0,
+            silhouette_weight: 0.5,
+            silhouette_samples: 100,
+            silhouette_gate_px: 6.0,
         }
     }
 }
@@ -159,12 +172,14 @@ impl TrackConfig {
             ("outlier_px", self.outlier_px),
             ("curve_gate_px", self.curve_gate_px),
             ("suspect_px", self.suspect_px),
+            ("silhouette_gate_px", self.silhouette_gate_px),
         ];
         let weights = [
             ("end_weight", self.end_weight),
             ("junction_weight", self.junction_weight),
             ("bend_weight", self.bend_weight),
             ("curve_weight", self.curve_weight),
+            ("silhouette_weight", self.silhouette_weight),
         ];
         let bad = positive
             .iter()
@@ -294,6 +309,16 @@ pub struct TrackResult {
     pub confidence: f64,
 }
 
+/// The silhouette term joins a fit's first association (from the seed)
+/// only when the seed explains the outline within this RMS (px); otherwise
+/// (after a gap, a fast motion the prior did not foresee, a refit from the
+/// initial pose) the outline's samples would be given to the wrong
+/// capsules and pull the pose into a wrong minimum, so the skeleton's
+/// features bring the pose near first, and the outline joins at the
+/// second association. Measured at the demo's settings: 2.5 px lets it in
+/// on 90 % of the stick figure's frames and keeps it out after every gap.
+const SEED_OUTLINE_PX: f64 = 2.5;
+
 /// Where bones are sampled for the refinement, in thousandths of a link.
 const BONE_SAMPLES: [u16; 3] = [250, 500, 750];
 
@@ -333,6 +358,10 @@ pub struct Tracker {
     /// Per target: from an end or a bend (not a junction or a curve).
     from_feature: Vec<bool>,
     solution: Solution,
+    /// The silhouette term's outline samples (empty: a frame without its
+    /// distance map) and the capsules' radii measured on the maps.
+    outline: Outline,
+    widths: Widths,
     pub result: TrackResult,
 }
 
@@ -389,6 +418,8 @@ impl Tracker {
             curves: CurveIndex::new(),
             targets: Vec::new(),
             from_feature: Vec::new(),
+            outline: Outline::new(config.silhouette_samples),
+            widths: Widths::new(&model),
             solution: Solution {
                 params: Vec::with_capacity(n),
                 error: 0.0,
@@ -444,6 +475,7 @@ impl Tracker {
         curves: Option<&Graph>,
         pose: &[f64],
         gate: f64,
+        outline: bool,
     ) -> (usize, usize) {
         let model = self.solver.model();
         forward(model, pose, &mut self.frames);
@@ -597,12 +629,36 @@ impl Tracker {
                     }
                 }
             }
+            // The silhouette term: the outline held on the capsules. Only
+            // from a pose already fitted to the skeleton (the second
+            // association of a fit): from the last pose, after a fast
+            // motion or a gap, the outline's samples would be explained
+            // by the wrong capsules and pull them into a wrong minimum.
+            if outline {
+                silhouette::targets(
+                    model,
+                    &self.frames,
+                    &self.widths.radii,
+                    &self.outline,
+                    (
+                        self.config.silhouette_weight,
+                        self.config.silhouette_gate_px,
+                    ),
+                    &mut self.targets,
+                );
+                self.from_feature.resize(self.targets.len(), false);
+            }
         }
         (eff, piv)
     }
 
     /// Associates from `self.seed` and solves from it; with curves, once
-    /// more from that solution (the pivots re-projected from where they went).
+    /// more from that solution (the pivots re-projected from where they
+    /// went). The silhouette's outline joins an association only from a
+    /// pose that explains it already ([`SEED_OUTLINE_PX`]); when it joins
+    /// only at the second, the pose is associated and solved a third time
+    /// (the outline's samples given to their capsules from where its first
+    /// solve brought them).
     fn fit_from_seed(
         &mut self,
         features: &[Feature],
@@ -610,18 +666,24 @@ impl Tracker {
         gate: f64,
     ) -> (f64, usize, usize, Status) {
         let seed = std::mem::take(&mut self.seed);
-        let (mut eff, mut piv) = self.associate(features, curves, &seed, gate);
+        let first_outline = self.explains_outline(&seed);
+        let (mut eff, mut piv) = self.associate(features, curves, &seed, gate, first_outline);
         self.solver.solve(&self.targets, &seed, &mut self.solution);
         self.seed = seed;
         // Past the deadline, the first fit is the answer.
         if curves.is_some() && !self.solver.past_deadline() {
-            self.best.copy_from_slice(&self.solution.params);
-            let again = std::mem::take(&mut self.best);
+            let joins = !first_outline && {
+                let fitted = std::mem::take(&mut self.solution.params);
+                let joins = self.explains_outline(&fitted);
+                self.solution.params = fitted;
+                joins
+            };
             // The counts are those of the targets solved for: this
             // association's, not the first one's.
-            (eff, piv) = self.associate(features, curves, &again, gate);
-            self.solver.solve(&self.targets, &again, &mut self.solution);
-            self.best = again;
+            (eff, piv) = self.solve_again(features, curves, gate, first_outline || joins);
+            if joins && !self.solver.past_deadline() {
+                (eff, piv) = self.solve_again(features, curves, gate, true);
+            }
         }
         // One round of outlier rejection: a feature target left further
         // than `outlier_px` from its point after the fit (a wrong match: a
@@ -633,6 +695,22 @@ impl Tracker {
             self.reject_outliers(eff, piv)
         };
         (self.solution.error, eff, piv, self.solution.status)
+    }
+
+    /// Associates from the last solution and solves from it.
+    fn solve_again(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        gate: f64,
+        outline: bool,
+    ) -> (usize, usize) {
+        self.best.copy_from_slice(&self.solution.params);
+        let again = std::mem::take(&mut self.best);
+        let counts = self.associate(features, curves, &again, gate, outline);
+        self.solver.solve(&self.targets, &again, &mut self.solution);
+        self.best = again;
+        counts
     }
 
     /// Drops the feature targets further than `outlier_px` from their points
@@ -678,6 +756,32 @@ impl Tracker {
             .filter(|(_, f)| **f)
             .map(|(t, _)| (t.position - point(model, &self.frames, t.point).0).length())
             .reduce(f64::max)
+    }
+
+    /// Whether the pose `params` explains the outline within
+    /// [`SEED_OUTLINE_PX`] (false without an outline).
+    fn explains_outline(&mut self, params: &[f64]) -> bool {
+        self.outline_residual(params)
+            .is_some_and(|r| r <= SEED_OUTLINE_PX)
+    }
+
+    /// How well the outline is explained at `params`: the RMS of its
+    /// samples' distances to the capsules' surfaces, each at most the
+    /// gate (`None` without an outline).
+    fn outline_residual(&mut self, params: &[f64]) -> Option<f64> {
+        if self.outline.samples.is_empty() {
+            return None;
+        }
+        let model = self.solver.model();
+        forward(model, params, &mut self.frames);
+        let gate = self.config.silhouette_gate_px;
+        let mut sum = 0.0;
+        for s in &self.outline.samples {
+            let d = silhouette::explain(model, &self.frames, &self.widths.radii, s)
+                .map_or(gate, |e| e.3.abs().min(gate));
+            sum += d * d;
+        }
+        Some((sum / self.outline.samples.len() as f64).sqrt())
     }
 
     /// Re-initialisation seed k: the last pose, the initial pose, then
@@ -768,10 +872,42 @@ impl Tracker {
 
     /// Tracks one frame's skeleton graph; the result is in `self.result`.
     pub fn track(&mut self, graph: &Graph) -> &TrackResult {
+        self.track_with_map(graph, None)
+    }
+
+    /// Tracks one frame's skeleton graph and, when given, the distance map
+    /// it came from: the silhouette term then holds the model's capsules
+    /// on the silhouette's outline ([`crate::silhouette`]).
+    pub fn track_with_map(&mut self, graph: &Graph, map: Option<&Map>) -> &TrackResult {
         let mut feats = std::mem::take(&mut self.features);
         features(graph, self.config.bend_deg, &mut feats);
+        self.outline.samples.clear();
+        if let Some(map) = map.filter(|_| self.config.silhouette_weight > 0.0) {
+            // The silhouette's box: the skeleton's discs.
+            let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+            for p in &graph.points {
+                let (c, r) = (DVec2::new(p.x as f64, p.y as f64), p.radius as f64 + 2.0);
+                lo = lo.min(c - r);
+                hi = hi.max(c + r);
+            }
+            if lo.x <= hi.x {
+                let lo = lo.max(DVec2::ZERO);
+                self.outline.extract(
+                    map,
+                    (lo.x as usize, lo.y as usize),
+                    (hi.x.max(0.0) as usize + 1, hi.y.max(0.0) as usize + 1),
+                );
+            }
+        }
         self.track_features(&feats, Some(graph));
         self.features = feats;
+        if let Some(map) = map
+            && self.result.tracked
+        {
+            let model = self.solver.model();
+            forward(model, &self.result.params, &mut self.frames);
+            self.widths.update(model, &self.frames, map);
+        }
         &self.result
     }
 
@@ -804,7 +940,20 @@ impl Tracker {
                 self.reinit_seed(1); // the initial pose
                 let again = self.fit_without_restarts(features, curves);
                 let second = self.feature_residual().unwrap_or(again.0);
-                if again.1 >= fit.1 && second < first.min(self.config.suspect_px) {
+                // With the silhouette, the second fit must explain the
+                // outline as well as the first (a folded limb's other
+                // branch can match its ends and bends better, and not
+                // its outline).
+                let (second_fit, first_fit) = (
+                    std::mem::take(&mut self.solution.params),
+                    std::mem::take(&mut self.first),
+                );
+                let outlines = self
+                    .outline_residual(&second_fit)
+                    .zip(self.outline_residual(&first_fit));
+                (self.solution.params, self.first) = (second_fit, first_fit);
+                let outline_ok = outlines.is_none_or(|(again, first)| again <= first);
+                if again.1 >= fit.1 && second < first.min(self.config.suspect_px) && outline_ok {
                     again
                 } else {
                     self.seed.copy_from_slice(&self.first);

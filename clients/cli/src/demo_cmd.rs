@@ -273,7 +273,10 @@ pub fn run(args: Args) -> Result<()> {
             tracker.result.tracked = false;
             tracker.result.params.copy_from_slice(&model.initial());
         } else {
-            tracker.track(&graph);
+            tracker.track_with_map(
+                &graph,
+                skelstream_tracker::silhouette::Map::new(&dist, w, h).as_ref(),
+            );
         }
         let res = &tracker.result;
         last_tracked = res.tracked;

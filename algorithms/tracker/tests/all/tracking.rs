@@ -10,6 +10,7 @@ use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
 use skelstream_source::synthetic::{Style, Trajectory, clearance, radii, render};
+use skelstream_tracker::silhouette::Map;
 use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -104,7 +105,8 @@ fn run_configured(
                 .collect();
             tracker.reset(&wrong);
         }
-        let res = tracker.track(&graph).clone();
+        let map = Map::new(&dist, w, h);
+        let res = tracker.track_with_map(&graph, map.as_ref()).clone();
         let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
         if let Some(l) = lose_at
             && k >= l
@@ -418,6 +420,52 @@ fn tracks_the_rendered_stick_figure_within_the_accuracy_bounds() {
     assert!(r.rmse_apart_deg <= 1.0, "RMSE {}", r.rmse_apart_deg);
     assert!(r.median_px <= 1.0, "median {}", r.median_px);
     assert!(r.tracked >= 0.99, "tracked {}", r.tracked);
-    assert!(r.rmse_deg <= 3.5, "RMSE over all frames {}", r.rmse_deg);
+    assert!(r.rmse_deg <= 1.5, "RMSE over all frames {}", r.rmse_deg);
+    let (worst, e) = m
+        .joints
+        .iter()
+        .zip(&r.per_joint)
+        .filter(|(j, _)| j.kind == JointKind::Revolute)
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .unwrap();
+    assert!(*e <= 4.0, "{}: RMSE {e}", worst.name);
     assert!(r.rmse_px <= 1.0, "root RMSE {}", r.rmse_px);
+}
+
+/// The silhouette term (the outline read from the distance map) against
+/// the skeleton alone, over every frame, contacts included: the stick
+/// figure at its own speed and at three times it (0.87° and 0.75° against
+/// 2.02° and 2.87°), and arm6, whose prismatic joint's slide the skeleton
+/// shows only as a longer limb (3.4° against 30.4°: with the outline it
+/// is tracked at all). Each at most 0.6× the skeleton's RMSE.
+#[test]
+fn the_silhouette_holds_the_limbs_the_skeleton_does_not_show() {
+    let fast = Style {
+        period: Style::default().period / 3.0,
+        ..Style::default()
+    };
+    let alone = TrackConfig {
+        silhouette_weight: 0.0,
+        ..TrackConfig::default()
+    };
+    for (name, frames, style) in [
+        ("stick-figure", 600, Style::default()),
+        ("stick-figure", 600, fast),
+        ("arm6", 600, Style::default()),
+    ] {
+        let with = run_configured(name, frames, None, style, None, TrackConfig::default());
+        let without = run_configured(name, frames, None, style, None, alone);
+        println!(
+            "{name}, period {}: {:.3}° with the silhouette, {:.3}° on the skeleton alone",
+            style.period, with.rmse_deg, without.rmse_deg
+        );
+        assert!(
+            with.rmse_deg <= 0.6 * without.rmse_deg,
+            "{name}, period {}: {:.3}° with the silhouette, {:.3}° without",
+            style.period,
+            with.rmse_deg,
+            without.rmse_deg
+        );
+        assert!(with.tracked >= 0.99, "{name}: tracked {}", with.tracked);
+    }
 }
