@@ -412,17 +412,12 @@ pub fn launch(
     );
     let name = config.pipeline.name.clone();
     let model = Model::load(&config.pipeline.model)?;
-    let revolute = model
-        .joints
-        .iter()
-        .map(|j| j.kind == JointKind::Revolute)
-        .collect();
     let run_dir = std::env::temp_dir().join(format!("skelstream-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
     let config_path = run_dir.join("pipeline.toml");
     let result = std::fs::write(&config_path, config.to_toml())
         .with_context(|| format!("write {}", config_path.display()))
-        .and_then(|()| run(config, options, revolute, &config_path));
+        .and_then(|()| run(config, options, &model, &config_path));
     let _ = std::fs::remove_dir_all(&run_dir);
     result
 }
@@ -430,9 +425,15 @@ pub fn launch(
 fn run(
     config: &PipelineConfig,
     options: &Options,
-    revolute: Vec<bool>,
+    model: &Model,
     config_path: &Path,
 ) -> Result<Outcome> {
+    let revolute = model
+        .joints
+        .iter()
+        .map(|j| j.kind == JointKind::Revolute)
+        .collect();
+    let joint_names = model.joints.iter().map(|j| j.name.clone()).collect();
     let name = &config.pipeline.name;
     let processes = processes(config);
     let mut commands: [Option<(PathBuf, Vec<String>)>; StageId::ALL.len()] = Default::default();
@@ -473,6 +474,7 @@ fn run(
         options,
         watch,
         monitor: Monitor::new(revolute)
+            .with_joint_names(joint_names)
             .with_deadline(deadline_ns(config))
             .with_budgets(std::array::from_fn(|i| config.budget_us(StageId::ALL[i])))
             .with_ledgers(config_path.parent().unwrap_or(Path::new(".")))

@@ -22,6 +22,9 @@ struct Errors {
     /// Squared errors of the revolute parameters (degrees²).
     sq: f64,
     count: u64,
+    /// Per parameter: the sum of its squared errors, over `scored` poses.
+    per_joint: Vec<f64>,
+    scored: u64,
     tracked: u64,
     poses: u64,
     /// Effector errors in thousandths of a pixel.
@@ -118,6 +121,8 @@ pub struct Monitor {
     ledgers: [Option<LedgerMap>; PROCESSES],
     /// Which parameters are angles (the others are lengths).
     revolute: Vec<bool>,
+    /// The model's joint names, for the per-joint accuracy.
+    joint_names: Vec<String>,
     truths: VecDeque<GroundTruth>,
     errors: Errors,
     latencies: Latencies,
@@ -133,11 +138,19 @@ pub struct Monitor {
 const TRUTHS: usize = 256;
 
 impl Monitor {
+    /// The joints' names, in the model's order: the report's per-joint
+    /// accuracy.
+    pub fn with_joint_names(mut self, names: Vec<String>) -> Self {
+        self.joint_names = names;
+        self
+    }
+
     pub fn new(revolute: Vec<bool>) -> Self {
         Monitor {
             latest: [None; PROCESSES],
             ledgers: Default::default(),
             revolute,
+            joint_names: Vec::new(),
             truths: VecDeque::with_capacity(TRUTHS),
             errors: Errors::default(),
             latencies: Latencies::new(),
@@ -217,6 +230,12 @@ impl Monitor {
             return;
         };
         let dof = (p.dof.min(t.dof) as usize).min(self.revolute.len());
+        a.per_joint.resize(self.revolute.len(), 0.0);
+        a.scored += 1;
+        for (i, s) in a.per_joint.iter_mut().enumerate().take(dof) {
+            let d = p.params[i] - t.params[i];
+            *s += d * d;
+        }
         for i in 0..dof {
             if self.revolute[i] {
                 let d = p.params[i] - t.params[i];
@@ -264,6 +283,12 @@ impl Monitor {
             },
             tracked_fraction: self.tracked_fraction(),
             poses: self.errors.poses,
+            joints: self
+                .joint_names
+                .iter()
+                .zip(&self.errors.per_joint)
+                .map(|(n, s)| (n.clone(), (s / self.errors.scored.max(1) as f64).sqrt()))
+                .collect(),
         })
     }
 
@@ -457,6 +482,7 @@ impl Monitor {
                     learned: self.ledger(s).map_or(0, |l| l.learned),
                     over_budget: self.ledger(s).map_or(0, |l| l.over_budget),
                     simplified: self.ledger(s).map_or(0, |l| l.simplified),
+                    unpaired: self.ledger(s).map_or(0, |l| l.unpaired),
                     empty: self.ledger(s).map_or(0, |l| l.empty),
                     full: self.ledger(s).map_or(0, |l| l.full),
                     budget_us: self.budgets_us[s.index()],
@@ -586,6 +612,11 @@ impl Monitor {
                 "simplified",
                 "outputs made simpler to stay within the budget or the message",
                 Box::new(|s| self.ledger(s).map_or(0, |l| l.simplified)),
+            ),
+            (
+                "unpaired",
+                "tracker: skeletons fitted without their distance map",
+                Box::new(|s| self.ledger(s).map_or(0, |l| l.unpaired)),
             ),
             (
                 "empty",

@@ -163,6 +163,10 @@ pub struct StageReport {
     /// simplified).
     #[serde(default)]
     pub simplified: u64,
+    /// Tracker: skeletons fitted on the skeleton alone, their frame's
+    /// distance map no longer held (the silhouette term skipped).
+    #[serde(default)]
+    pub unpaired: u64,
     /// Source: silhouettes segmented from gray frames with no foreground
     /// (nobody in view), and with no background (every pixel foreground).
     #[serde(default)]
@@ -174,9 +178,14 @@ pub struct StageReport {
 }
 
 /// Tracking against the ground truth of a synthetic source.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Accuracy {
     pub joint_rmse_deg: Option<f64>,
+    /// Per joint of the model, by name: its RMSE in its unit (degrees for
+    /// a revolute joint, pixels for a prismatic one), over the poses
+    /// paired with their truth.
+    #[serde(default)]
+    pub joints: std::collections::BTreeMap<String, f64>,
     pub effector_error_px: EffectorError,
     pub tracked_fraction: f64,
     pub poses: u64,
@@ -347,6 +356,12 @@ impl Report {
                 a.effector_error_px.p95,
                 100.0 * a.tracked_fraction
             );
+            if let Some((name, e)) = a.joints.iter().max_by(|x, y| x.1.total_cmp(y.1)) {
+                let _ = writeln!(
+                    o,
+                    "worst joint: {name} at {e:.3} RMSE (degrees; pixels for a slide)"
+                );
+            }
         }
         o
     }

@@ -67,10 +67,20 @@ pub fn qos(topic: Topic, consumers: usize) -> Qos {
         // subscriber slot costs samples: (1 + consumers) × 3 + 1 per
         // publisher, each a whole frame, and more samples in rotation
         // means colder memory per frame (measured in bench/README.md).
-        Topic::Frames | Topic::Distmap | Topic::Skeleton => Qos {
+        Topic::Frames | Topic::Skeleton => Qos {
             max_publishers: 2,
             max_subscribers: 1 + consumers,
             buffer: 1,
+            history: 0,
+        },
+        // The skeleton worker, the tracker (its silhouette term's maps,
+        // buffered two deep: a frame's map is still there when its
+        // skeleton comes, see `port::Companion`) and the consumers: one
+        // more sample per subscriber slot.
+        Topic::Distmap => Qos {
+            max_publishers: 2,
+            max_subscribers: 2 + consumers,
+            buffer: crate::port::COMPANION_BUFFER,
             history: 0,
         },
         // No stage reads the gray frames: the consumers only.

@@ -68,6 +68,9 @@ pub struct Ledger {
     /// message (the tracker: a fit stopped at its deadline; the skeleton:
     /// a graph simplified to fit): each counted once.
     pub simplified: AtomicU64,
+    /// The tracker's skeletons fitted without their frame's distance map
+    /// (not in the buffer any more: the silhouette term skipped).
+    pub unpaired: AtomicU64,
     /// The source's silhouettes with no foreground (nobody in view) and
     /// with no background (every pixel foreground: a lighting change, a
     /// covered lens, a threshold to check), segmented from gray frames.
@@ -225,6 +228,7 @@ impl Ledger {
             stale: Self::get(&self.stale),
             over_budget: Self::get(&self.over_budget),
             simplified: Self::get(&self.simplified),
+            unpaired: Self::get(&self.unpaired),
             empty: Self::get(&self.empty),
             full: Self::get(&self.full),
             origins: std::array::from_fn(|r| {
@@ -279,6 +283,7 @@ pub struct Counts {
     pub stale: u64,
     pub over_budget: u64,
     pub simplified: u64,
+    pub unpaired: u64,
     pub empty: u64,
     pub full: u64,
     pub origins: [OriginCounts; origin::CODES],

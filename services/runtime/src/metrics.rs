@@ -339,6 +339,12 @@ impl StageStats {
         Ledger::add(&self.ledger.simplified, 1);
     }
 
+    /// A skeleton fitted without its distance map (see
+    /// [`Ledger::unpaired`]).
+    pub fn unpaired(&self) {
+        Ledger::add(&self.ledger.unpaired, 1);
+    }
+
     /// Counts a silhouette with no foreground (`full` false) or no
     /// background (`full` true).
     pub fn degenerate_silhouette(&self, full: bool) {

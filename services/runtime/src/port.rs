@@ -437,3 +437,69 @@ impl<C: Channel> Input<C> {
         })
     }
 }
+
+/// A second subscription beside a stage's input, to the messages of the
+/// same frames on an earlier topic (the tracker's distance maps beside its
+/// skeletons): no listener (the stage wakes on its input), nothing counted
+/// in the ledger as frames, and each message paired with the input's
+/// frame by its `seq` and capture time. Its buffer holds
+/// [`COMPANION_BUFFER`] messages, so that the frame's message is still
+/// there when the input of that frame arrives, after the stage between
+/// them took its time.
+pub struct Companion<C: Channel> {
+    subscriber: Subscriber<Sv, C::Payload, C::Header>,
+    /// A message of a later frame, received while looking for an earlier
+    /// one: kept for its own frame.
+    ahead: Option<SampleOf<C>>,
+}
+
+/// Messages a [`Companion`] holds (the distance-map service's buffer).
+pub const COMPANION_BUFFER: usize = 2;
+
+impl<C: Channel> Companion<C> {
+    pub fn open(ipc: &Ipc) -> Result<Self, IpcError> {
+        let subscriber = C::service(ipc)?
+            .subscriber_builder()
+            .buffer_size(COMPANION_BUFFER)
+            .create()
+            .map_err(|e| IpcError {
+                what: format!("{} companion subscriber", C::TOPIC.name()),
+                why: format!("{e:?}"),
+            })?;
+        Ok(Companion {
+            subscriber,
+            ahead: None,
+        })
+    }
+
+    /// The message of the frame of `head` (the same `seq` and capture
+    /// time), if it is still held; the older ones are released, and a
+    /// later one is kept for its frame. `None`: it was overwritten in the
+    /// buffer (the topic ran more than [`COMPANION_BUFFER`] frames ahead)
+    /// or never published.
+    pub fn paired(&mut self, head: &Head) -> Result<Option<SampleOf<C>>, PortError> {
+        loop {
+            let sample = match self.ahead.take() {
+                Some(s) => s,
+                None => match C::receive(&self.subscriber) {
+                    Ok(Some(s)) => s,
+                    Ok(None) => return Ok(None),
+                    Err(why) => {
+                        return Err(PortError::Receive {
+                            topic: C::TOPIC.name(),
+                            why,
+                        });
+                    }
+                },
+            };
+            let h = C::head(&sample);
+            if h.seq == head.seq && h.trace.capture_ns == head.trace.capture_ns {
+                return Ok(Some(sample));
+            }
+            if h.seq > head.seq && h.origin == head.origin {
+                self.ahead = Some(sample);
+                return Ok(None);
+            }
+        }
+    }
+}

@@ -3,18 +3,23 @@
 //! model from the previous pose, and writes the pose straight into a
 //! loaned `pose` sample, with the end-to-end latency (capture to pose) in
 //! its metrics. With `[tracker] budget_us`, the fit stops at the budget
-//! (the best pose found by then; counted in `simplified`).
+//! (the best pose found by then; counted in `simplified`). With
+//! `[tracker] silhouette_weight` (the default), it also reads the distance
+//! maps (a `Companion` subscription, paired with the skeleton by frame)
+//! for the silhouette term; a skeleton whose map is no longer held is
+//! fitted on the skeleton alone and counted in `unpaired`.
 
 use std::process::ExitCode;
 
 use skelstream_model::Model;
 use skelstream_protocol::StageId;
 use skelstream_runtime::Stage;
-use skelstream_runtime::port::{Input, Output, Poses, Skeletons};
+use skelstream_runtime::port::{Companion, Distmaps, Input, Output, Poses, Skeletons};
 use skelstream_runtime::pose_message::PoseWriter;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
+use skelstream_tracker::silhouette::Map;
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
 
@@ -45,6 +50,12 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let nominal = model.clone();
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
     let input = Input::<Skeletons>::open(&stage.ipc)?;
+    // The distance maps, for the silhouette term: each skeleton is fitted
+    // with its frame's map when it is still held.
+    let mut maps = (stage.config.tracker.silhouette_weight > 0.0)
+        .then(|| Companion::<Distmaps>::open(&stage.ipc))
+        .transpose()?;
+    let max_pixels = stage.config.max_frame_pixels();
     let mut output = Output::<Poses>::open(&stage.ipc, StageId::Tracker)?;
     stage.adopt(&mut output);
     let mut graph = Graph::default();
@@ -61,6 +72,31 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         }
         let received_ns = msg.received_ns;
         drop(msg);
+        // The frame's distance map, checked as the skeleton stage checks
+        // it; without it, the skeleton alone (counted).
+        let map_sample = match maps.as_mut().map(|m| m.paired(&head)) {
+            None => None,
+            Some(Ok(Some(s))) => Some(s),
+            Some(Ok(None)) => {
+                stage.stats.unpaired();
+                None
+            }
+            Some(Err(e)) => {
+                stage.stats.unpaired();
+                tracing::warn!("distance map of frame {}: {e}", head.seq);
+                None
+            }
+        };
+        let map = map_sample.as_ref().and_then(|s| {
+            let h = s.user_header();
+            let valid = skelstream_runtime::validate::distmap(h, s.payload().len(), max_pixels);
+            if valid.is_err() {
+                stage.stats.unpaired();
+            }
+            valid
+                .ok()
+                .and_then(|()| Map::new(s.payload(), h.width as usize, h.height as usize))
+        });
         let previous = last_tracked.then_some(&tracker.result.params[..]);
         let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
         if let Some(Step::Changed(s)) = step {
@@ -85,7 +121,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             tracker.result.tracked = false;
             &tracker.result
         } else {
-            tracker.track(&graph)
+            tracker.track_with_map(&graph, map.as_ref())
         };
         last_tracked = r.tracked;
         if r.cut {

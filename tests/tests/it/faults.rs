@@ -552,5 +552,9 @@ fn every_publishers_frames_are_accounted_for_apart() {
         "no injected frame dropped past the distance map: {f:?}"
     );
     assert!(p["tracker/0"].errors_at["tracker"] > 0, "{p:?}");
+    // The injected skeletons have no distance map: each fitted on the
+    // skeleton alone, and counted.
+    let unpaired = r.stages["tracker"].unpaired;
+    assert!(unpaired >= p["tracker/0"].poses, "{unpaired}: {p:?}");
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }

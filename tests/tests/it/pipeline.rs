@@ -53,6 +53,43 @@ fn the_synthetic_pipeline_tracks_its_ground_truth_and_accounts_for_every_frame()
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
 }
 
+/// The stick figure through the pipeline, its limbs touching in about
+/// 40 % of its frames (a forearm across the torso, the thighs closed, the
+/// shins crossing): the tracker reads each frame's distance map beside its
+/// skeleton for the silhouette term, and holds issue 19's bounds over every
+/// frame (0.87° in `skelstream run --model stick-figure`; 2.0° on the
+/// skeleton alone). Every skeleton but a few is paired with its map, and
+/// the report's per-joint figures name every joint.
+#[test]
+fn the_stick_figure_is_tracked_through_its_contacts() {
+    let dir = scratch_dir("pipeline-stick");
+    let (name, prefix) = names("stick");
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(["--frames", "600", "--fps", "60", "--model", "stick-figure"].map(String::from));
+    run_ok(&args);
+    let r = read_report(&report);
+    let a = r.accuracy.as_ref().expect("an accuracy");
+    assert!(a.joint_rmse_deg.unwrap() <= 1.5, "{a:?}");
+    assert!(a.tracked_fraction >= 0.99, "{a:?}");
+    let model = skelstream_model::Model::preset("stick-figure").unwrap();
+    let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+    let reported: Vec<&str> = a.joints.keys().map(String::as_str).collect();
+    let mut sorted = names.clone();
+    sorted.sort();
+    assert_eq!(reported, sorted, "{a:?}");
+    for (joint, e) in &a.joints {
+        assert!(*e <= 4.0, "{joint}: {e} ({a:?})");
+    }
+    let unpaired = r.stages["tracker"].unpaired;
+    assert!(
+        unpaired * 20 <= r.frames.poses,
+        "{unpaired} of {} skeletons without their map",
+        r.frames.poses
+    );
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
 #[test]
 fn two_pipelines_run_side_by_side_without_interfering() {
     let dir = scratch_dir("pipeline-two");
@@ -756,7 +793,7 @@ fn a_killed_worker_is_restarted_and_the_pipeline_carries_on() {
     assert!(lost < 300, "{r:?}");
     assert!(r.frames.poses >= 600, "{r:?}");
     assert!(
-        r.accuracy.expect("an accuracy").tracked_fraction >= 0.95,
+        r.accuracy.as_ref().expect("an accuracy").tracked_fraction >= 0.95,
         "{r:?}"
     );
     assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
