@@ -321,6 +321,15 @@ impl Solver {
     /// Every solve from now on stops iterating at `deadline` (keeping the
     /// best pose found so far: each solve makes at least one iteration);
     /// `None`: no deadline. Clears [`Solver::cut`].
+    /// Sizes the buffers for up to `targets` targets at once, so that no
+    /// solve of as many allocates (they grow on their own otherwise).
+    pub fn reserve(&mut self, targets: usize) {
+        let (m, n) = (2 * targets, self.model.dof());
+        self.jac.reserve(m * n);
+        self.err.reserve(m);
+        self.svd.ensure(m, n);
+    }
+
     pub fn set_deadline(&mut self, deadline: Option<std::time::Instant>) {
         self.deadline = deadline;
         self.cut = false;

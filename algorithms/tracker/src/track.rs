@@ -397,6 +397,11 @@ impl Tracker {
             })
             .collect();
         let n = model.dof();
+        // The most targets a fit can have: a feature per slot, a curve
+        // target per pivot and bone sample, an outline sample each.
+        let most = slots.len() + n * (BONE_SAMPLES.len() + 1) + config.silhouette_samples;
+        let mut solver = solver;
+        solver.reserve(most);
         Tracker {
             config,
             meeting,
@@ -416,8 +421,8 @@ impl Tracker {
             features: Vec::new(),
             hungarian: Hungarian::default(),
             curves: CurveIndex::new(),
-            targets: Vec::new(),
-            from_feature: Vec::new(),
+            targets: Vec::with_capacity(most),
+            from_feature: Vec::with_capacity(most),
             outline: Outline::new(config.silhouette_samples),
             widths: Widths::new(&model),
             solution: Solution {

@@ -451,6 +451,11 @@ pub struct Companion<C: Channel> {
     /// A message of a later frame, received while looking for an earlier
     /// one: kept for its own frame.
     ahead: Option<SampleOf<C>>,
+    /// The publisher of the last message received, and whether one came
+    /// from a publisher not seen just before (its shared memory mapped
+    /// just now): see [`Input::take_new_origin`].
+    origin: u128,
+    new_origin: bool,
 }
 
 /// Messages a [`Companion`] holds (the distance-map service's buffer).
@@ -469,6 +474,8 @@ impl<C: Channel> Companion<C> {
         Ok(Companion {
             subscriber,
             ahead: None,
+            origin: 0,
+            new_origin: false,
         })
     }
 
@@ -482,7 +489,13 @@ impl<C: Channel> Companion<C> {
             let sample = match self.ahead.take() {
                 Some(s) => s,
                 None => match C::receive(&self.subscriber) {
-                    Ok(Some(s)) => s,
+                    Ok(Some(s)) => {
+                        let origin = s.origin().value();
+                        if std::mem::replace(&mut self.origin, origin) != origin {
+                            self.new_origin = true;
+                        }
+                        s
+                    }
                     Ok(None) => return Ok(None),
                     Err(why) => {
                         return Err(PortError::Receive {
@@ -501,5 +514,11 @@ impl<C: Channel> Companion<C> {
                 return Ok(None);
             }
         }
+    }
+
+    /// Whether a message received since the last call came from a
+    /// publisher other than the one before it.
+    pub fn take_new_origin(&mut self) -> bool {
+        std::mem::replace(&mut self.new_origin, false)
     }
 }

@@ -20,7 +20,7 @@ use crate::config::{ConfigError, PipelineConfig};
 use crate::ipc::{Ipc, IpcError, Sv, notify};
 use crate::ledger::{self, LedgerMap};
 use crate::metrics::StageStats;
-use crate::port::{Channel, Input, Output, Taken};
+use crate::port::{Channel, Companion, Input, Output, SampleOf, Taken};
 use crate::process::{now_ns, pin_to_cpu, terminate_with_parent};
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -404,6 +404,26 @@ impl Stage {
     /// mapping and the prefault are not counted as the hot path's (one
     /// `getrusage` per call tells them apart: with `lock_memory`, mapping
     /// the segment populates it, and that counts as ~300 faults).
+    /// The message of `head`'s frame from a [`Companion`] (see
+    /// [`Companion::paired`]), its shared memory prefaulted as for
+    /// [`Stage::newest`] when it comes from a new publisher; a receive
+    /// error is logged and taken as no message.
+    pub fn paired<C: Channel>(
+        &mut self,
+        companion: &mut Companion<C>,
+        head: &skelstream_protocol::Head,
+    ) -> Option<SampleOf<C>> {
+        let before = self.stats.faults_now();
+        let paired = companion.paired(head);
+        if companion.take_new_origin() && self.config.launcher.prefault {
+            self.stats.uncounted_since(before, prefault);
+        }
+        paired
+            .inspect_err(|e| tracing::warn!("frame {}: {e}", head.seq))
+            .ok()
+            .flatten()
+    }
+
     pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
         let before = self.stats.faults_now();
         let taken = input.newest(&mut self.stats);

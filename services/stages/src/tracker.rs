@@ -74,16 +74,11 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         drop(msg);
         // The frame's distance map, checked as the skeleton stage checks
         // it; without it, the skeleton alone (counted).
-        let map_sample = match maps.as_mut().map(|m| m.paired(&head)) {
+        let map_sample = match maps.as_mut().map(|m| stage.paired(m, &head)) {
             None => None,
-            Some(Ok(Some(s))) => Some(s),
-            Some(Ok(None)) => {
+            Some(Some(s)) => Some(s),
+            Some(None) => {
                 stage.stats.unpaired();
-                None
-            }
-            Some(Err(e)) => {
-                stage.stats.unpaired();
-                tracing::warn!("distance map of frame {}: {e}", head.seq);
                 None
             }
         };

@@ -1,5 +1,7 @@
-//! No heap allocation per solve, once the solver's buffers have grown:
-//! counted by a global allocator wrapper (this test binary only).
+//! No heap allocation per solve, nor per tracked frame (with the
+//! silhouette term's outline and the solver's normal equations), once the
+//! buffers have grown: counted by a global allocator wrapper (this test
+//! binary only).
 
 use glam::DVec2;
 use skelstream_model::kinematics::Point;
@@ -10,8 +12,12 @@ use skelstream_tracker::{Config, Solution, Solver, Status, Target, chains};
 #[global_allocator]
 static A: CountingAlloc = CountingAlloc;
 
+/// The count is the process's: the tests take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn solves_allocate_nothing() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for (model, name) in [
         (chains::chain(16, 20.0), "chain16"),
         (chains::tree(4, 5, 20.0), "tree4x5"),
@@ -66,4 +72,59 @@ fn solves_allocate_nothing() {
         );
         let _ = DVec2::ZERO;
     }
+}
+
+/// The tracker on rendered stick-figure frames, through the real distance
+/// map and skeleton, with the silhouette term: after a warm-up, tracking
+/// allocates nothing (the outline, the radii, the tall Jacobian's normal
+/// equations and the targets all in reused buffers).
+#[test]
+fn tracking_with_the_silhouette_allocates_nothing() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    use skelstream_distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance_map};
+    use skelstream_model::Model;
+    use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+    use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+    use skelstream_tracker::silhouette::Map;
+    use skelstream_tracker::track::{TrackConfig, Tracker};
+    let m = Model::preset("stick-figure").unwrap();
+    let (w, h, n) = (640, 480, m.dof());
+    let style = Style::default();
+    let tr = Trajectory::new(&m, &style, 42);
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
+    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
+    let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
+    let mut frames_in = |t: usize, tracker: &mut Tracker| -> usize {
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        render(&m, &truth, &r, &mut fr, &mut mask, w, h);
+        let mk = Mask::packed(&mask, w, h).unwrap();
+        distance_map(Method::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
+        skeletonize(
+            &mk,
+            &dist,
+            &Params::default(),
+            &mut skel,
+            &mut graph,
+            &mut sk,
+        )
+        .unwrap();
+        let before = allocations() as usize;
+        let res = tracker.track_with_map(&graph, Map::new(&dist, w, h).as_ref());
+        assert!(res.tracked, "frame {t}");
+        allocations() as usize - before
+    };
+    // Warm-up: 360 frames; the buffers grow to the largest frame's needs
+    // (the most features, curves and targets), as they do in a stage.
+    for t in 0..360 {
+        frames_in(t, &mut tracker);
+    }
+    // The same frames backwards (a continuous motion, each frame's needs
+    // met before): nothing is allocated.
+    let counted: usize = (0..360).rev().map(|t| frames_in(t, &mut tracker)).sum();
+    assert_eq!(counted, 0, "{counted} allocations in 360 tracked frames");
 }
