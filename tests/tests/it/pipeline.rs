@@ -1094,9 +1094,15 @@ fn record_writes_poses_and_pictures_that_put_the_model_on_the_ground_truth() {
 }
 
 /// A pipeline whose own source waits on stdin: it only sees what is fed to
-/// it. Returns the launcher and the stdin that keeps it waiting.
+/// it. Returns the launcher and the stdin that keeps it waiting. Without
+/// time budgets (a y4m source's default gives the tracker 3 ms a frame at
+/// 60 fps): a fit stopped at its deadline depends on the machine's load,
+/// and the replays must give the same poses.
 fn idle_pipeline(name: &str, prefix: &str, report: &Path) -> (Spawned, std::process::ChildStdin) {
     let mut args = run_args(name, prefix, report);
+    let config = report.with_extension("toml");
+    std::fs::write(&config, "[pipeline]\nbudgets = \"none\"\n").unwrap();
+    args.extend(["--config".to_string(), config.display().to_string()]);
     // Sized by the flags: the stream never says its size.
     args.extend(
         [
