@@ -131,6 +131,18 @@ pub fn render(
 /// pose cannot be read from it whatever the tracker (a self-occlusion).
 /// `frames` is scratch of the model's dof. +inf for a single limb.
 pub fn clearance(model: &Model, params: &[f64], radii: &[f64], frames: &mut [Frame]) -> f64 {
+    closest_limbs(model, params, radii, frames).0
+}
+
+/// [`clearance`], and the two limbs that are closest: each the index of a
+/// joint (its link's capsule), or the model's dof plus an effector's index
+/// (the capsule from its joint's frame to it). `None` for a single limb.
+pub fn closest_limbs(
+    model: &Model,
+    params: &[f64],
+    radii: &[f64],
+    frames: &mut [Frame],
+) -> (f64, Option<(usize, usize)>) {
     forward(model, params, frames);
     // The capsules: (start, end, radius), as `render` draws them.
     let link = |i: usize| {
@@ -149,10 +161,11 @@ pub fn clearance(model: &Model, params: &[f64], radii: &[f64], frames: &mut [Fra
     let capsules = (0..model.dof())
         .map(link)
         .chain((0..model.effectors.len()).map(effector))
-        .filter(|(a, b, _)| (*b - *a).length() > 1e-9);
-    let mut gap = f64::INFINITY;
-    for (k, (a0, a1, ra)) in capsules.clone().enumerate() {
-        for (b0, b1, rb) in capsules.clone().skip(k + 1) {
+        .enumerate()
+        .filter(|(_, (a, b, _))| (*b - *a).length() > 1e-9);
+    let (mut gap, mut pair) = (f64::INFINITY, None);
+    for (k, (ka, (a0, a1, ra))) in capsules.clone().enumerate() {
+        for (kb, (b0, b1, rb)) in capsules.clone().skip(k + 1) {
             let close = |p: DVec2, q: DVec2| (p - q).length() < 1e-6;
             // Two limbs meeting at a joint always touch there: what counts
             // is whether their outer halves do (they do when the angle
@@ -168,10 +181,12 @@ pub fn clearance(model: &Model, params: &[f64], radii: &[f64], frames: &mut [Fra
                     segment_distance((pa + fa) * 0.5, fa, (pb + fb) * 0.5, fb)
                 }
             };
-            gap = gap.min(d - ra - rb);
+            if d - ra - rb < gap {
+                (gap, pair) = (d - ra - rb, Some((ka, kb)));
+            }
         }
     }
-    gap
+    (gap, pair)
 }
 
 /// The distance between segments ab and cd (0 when they cross).
@@ -299,6 +314,7 @@ mod tests {
         let rest = clearance(&m, &q, &radii, &mut frames);
         let expected = 75.0 * 15f64.to_radians().sin() - 16.0;
         assert!((rest - expected).abs() < 1e-9, "{rest} vs {expected}");
+        assert_eq!(closest_limbs(&m, &q, &radii, &mut frames).1, Some((8, 10)));
         // Legs closed: the thighs lie on each other.
         hip(&mut q, 0.0, 0.0);
         let closed = clearance(&m, &q, &radii, &mut frames);
@@ -313,6 +329,8 @@ mod tests {
         q[4] = -80.0; // left upper arm down along the side
         q[5] = -150.0; // forearm folded back, towards the body
         assert!(clearance(&m, &q, &radii, &mut frames) < 0.0);
+        let (_, pair) = closest_limbs(&m, &q, &radii, &mut frames);
+        assert!(pair.is_some_and(|(a, b)| a == 5 || b == 5), "{pair:?}");
         // A chain alone: its straight links meet only at their joints.
         let arm = Model::preset("arm2").unwrap();
         let mut f2 = vec![Frame::default(); arm.dof()];

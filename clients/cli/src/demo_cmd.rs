@@ -9,17 +9,23 @@ use anyhow::{Result, bail};
 use skelstream_distmap::{
     Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
 };
+use skelstream_model::JointKind;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
-use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_source::synthetic::{Style, Trajectory, closest_limbs, radii, render};
 use skelstream_source::{Appearance, Silhouette};
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
 use crate::ik_cmd::load_model;
+
+/// Limbs of the drawn figure closer than this (px, between capsules)
+/// touch: the silhouette may not show them apart (as in the tracking
+/// tests).
+const APART_PX: f64 = 2.0;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -218,6 +224,9 @@ pub fn run(args: Args) -> Result<()> {
     let mut last_tracked = false;
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
     let mut per_joint = vec![0.0; n];
+    // Per contact kind (the two limbs of the drawn figure that touch, or
+    // "apart"): the revolute joints' squared errors, their count, frames.
+    let mut contacts: std::collections::BTreeMap<String, (f64, usize, usize)> = Default::default();
     // Paced: frames that could not start at their slot (the previous one
     // ran past it), so that a rate too high for the machine shows.
     let (start, mut late) = (Instant::now(), 0usize);
@@ -296,6 +305,24 @@ pub fn run(args: Args) -> Result<()> {
             *j += (a - b) * (a - b);
             count += 1;
         }
+        let kind = match closest_limbs(&drawn, &truth, &r, &mut fr) {
+            (gap, Some((a, b))) if gap < APART_PX => {
+                let limb = |k: usize| match drawn.joints.get(k) {
+                    Some(j) => j.name.as_str(),
+                    None => drawn.effectors[k - n].name.as_str(),
+                };
+                format!("{} × {}", limb(a), limb(b))
+            }
+            _ => "apart".to_string(),
+        };
+        let c = contacts.entry(kind).or_default();
+        for ((a, b), j) in res.params.iter().zip(&truth).zip(&drawn.joints) {
+            if j.kind == JointKind::Revolute {
+                c.0 += (a - b) * (a - b);
+                c.1 += 1;
+            }
+        }
+        c.2 += 1;
         forward(&drawn, &truth, &mut fr);
         let fitted = tracker.model();
         forward(fitted, &res.params, &mut fr2);
@@ -340,6 +367,10 @@ pub fn run(args: Args) -> Result<()> {
             "per_joint_rmse": joints,
             "effector_error_px": {"median": eff_err[eff_err.len() / 2], "p95": eff_err[(eff_err.len() - 1) * 95 / 100]},
             "tracked_fraction": tracked as f64 / args.frames.saturating_sub(args.settle).max(1) as f64,
+            "contacts": contacts.iter().map(|(k, &(s, c, f))| (k.clone(), serde_json::json!({
+                "frames": f,
+                "joint_rmse_deg": (s / c.max(1) as f64).sqrt(),
+            }))).collect::<serde_json::Map<String, serde_json::Value>>(),
         },
     });
     if args.json {
@@ -390,6 +421,16 @@ pub fn run(args: Args) -> Result<()> {
             "worst joint: {} at {:.3}° RMSE",
             name.name,
             (e / scored).sqrt()
+        );
+    }
+    // Where the error lives: by contact kind, the most frequent first.
+    let mut kinds: Vec<_> = contacts.iter().collect();
+    kinds.sort_by_key(|(_, c)| std::cmp::Reverse(c.2));
+    for (kind, &(s, c, f)) in kinds {
+        println!(
+            "  {kind:<32} {:>5.1} % of frames, revolute joints' RMSE {:.3}°",
+            100.0 * f as f64 / scored,
+            (s / c.max(1) as f64).sqrt()
         );
     }
     Ok(())
