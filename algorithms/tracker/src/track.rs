@@ -946,9 +946,11 @@ impl Tracker {
                 let again = self.fit_without_restarts(features, curves);
                 let second = self.feature_residual().unwrap_or(again.0);
                 // With the silhouette, the second fit must explain the
-                // outline as well as the first (a folded limb's other
-                // branch can match its ends and bends better, and not
-                // its outline).
+                // outline about as well as the first, within 0.5 px RMS (a
+                // folded limb's other branch can match its ends and bends
+                // better, and not its outline: arm3's was 4.2 px against
+                // 0.6; two legs swapped explain it alike, and the refit
+                // must still be free to swap them back).
                 let (second_fit, first_fit) = (
                     std::mem::take(&mut self.solution.params),
                     std::mem::take(&mut self.first),
@@ -957,7 +959,7 @@ impl Tracker {
                     .outline_residual(&second_fit)
                     .zip(self.outline_residual(&first_fit));
                 (self.solution.params, self.first) = (second_fit, first_fit);
-                let outline_ok = outlines.is_none_or(|(again, first)| again <= first);
+                let outline_ok = outlines.is_none_or(|(again, first)| again <= first + 0.5);
                 if again.1 >= fit.1 && second < first.min(self.config.suspect_px) && outline_ok {
                     again
                 } else {
