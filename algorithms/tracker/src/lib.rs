@@ -9,11 +9,13 @@
 //! | [`silhouette`] | the silhouette term: the model's capsules fitted to the outline read from the distance map |
 //! | [`calibrate`] | the model's scale from the skeletons of the first frames, refined while tracking |
 //! | [`chains`] | generated chains and trees, for tests and benchmarks |
+//! | [`rendered`] | a model drawn, through the EDT and the skeleton: the frames of the tracking tests |
 
 pub mod assign;
 pub mod calibrate;
 pub mod chains;
 pub mod curves;
+pub mod rendered;
 pub mod silhouette;
 pub mod solver;
 pub mod track;

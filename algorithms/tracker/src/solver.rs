@@ -421,16 +421,7 @@ impl Solver {
     fn step(&mut self, m: usize, damping: f64) -> f64 {
         let n = self.model.dof();
         self.lambda.iter_mut().for_each(|l| *l = 0.0);
-        let ratio = self.config.sv_ratio;
-        let factor = |s: f64, s0: f64| {
-            if damping > 0.0 {
-                s / (s * s + damping * damping)
-            } else if s > ratio * s0 && s > 1e-12 {
-                1.0 / s
-            } else {
-                0.0
-            }
-        };
+        let factor = inverse(self.config.sv_ratio, damping);
         if m == 2 {
             // Closed form: the eigen-decomposition of J Jᵀ (2×2) gives the
             // singular values and left vectors; v_i = Jᵀu_i / s_i.
@@ -939,6 +930,21 @@ impl Solver {
 }
 
 /// The weighted sum of squared target distances for `params`.
+/// What a singular value `s` becomes in the step (the largest being
+/// `s0`): 1/s above `ratio · s0`, else 0 (the truncated pseudo-inverse),
+/// or s / (s² + d²) with a damping `d` > 0.
+fn inverse(ratio: f64, damping: f64) -> impl Fn(f64, f64) -> f64 + Copy {
+    move |s: f64, s0: f64| {
+        if damping > 0.0 {
+            s / (s * s + damping * damping)
+        } else if s > ratio * s0 && s > 1e-12 {
+            1.0 / s
+        } else {
+            0.0
+        }
+    }
+}
+
 fn sse(model: &Model, frames: &mut [Frame], targets: &[Target], params: &[f64]) -> f64 {
     forward(model, params, frames);
     targets
@@ -1014,16 +1020,7 @@ mod tests {
             }
             solver.err = (0..m).map(|_| rand() * 10.0).collect();
             solver.svd.ensure(m, n);
-            let ratio = solver.config.sv_ratio;
-            let factor = |s: f64, s0: f64| {
-                if damping > 0.0 {
-                    s / (s * s + damping * damping)
-                } else if s > ratio * s0 && s > 1e-12 {
-                    1.0 / s
-                } else {
-                    0.0
-                }
-            };
+            let factor = inverse(solver.config.sv_ratio, damping);
             solver.lambda.iter_mut().for_each(|l| *l = 0.0);
             let s_svd = solver.step_svd(m, factor);
             let by_svd = solver.lambda.clone();

@@ -81,40 +81,26 @@ fn solves_allocate_nothing() {
 #[test]
 fn tracking_with_the_silhouette_allocates_nothing() {
     let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    use skelstream_distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance_map};
     use skelstream_model::Model;
-    use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
-    use skelstream_source::synthetic::{Style, Trajectory, radii, render};
-    use skelstream_tracker::silhouette::Map;
+    use skelstream_source::synthetic::{Style, Trajectory, radii};
+    use skelstream_tracker::rendered::Rendered;
     use skelstream_tracker::track::{TrackConfig, Tracker};
     let m = Model::preset("stick-figure").unwrap();
-    let (w, h, n) = (640, 480, m.dof());
+    let n = m.dof();
     let style = Style::default();
     let tr = Trajectory::new(&m, &style, 42);
     let mut tracker = Tracker::new(
         Solver::new(m.clone(), Config::default()),
         TrackConfig::default(),
     );
-    let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
-    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
-    let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let mut frames_in = |t: usize, tracker: &mut Tracker| -> usize {
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
-        render(&m, &truth, &r, &mut fr, &mut mask, w, h);
-        let mk = Mask::packed(&mask, w, h).unwrap();
-        distance_map(Method::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
-        skeletonize(
-            &mk,
-            &dist,
-            &Params::default(),
-            &mut skel,
-            &mut graph,
-            &mut sk,
-        )
-        .unwrap();
+        let (graph, map) = rendered.frame(&m, &truth, &r);
         let before = allocations() as usize;
-        let res = tracker.track_with_map(&graph, Map::new(&dist, w, h).as_ref());
+        let res = tracker.track_with_map(graph, Some(&map));
         assert!(res.tracked, "frame {t}");
         allocations() as usize - before
     };

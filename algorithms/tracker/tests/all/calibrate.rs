@@ -3,13 +3,11 @@
 //! from the first frames, and tracking at that scale is as good as at the
 //! nominal size.
 
-use skelstream_distmap::{
-    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
-};
 use skelstream_model::{JointKind, Model};
-use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
-use skelstream_source::synthetic::{Style, Trajectory, radii, render};
+use skelstream_skeleton::Params;
+use skelstream_source::synthetic::{Style, Trajectory, radii};
 use skelstream_tracker::calibrate::{Calibrator, FIRST_FRAMES, Figure, Step};
+use skelstream_tracker::rendered::Rendered;
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -53,29 +51,17 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         tracker.rescale(&m, scale);
     }
     let n = m.dof();
-    let (mut mask, mut dist, mut skel) = (vec![0u8; W * H], vec![0f32; W * H], vec![0u8; W * H]);
-    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
-    let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Default::default(); n]);
+    let mut rendered = Rendered::new(W, H);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let (mut first, mut last_tracked) = (None, false);
     let (mut sq, mut count, mut tracked, mut scored) = (0.0, 0, 0, 0);
     for t in 0..frames {
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
         r.iter_mut().for_each(|r| *r *= scale);
-        render(&drawn, &truth, &r, &mut fr, &mut mask, W, H);
-        let mk = Mask::packed(&mask, W, H).unwrap();
-        distance_map(DistMethod::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
-        skeletonize(
-            &mk,
-            &dist,
-            &Params::default(),
-            &mut skel,
-            &mut graph,
-            &mut sk,
-        )
-        .unwrap();
+        let (graph, map) = rendered.frame(&drawn, &truth, &r);
         let step = if size == Size::Calibrated {
-            calibrator.observe(&graph, last_tracked.then_some(&tracker.result.params[..]))
+            calibrator.observe(graph, last_tracked.then_some(&tracker.result.params[..]))
         } else {
             Step::Kept(1.0)
         };
@@ -88,7 +74,7 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
             last_tracked = false;
             continue;
         }
-        let res = tracker.track(&graph);
+        let res = tracker.track_with_map(graph, Some(&map));
         last_tracked = res.tracked;
         if t < 30 {
             continue;

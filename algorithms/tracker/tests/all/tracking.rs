@@ -2,15 +2,11 @@
 //! source's frames through the EDT, the skeleton and its graph, into the
 //! tracker.
 
-use skelstream_distmap::{
-    Mask, Method as DistMethod, Scratch as DistScratch, Spacing, distance_map,
-};
 use skelstream_model::JointKind;
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
-use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
-use skelstream_source::synthetic::{Style, Trajectory, clearance, radii, render};
-use skelstream_tracker::silhouette::Map;
+use skelstream_source::synthetic::{Style, Trajectory, clearance, radii};
+use skelstream_tracker::rendered::Rendered;
 use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -71,10 +67,8 @@ fn run_configured(
     let n = m.dof();
     let tr = Trajectory::new(&m, &style, 42);
     let mut tracker = Tracker::new(Solver::new(m.clone(), Config::default()), config);
-    let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
-    let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
+    let mut rendered = Rendered::new(w, h);
     let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
-    let mut feats: Vec<Feature> = Vec::new();
     let (mut sq, mut count, mut tracked) = (vec![0.0; n], 0usize, 0usize);
     let (mut sq_apart, mut count_apart) = (0.0, 0usize);
     let mut eff_err = Vec::new();
@@ -83,19 +77,7 @@ fn run_configured(
         let t = gaps.map_or(k, |(every, skip)| k + skip * (k / every));
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
-        render(&m, &truth, &r, &mut fr, &mut mask, w, h);
-        let mk = Mask::packed(&mask, w, h).unwrap();
-        distance_map(DistMethod::Edt, &mk, Spacing::UNIT, &mut dist, &mut ds).unwrap();
-        skeletonize(
-            &mk,
-            &dist,
-            &Params::default(),
-            &mut skel,
-            &mut graph,
-            &mut sk,
-        )
-        .unwrap();
-        skelstream_tracker::track::features(&graph, tracker.config.bend_deg, &mut feats);
+        let (graph, map) = rendered.frame(&m, &truth, &r);
         if Some(k) == lose_at {
             // A forced loss: the tracker believes a wrong pose.
             let wrong: Vec<f64> = m
@@ -105,8 +87,7 @@ fn run_configured(
                 .collect();
             tracker.reset(&wrong);
         }
-        let map = Map::new(&dist, w, h);
-        let res = tracker.track_with_map(&graph, map.as_ref()).clone();
+        let res = tracker.track_with_map(graph, Some(&map)).clone();
         let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
         if let Some(l) = lose_at
             && k >= l

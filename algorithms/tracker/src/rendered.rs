@@ -1,0 +1,68 @@
+//! A model drawn as the synthetic source draws it, through the real EDT
+//! and skeleton, in one set of reused buffers: the frames the tracking
+//! tests, the calibration tests and the no-allocation test track.
+
+use skelstream_distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance_map};
+use skelstream_model::Model;
+use skelstream_model::kinematics::Frame;
+use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
+use skelstream_source::synthetic::render;
+
+use crate::silhouette::Map;
+
+pub struct Rendered {
+    width: usize,
+    height: usize,
+    mask: Vec<u8>,
+    dist: Vec<f32>,
+    skel: Vec<u8>,
+    graph: Graph,
+    scratch: Scratch,
+    dist_scratch: DistScratch,
+    frames: Vec<Frame>,
+}
+
+impl Rendered {
+    /// Buffers for `width × height` frames.
+    pub fn new(width: usize, height: usize) -> Self {
+        Rendered {
+            width,
+            height,
+            mask: vec![0; width * height],
+            dist: vec![0.0; width * height],
+            skel: vec![0; width * height],
+            graph: Graph::default(),
+            scratch: Scratch::new(),
+            dist_scratch: DistScratch::new(),
+            frames: Vec::new(),
+        }
+    }
+
+    /// `model` drawn at `params` with limb radii `radii`: its skeleton
+    /// graph (default skeleton parameters) and its distance map (EDT).
+    pub fn frame(&mut self, model: &Model, params: &[f64], radii: &[f64]) -> (&Graph, Map<'_>) {
+        let (w, h) = (self.width, self.height);
+        self.frames.resize(model.dof(), Frame::default());
+        render(model, params, radii, &mut self.frames, &mut self.mask, w, h);
+        let mask = Mask::packed(&self.mask, w, h).expect("a mask of the buffers' size");
+        distance_map(
+            Method::Edt,
+            &mask,
+            Spacing::UNIT,
+            &mut self.dist,
+            &mut self.dist_scratch,
+        )
+        .expect("an EDT of the buffers' size");
+        skeletonize(
+            &mask,
+            &self.dist,
+            &Params::default(),
+            &mut self.skel,
+            &mut self.graph,
+            &mut self.scratch,
+        )
+        .expect("a skeleton of the buffers' size");
+        let map = Map::new(&self.dist, w, h).expect("a map of the buffers' size");
+        (&self.graph, map)
+    }
+}
