@@ -127,6 +127,9 @@ pub struct TrackConfig {
     /// An outline sample further than this (px) from every capsule's
     /// surface pulls none.
     pub silhouette_gate_px: f64,
+    /// A fit whose outline is explained worse than this (px RMS of the
+    /// samples' distances to the capsules, each at most the gate) is lost.
+    pub lost_outline_px: f64,
 }
 
 impl Default for TrackConfig {
@@ -149,6 +152,7 @@ impl Default for TrackConfig {
             silhouette_weight: 0.5,
             silhouette_samples: 100,
             silhouette_gate_px: 6.0,
+            lost_outline_px: 3.0,
         }
     }
 }
@@ -173,6 +177,7 @@ impl TrackConfig {
             ("curve_gate_px", self.curve_gate_px),
             ("suspect_px", self.suspect_px),
             ("silhouette_gate_px", self.silhouette_gate_px),
+            ("lost_outline_px", self.lost_outline_px),
         ];
         let weights = [
             ("end_weight", self.end_weight),
@@ -772,9 +777,9 @@ impl Tracker {
 
     /// How well the outline is explained at `params`: the RMS of its
     /// samples' distances to the capsules' surfaces, each at most the
-    /// gate (`None` without an outline).
+    /// gate (`None` without an outline, or before a radius is measured).
     fn outline_residual(&mut self, params: &[f64]) -> Option<f64> {
-        if self.outline.samples.is_empty() {
+        if self.outline.samples.is_empty() || self.widths.radii.iter().all(|&r| r <= 0.0) {
             return None;
         }
         let model = self.solver.model();
@@ -974,7 +979,16 @@ impl Tracker {
         // junctions of a thick body sit off its pivots by design, and the
         // curve targets only hold bones onto the axes).
         let residual = self.feature_residual().unwrap_or(residual);
-        let tracked = 2 * (eff + piv) >= self.slots.len() && residual <= self.config.lost_px;
+        // With the silhouette, a pose that does not explain its outline
+        // is lost too, however well its ends and bends fit (after a gap,
+        // a wrong pose can match them and not the outline): the next
+        // frame re-initialises instead of carrying the wrong pose on.
+        let fitted = std::mem::take(&mut self.solution.params);
+        let outline = self.outline_residual(&fitted);
+        self.solution.params = fitted;
+        let tracked = 2 * (eff + piv) >= self.slots.len()
+            && residual <= self.config.lost_px
+            && outline.is_none_or(|o| o <= self.config.lost_outline_px);
         let jump = self
             .solution
             .params

@@ -241,6 +241,46 @@ fn tracks_across_gaps_in_the_sequence() {
     }
 }
 
+/// After a gap, a wrong pose can match the skeleton's ends and bends
+/// within the loss threshold and be carried on; with the silhouette, such
+/// a pose does not explain its outline (`lost_outline_px`, 3 px RMS), is
+/// lost, and the next frame re-initialises. The stick figure, 20 frames
+/// shown and 25 skipped, over and over, 600 frames: at most 0.8× the RMSE
+/// of the same run without the rule (5.30° against 8.46°; in `skelstream
+/// demo --gaps 20:25`, 4.88° against 7.74°). Over the first 300 frames
+/// alone it is no better (4.29° against 3.91°): what it gains is the
+/// stretches where a wrong pose was carried on.
+#[test]
+fn a_pose_that_does_not_explain_its_outline_is_lost() {
+    let gaps = Some((20, 25));
+    let with = run_configured(
+        "stick-figure",
+        600,
+        None,
+        Style::default(),
+        gaps,
+        TrackConfig::default(),
+    );
+    let carried = TrackConfig {
+        lost_outline_px: 1e9,
+        ..TrackConfig::default()
+    };
+    let without = run_configured("stick-figure", 600, None, Style::default(), gaps, carried);
+    println!(
+        "stick figure with gaps: {:.2}° ({:.1} % tracked) losing poses that do not explain the outline, {:.2}° ({:.1} %) carrying them",
+        with.rmse_deg,
+        100.0 * with.tracked,
+        without.rmse_deg,
+        100.0 * without.tracked
+    );
+    assert!(
+        with.rmse_deg <= 0.8 * without.rmse_deg,
+        "{:.2}° against {:.2}°",
+        with.rmse_deg,
+        without.rmse_deg
+    );
+}
+
 #[test]
 fn recovers_within_five_frames_after_a_forced_loss() {
     for name in ["arm2", "arm3", "stick-figure"] {
