@@ -540,11 +540,22 @@ fn a_y4m_stream_is_segmented_by_the_background_model() {
     assert!(last.contains("learned all 10"), "{err}");
 }
 
+/// Paced at the stream's 30 fps (`[source] pace`): unpaced, the source
+/// reads the whole stream at once, and on a loaded machine the distance
+/// map dropped 20 of its 30 frames, leaving 6 to 9 poses that jump, one of
+/// them lost (seen once in 8 runs with two busy loops beside).
 #[test]
 fn a_y4m_stream_on_stdin_runs_end_to_end() {
     let (w, h) = (640, 480);
     let frames = gray_frames(30, w, h);
-    let (r, _) = run_y4m("y4m", y4m(&frames, w, h));
+    let dir = scratch_dir("y4mpaced");
+    let config = dir.join("paced.toml");
+    std::fs::write(&config, "[source]\npace = true\n").unwrap();
+    let (r, _) = run_y4m_with(
+        "y4m",
+        y4m(&frames, w, h),
+        &["--fps", "30", "--config", config.to_str().unwrap()],
+    );
     assert_eq!(r.frames.published, 30, "{r:?}");
     assert_eq!(r.stages["source"].errors, 0, "{r:?}");
     assert!(r.tracking.tracked_fraction >= 0.9, "{r:?}");
