@@ -404,6 +404,21 @@ impl Stage {
     /// mapping and the prefault are not counted as the hot path's (one
     /// `getrusage` per call tells them apart: with `lock_memory`, mapping
     /// the segment populates it, and that counts as ~300 faults).
+    pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
+        let before = self.stats.faults_now();
+        let taken = input.newest(&mut self.stats);
+        if input.take_new_origin() && self.config.launcher.prefault {
+            self.stats.uncounted_since(before, prefault);
+        }
+        match taken {
+            Ok(t) => t,
+            Err(e) => {
+                self.refuse(format_args!("{e}"));
+                None
+            }
+        }
+    }
+
     /// The message of `head`'s frame from a [`Companion`] (see
     /// [`Companion::paired`]), its shared memory prefaulted as for
     /// [`Stage::newest`] when it comes from a new publisher; a receive
@@ -422,21 +437,6 @@ impl Stage {
             .inspect_err(|e| tracing::warn!("frame {}: {e}", head.seq))
             .ok()
             .flatten()
-    }
-
-    pub fn newest<C: Channel>(&mut self, input: &Input<C>) -> Option<Taken<C>> {
-        let before = self.stats.faults_now();
-        let taken = input.newest(&mut self.stats);
-        if input.take_new_origin() && self.config.launcher.prefault {
-            self.stats.uncounted_since(before, prefault);
-        }
-        match taken {
-            Ok(t) => t,
-            Err(e) => {
-                self.refuse(format_args!("{e}"));
-                None
-            }
-        }
     }
 
     /// Makes `output` this stage's: its `index` goes on from the

@@ -85,8 +85,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         let map = map_sample.as_ref().and_then(|s| {
             let h = s.user_header();
             let valid = skelstream_runtime::validate::distmap(h, s.payload().len(), max_pixels);
-            if valid.is_err() {
+            if let Err(why) = &valid {
                 stage.stats.unpaired();
+                tracing::warn!("{why}: frame {} fitted on its skeleton alone", head.seq);
             }
             valid
                 .ok()
