@@ -11,6 +11,7 @@
 //! | [`chains`] | generated chains and trees, for tests and benchmarks |
 //! | [`rendered`] | a model drawn, through the EDT and the skeleton: the frames of the tracking tests |
 
+pub mod ambiguity;
 pub mod assign;
 pub mod calibrate;
 pub mod chains;

@@ -158,6 +158,8 @@ fn axis(model: &Model, frames: &[Frame], i: usize) -> (DVec2, DVec2) {
 pub struct Widths {
     /// Per joint: the depth of its link's axis (0: not measured yet).
     pub radii: Vec<f64>,
+    /// Per joint: clean readings outside the band in a row.
+    outside: Vec<u8>,
     depths: [f64; BONE.len()],
 }
 
@@ -169,11 +171,16 @@ const FOLLOW: f64 = 0.3;
 /// A measurement above this many times the radius is a limb in contact
 /// (its axis inside another limb), not its width.
 const CONTACT: f64 = 1.3;
+/// Clean readings outside the band, in a row, that make a radius start
+/// again from its reading (one taken wrong, from a wrong pose, is not
+/// kept for ever).
+const RESTART: u8 = 5;
 
 impl Widths {
     pub fn new(model: &Model) -> Self {
         Widths {
             radii: vec![0.0; model.joints.len()],
+            outside: vec![0; model.joints.len()],
             depths: [0.0; BONE.len()],
         }
     }
@@ -181,31 +188,68 @@ impl Widths {
     /// Forgets the radii (a new subject, a loss of long standing).
     pub fn reset(&mut self) {
         self.radii.iter_mut().for_each(|r| *r = 0.0);
+        self.outside.iter_mut().for_each(|o| *o = 0);
     }
 
     /// Measures every drawn link at the pose of `frames` (a tracked one):
-    /// the median depth of the bone's sample points, taken when within
-    /// [`CONTACT`]× the radius and above its inverse. (The ridge of the
-    /// map across the bone, read to be robust to a pose off the axis, was
+    /// the median depth of the bone's sample points that are clean (no
+    /// other capsule within reach of their disc: a limb against another,
+    /// or over the torso, reads deeper there), taken when within
+    /// [`CONTACT`]× the radius and above its inverse, or after [`RESTART`]
+    /// clean readings in a row outside that band. (The ridge of the map
+    /// across the bone, read to be robust to a pose off the axis, was
     /// tried: it reads limbs in partial contact fatter, and the stick
     /// figure tracked worse, 1.23° against 0.93°.)
     pub fn update(&mut self, model: &Model, frames: &[Frame], map: &Map) {
-        for (joint, r) in self.radii.iter_mut().enumerate() {
+        for joint in 0..self.radii.len() {
             if !drawn(model, joint) {
                 continue;
             }
-            for (d, permille) in self.depths.iter_mut().zip(BONE) {
-                *d = map.at(point(model, frames, Point::Along { joint, permille }).0);
+            let r = self.radii[joint];
+            let mut n = 0;
+            for permille in BONE {
+                let p = point(model, frames, Point::Along { joint, permille }).0;
+                // Another capsule reaches the disc of radius `r` (or 1.3×
+                // a first guess) around p: not this limb's width alone.
+                let reach = if r > 0.0 { r * CONTACT } else { map.at(p) };
+                let clean = (0..self.radii.len()).all(|other| {
+                    if other == joint || !drawn(model, other) {
+                        return true;
+                    }
+                    let ro = if self.radii[other] > 0.0 {
+                        self.radii[other]
+                    } else {
+                        reach
+                    };
+                    let (a, b) = axis(model, frames, other);
+                    on_segment(a, b, p).1 - ro > reach
+                });
+                if clean {
+                    self.depths[n] = map.at(p);
+                    n += 1;
+                }
             }
-            self.depths.sort_by(f64::total_cmp);
-            let m = self.depths[BONE.len() / 2];
+            if n == 0 {
+                continue;
+            }
+            let depths = &mut self.depths[..n];
+            depths.sort_by(f64::total_cmp);
+            let m = depths[n / 2];
             if m <= 0.0 {
                 continue; // the bone is off the silhouette: no width to read
             }
+            let r = &mut self.radii[joint];
             if *r == 0.0 {
                 *r = m;
             } else if m <= CONTACT * *r && m * CONTACT >= *r {
                 *r += FOLLOW * (m - *r);
+                self.outside[joint] = 0;
+            } else {
+                self.outside[joint] += 1;
+                if self.outside[joint] >= RESTART {
+                    *r = m;
+                    self.outside[joint] = 0;
+                }
             }
         }
     }
@@ -371,6 +415,53 @@ mod tests {
         }
         widths.reset();
         assert_eq!(read(&mut widths, 5.0), vec![5.0, 5.0], "after a reset");
+        // Clean readings outside the band five times in a row: the radius
+        // was taken wrong (from a wrong pose) and starts again from them.
+        for k in 1..5 {
+            assert_eq!(read(&mut widths, 8.0), vec![5.0, 5.0], "reading {k}");
+        }
+        assert_eq!(read(&mut widths, 8.0), vec![8.0, 8.0]);
+    }
+
+    /// A bone with another capsule within reach of its discs (two legs
+    /// closed together) is not read: the map is deeper there than either
+    /// limb is wide.
+    #[test]
+    fn a_limb_against_another_is_not_read() {
+        let model = Model::preset("stick-figure").unwrap();
+        let name = |j: usize| model.joints[j].name.as_str();
+        let legs = ["left_hip", "left_knee", "right_hip", "right_knee"];
+        let mut frames = vec![Frame::default(); model.dof()];
+        let (w, h) = (640, 480);
+        let map = |d: f32| vec![d; w * h];
+        let mut widths = Widths::new(&model);
+        let mut pose = model.initial();
+        skelstream_model::kinematics::forward(&model, &pose, &mut frames);
+        let first = map(8.0);
+        widths.update(&model, &frames, &Map::new(&first, w, h).unwrap());
+        for j in 0..model.dof() {
+            if legs.contains(&name(j)) {
+                assert_eq!(widths.radii[j], 8.0, "{}", name(j));
+            }
+        }
+        // The legs straight down, one over the other.
+        for (j, p) in pose.iter_mut().enumerate() {
+            if legs.contains(&name(j)) {
+                *p = 0.0;
+            }
+        }
+        skelstream_model::kinematics::forward(&model, &pose, &mut frames);
+        let deep = map(9.0);
+        widths.update(&model, &frames, &Map::new(&deep, w, h).unwrap());
+        let mut read = 0;
+        for j in 0..model.dof() {
+            if legs.contains(&name(j)) {
+                assert_eq!(widths.radii[j], 8.0, "{}", name(j));
+            } else if (widths.radii[j] - 8.3).abs() < 1e-9 {
+                read += 1;
+            }
+        }
+        assert!(read >= 1, "a limb apart is read: {:?}", widths.radii);
     }
 
     #[test]

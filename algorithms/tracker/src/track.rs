@@ -36,6 +36,15 @@
 //!    without a gate from several seeds (the last pose, the initial pose,
 //!    poses spread inside the limits) and the best fit is kept. Jumps
 //!    beyond `jump_deg` are flagged. Nothing is allocated per frame.
+//! 6. With the frame's distance map: the silhouette term holds the
+//!    capsules on the outline ([`crate::silhouette`]), and a fit whose
+//!    axes leave the silhouette (a limb bent the wrong way, a shin sent to
+//!    the other foot: what a gap or a contact leaves and the ends and
+//!    bends do not show) is fitted again from the model's ambiguities
+//!    ([`crate::ambiguity`]: each two-link limb flipped, two limbs of the
+//!    same shape swapped, the link furthest off turned), keeping the fit
+//!    the silhouette explains best, for up to three rounds
+//!    (`ambiguity_search`).
 //!
 //! The weights: an end point 1, a bend 0.3, a curve target 0.5, a junction
 //! 0 (junctions only associate: where thick limbs meet, the skeleton's
@@ -47,6 +56,7 @@
 use glam::DVec2;
 use skelstream_skeleton::{Graph, NodeKind};
 
+use crate::ambiguity::{self, Move};
 use crate::assign::Hungarian;
 use crate::curves::CurveIndex;
 use crate::silhouette::{self, Map, Outline, Widths};
@@ -130,6 +140,12 @@ pub struct TrackConfig {
     /// A fit whose outline is explained worse than this (px RMS of the
     /// samples' distances to the capsules, each at most the gate) is lost.
     pub lost_outline_px: f64,
+    /// A fit whose model leaves the silhouette (its axes' deficit over
+    /// 0.8 px RMS) is fitted again from each of the model's ambiguities
+    /// (a limb flipped, two limbs swapped, the worst link turned: see
+    /// [`crate::ambiguity`]) and the one the silhouette explains best is
+    /// kept; inside `budget_us`'s deadline when there is one.
+    pub ambiguity_search: bool,
 }
 
 impl Default for TrackConfig {
@@ -153,6 +169,7 @@ impl Default for TrackConfig {
             silhouette_samples: 100,
             silhouette_gate_px: 6.0,
             lost_outline_px: 3.0,
+            ambiguity_search: true,
         }
     }
 }
@@ -324,6 +341,22 @@ pub struct TrackResult {
 /// on 90 % of the stick figure's frames and keeps it out after every gap.
 const SEED_OUTLINE_PX: f64 = 2.5;
 
+/// Where a link's axis is checked against the silhouette, in thousandths
+/// of the link.
+const AXIS_POINTS: [u16; 5] = [0, 250, 500, 750, 1000];
+
+/// A fit whose axes leave the silhouette by more than this RMS (px) is
+/// tried from the model's ambiguities. Measured on the stick figure with
+/// gaps: 0.15–0.27 px for the poses within a degree of the truth, 1.6–2.3
+/// px for the wrong ones its ends and bends fitted (an arm bent the wrong
+/// way, shins sent to each other's foot).
+const AMBIGUOUS_PX: f64 = 0.8;
+/// The turns tried of the link leaving the silhouette most (and of its
+/// parent, the link kept in its direction), degrees.
+const TURNS_DEG: [f64; 6] = [-120.0, -60.0, -30.0, 30.0, 60.0, 120.0];
+/// Rounds of ambiguities tried, at most.
+const AMBIGUITY_ROUNDS: usize = 3;
+
 /// Where bones are sampled for the refinement, in thousandths of a link.
 const BONE_SAMPLES: [u16; 3] = [250, 500, 750];
 
@@ -367,6 +400,10 @@ pub struct Tracker {
     /// distance map) and the capsules' radii measured on the maps.
     outline: Outline,
     widths: Widths,
+    /// The model's ambiguities, tried from a pose the silhouette does not
+    /// cover, and the moved pose.
+    moves: Vec<Move>,
+    moved: Vec<f64>,
     pub result: TrackResult,
 }
 
@@ -430,6 +467,8 @@ impl Tracker {
             from_feature: Vec::with_capacity(most),
             outline: Outline::new(config.silhouette_samples),
             widths: Widths::new(&model),
+            moves: ambiguity::moves(&model),
+            moved: model.initial(),
             solution: Solution {
                 params: Vec::with_capacity(n),
                 error: 0.0,
@@ -794,6 +833,168 @@ impl Tracker {
         Some((sum / self.outline.samples.len() as f64).sqrt())
     }
 
+    /// How far the model's axes leave the silhouette at `params`: the RMS
+    /// over every drawn link's points (its ends, its quarters) of how much
+    /// shallower than the link's radius the map is there, each at most the
+    /// silhouette's gate (`None` before a radius is measured). Model to
+    /// data, the other half of the outline's data to model: a limb bent
+    /// the wrong way, or sent to another limb's end, lies off the
+    /// silhouette however well its ends fit.
+    fn axis_deficit(&mut self, params: &[f64], map: &Map) -> Option<f64> {
+        self.axis_deficits(params, map).map(|d| d.0)
+    }
+
+    /// [`Self::axis_deficit`], and the link that leaves the silhouette
+    /// most (its joint).
+    fn axis_deficits(&mut self, params: &[f64], map: &Map) -> Option<(f64, usize)> {
+        let model = self.solver.model();
+        forward(model, params, &mut self.frames);
+        let gate = self.config.silhouette_gate_px;
+        let (mut sum, mut count, mut worst) = (0.0, 0usize, (0.0, 0usize));
+        for (joint, &r) in self.widths.radii.iter().enumerate() {
+            if r <= 0.0 || model.joints[joint].link.length() < 1.0 {
+                continue;
+            }
+            let mut link = 0.0;
+            for permille in AXIS_POINTS {
+                let p = point(model, &self.frames, Point::Along { joint, permille }).0;
+                let d = (r - map.at(p)).clamp(0.0, gate);
+                link += d * d;
+            }
+            if link > worst.0 {
+                worst = (link, joint);
+            }
+            sum += link;
+            count += AXIS_POINTS.len();
+        }
+        (count > 0).then(|| ((sum / count as f64).sqrt(), worst.1))
+    }
+
+    /// Candidate `k` of an ambiguity round from `self.first`, into
+    /// `self.moved`: the model's ambiguities, then turns of the link that
+    /// leaves the silhouette most (`worst`) by [`TURNS_DEG`], and of its
+    /// parent with it kept in its direction (a limb folded, a bone
+    /// rotated about its far end). False: no such candidate inside the
+    /// limits.
+    fn candidate(&mut self, k: usize, worst: usize) -> bool {
+        let model = self.solver.model();
+        if k < self.moves.len() {
+            return ambiguity::apply(
+                model,
+                &self.moves[k],
+                &self.first,
+                &mut self.frames,
+                &mut self.moved,
+            );
+        }
+        let k = k - self.moves.len();
+        self.moved.copy_from_slice(&self.first);
+        let by = TURNS_DEG[k % TURNS_DEG.len()];
+        let joint = if k < TURNS_DEG.len() {
+            worst
+        } else {
+            match model.joints[worst].parent {
+                Some(p) if model.joints[p].kind == JointKind::Revolute => {
+                    self.moved[worst] -= by;
+                    p
+                }
+                _ => return false,
+            }
+        };
+        if model.joints[joint].kind != JointKind::Revolute {
+            return false;
+        }
+        self.moved[joint] += by;
+        // Inside the limits (a turn the limits stop is another candidate's).
+        self.moved
+            .iter()
+            .zip(&model.joints)
+            .all(|(p, j)| (j.limits.0..=j.limits.1).contains(p))
+    }
+
+    /// How badly the silhouette explains `params`: the outline's RMS and
+    /// the axes' deficit, in quadrature (`None` without them).
+    fn silhouette_cost(&mut self, params: &[f64], map: &Map) -> Option<f64> {
+        let outline = self.outline_residual(params)?;
+        let axes = self.axis_deficit(params, map)?;
+        Some(outline.hypot(axes))
+    }
+
+    /// A fit whose axes leave the silhouette by more than
+    /// [`AMBIGUOUS_PX`] is tried again from each of the model's
+    /// ambiguities ([`crate::ambiguity`]) applied to it, and the fit the
+    /// silhouette explains best is kept (matching as many effectors).
+    fn resolve_ambiguity(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        map: &Map,
+        fit: (f64, usize, usize, Status),
+    ) -> (f64, usize, usize, Status) {
+        let fitted = std::mem::take(&mut self.solution.params);
+        let deficit = self.axis_deficit(&fitted, map);
+        let cost = self.silhouette_cost(&fitted, map);
+        self.solution.params = fitted;
+        let (Some(deficit), Some(cost)) = (deficit, cost) else {
+            return fit;
+        };
+        if deficit <= AMBIGUOUS_PX {
+            return fit;
+        }
+        // Rounds: a move kept is tried from again (a wrong torso and a
+        // wrong arm take two), while the axes still leave the silhouette.
+        self.kept.copy_from_slice(&self.solution.params);
+        let (mut cost, mut deficit, mut improved) = (cost, deficit, false);
+        for _ in 0..AMBIGUITY_ROUNDS {
+            if deficit <= AMBIGUOUS_PX {
+                break;
+            }
+            self.first.copy_from_slice(&self.kept);
+            let kept = std::mem::take(&mut self.kept);
+            let worst = self.axis_deficits(&kept, map).map_or(0, |d| d.1);
+            self.kept = kept;
+            let mut better = false;
+            for k in 0..self.moves.len() + 2 * TURNS_DEG.len() {
+                if self.solver.past_deadline() {
+                    break;
+                }
+                if !self.candidate(k, worst) {
+                    continue;
+                }
+                self.seed.copy_from_slice(&self.moved);
+                let again = self.fit_without_restarts(features, curves);
+                let params = std::mem::take(&mut self.solution.params);
+                let c = self.silhouette_cost(&params, map);
+                let d = self.axis_deficit(&params, map);
+                self.solution.params = params;
+                if let (Some(c), Some(d)) = (c, d)
+                    && again.1 >= fit.1
+                    && c < cost
+                {
+                    (cost, deficit, better) = (c, d, true);
+                    self.kept.copy_from_slice(&self.solution.params);
+                }
+            }
+            improved |= better;
+            if !better {
+                break;
+            }
+        }
+        if !improved {
+            // (The moves' fits took the targets: the first fit's again.)
+            self.seed.copy_from_slice(&self.kept);
+            let fit = self.fit_without_restarts(features, curves);
+            let residual = self.feature_residual().unwrap_or(fit.0);
+            return (residual, fit.1, fit.2, fit.3);
+        }
+        // Fitted once more from the pose kept (its targets, for the
+        // residual and the counts; from a fitted pose, a short solve).
+        self.seed.copy_from_slice(&self.kept);
+        let again = self.fit_without_restarts(features, curves);
+        let residual = self.feature_residual().unwrap_or(again.0);
+        (residual, again.1, again.2, again.3)
+    }
+
     /// Re-initialisation seed k: the last pose, the initial pose, then
     /// poses spread inside the limits (deterministic).
     fn reinit_seed(&mut self, k: usize) {
@@ -909,7 +1110,7 @@ impl Tracker {
                 );
             }
         }
-        self.track_features(&feats, Some(graph));
+        self.track_inner(&feats, Some(graph), map);
         self.features = feats;
         if let Some(map) = map
             && self.result.tracked
@@ -924,6 +1125,15 @@ impl Tracker {
     /// Tracks one frame's features (and the curves they came from, if any,
     /// for the pivots that match no feature).
     pub fn track_features(&mut self, features: &[Feature], curves: Option<&Graph>) -> &TrackResult {
+        self.track_inner(features, curves, None)
+    }
+
+    fn track_inner(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        map: Option<&Map>,
+    ) -> &TrackResult {
         if let Some(g) = curves {
             self.curves.build(g);
         }
@@ -974,6 +1184,12 @@ impl Tracker {
             }
         } else {
             self.reinitialise(features, curves)
+        };
+        let (residual, eff, piv, status) = match map {
+            Some(map) if self.config.ambiguity_search && !self.solver.past_deadline() => {
+                self.resolve_ambiguity(features, curves, map, (residual, eff, piv, status))
+            }
+            _ => (residual, eff, piv, status),
         };
         // The residual that decides a loss: over the ends and bends (the
         // junctions of a thick body sit off its pivots by design, and the

@@ -77,7 +77,8 @@ fn solves_allocate_nothing() {
 /// The tracker on rendered stick-figure frames, through the real distance
 /// map and skeleton, with the silhouette term: after a warm-up, tracking
 /// allocates nothing (the outline, the radii, the tall Jacobian's normal
-/// equations and the targets all in reused buffers).
+/// equations, the targets and the ambiguity search's poses all in reused
+/// buffers).
 #[test]
 fn tracking_with_the_silhouette_allocates_nothing() {
     let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -113,4 +114,10 @@ fn tracking_with_the_silhouette_allocates_nothing() {
     // met before): nothing is allocated.
     let counted: usize = (0..360).rev().map(|t| frames_in(t, &mut tracker)).sum();
     assert_eq!(counted, 0, "{counted} allocations in 360 tracked frames");
+    // Gaps of 25 frames after every 20: the fits from before a gap go
+    // through the ambiguity search (flips, swaps, turns) and the
+    // re-initialisations, in the same buffers.
+    let shown = |k: usize| k + 25 * (k / 20);
+    let counted: usize = (0..200).map(|k| frames_in(shown(k), &mut tracker)).sum();
+    assert_eq!(counted, 0, "{counted} allocations in 200 frames with gaps");
 }

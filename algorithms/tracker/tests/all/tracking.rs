@@ -28,6 +28,8 @@ struct Run {
     median_px: f64,
     tracked: f64,
     recovered_after: Option<usize>,
+    /// Per frame shown: the joint-angle RMSE over the revolute joints.
+    per_frame_deg: Vec<f64>,
 }
 
 fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) -> Run {
@@ -73,6 +75,7 @@ fn run_configured(
     let (mut sq_apart, mut count_apart) = (0.0, 0usize);
     let mut eff_err = Vec::new();
     let mut recovered_after = None;
+    let mut per_frame_deg = Vec::with_capacity(frames_n);
     for k in 0..frames_n {
         let t = gaps.map_or(k, |(every, skip)| k + skip * (k / every));
         tr.params(t, &mut truth);
@@ -100,6 +103,16 @@ fn run_configured(
         if res.tracked {
             tracked += 1;
         }
+        let (sq_frame, revolute_n) = res
+            .params
+            .iter()
+            .zip(&truth)
+            .zip(&m.joints)
+            .filter(|(_, j)| j.kind == JointKind::Revolute)
+            .fold((0.0, 0usize), |(s, c), ((a, b), _)| {
+                (s + (a - b).powi(2), c + 1)
+            });
+        per_frame_deg.push((sq_frame / revolute_n.max(1) as f64).sqrt());
         if lose_at.is_some_and(|l| k >= l && k < l + 5) {
             continue; // the recovery frames are not scored
         }
@@ -152,6 +165,7 @@ fn run_configured(
         median_px: eff_err[eff_err.len() / 2],
         tracked: tracked as f64 / frames_n as f64,
         recovered_after,
+        per_frame_deg,
     }
 }
 
@@ -188,18 +202,17 @@ fn the_motion_prior_carries_fast_motion() {
         period: Style::default().period / 3.0,
         ..Style::default()
     };
-    let still = TrackConfig {
-        velocity: 0.0,
+    // Measured alone: the ambiguity search also recovers the limbs a fit
+    // from the last pose loses (0.71° against 0.86° with it).
+    let alone = TrackConfig {
+        ambiguity_search: false,
         ..TrackConfig::default()
     };
-    let with = run_configured(
-        "stick-figure",
-        600,
-        None,
-        fast,
-        None,
-        TrackConfig::default(),
-    );
+    let still = TrackConfig {
+        velocity: 0.0,
+        ..alone
+    };
+    let with = run_configured("stick-figure", 600, None, fast, None, alone);
     let without = run_configured("stick-figure", 600, None, fast, None, still);
     assert!(
         with.rmse_deg <= 0.8 * without.rmse_deg,
@@ -207,14 +220,7 @@ fn the_motion_prior_carries_fast_motion() {
         with.rmse_deg,
         without.rmse_deg
     );
-    let with = run_configured(
-        "stick-figure",
-        600,
-        None,
-        Style::default(),
-        None,
-        TrackConfig::default(),
-    );
+    let with = run_configured("stick-figure", 600, None, Style::default(), None, alone);
     let without = run_configured("stick-figure", 600, None, Style::default(), None, still);
     assert!(
         with.rmse_deg <= without.rmse_deg * 1.02,
@@ -226,9 +232,7 @@ fn the_motion_prior_carries_fast_motion() {
 
 #[test]
 fn tracks_across_gaps_in_the_sequence() {
-    // (The stick figure does not hold across such gaps: 25 frames move its
-    // 12 joints too far for a fit from the last pose, and it settles on a
-    // wrong pose that still fits within the loss threshold.)
+    // (The stick figure: `recovers_within_five_frames_of_every_gap`.)
     for name in ["arm2", "arm3"] {
         let r = run_with_gaps(name, 200, None, Style::default(), Some((20, 25)));
         println!(
@@ -246,24 +250,21 @@ fn tracks_across_gaps_in_the_sequence() {
 /// a pose does not explain its outline (`lost_outline_px`, 3 px RMS), is
 /// lost, and the next frame re-initialises. The stick figure, 20 frames
 /// shown and 25 skipped, over and over, 600 frames: at most 0.8× the RMSE
-/// of the same run without the rule (5.30° against 8.46°; in `skelstream
-/// demo --gaps 20:25`, 4.88° against 7.74°). Over the first 300 frames
-/// alone it is no better (4.29° against 3.91°): what it gains is the
-/// stretches where a wrong pose was carried on.
+/// of the same run without the rule (5.46° against 8.60°). What it gains
+/// is the stretches where a wrong pose was carried on. Measured without the
+/// ambiguity search, which corrects most such poses before the rule
+/// sees them (0.72° either way with it).
 #[test]
 fn a_pose_that_does_not_explain_its_outline_is_lost() {
     let gaps = Some((20, 25));
-    let with = run_configured(
-        "stick-figure",
-        600,
-        None,
-        Style::default(),
-        gaps,
-        TrackConfig::default(),
-    );
+    let alone = TrackConfig {
+        ambiguity_search: false,
+        ..TrackConfig::default()
+    };
+    let with = run_configured("stick-figure", 600, None, Style::default(), gaps, alone);
     let carried = TrackConfig {
         lost_outline_px: 1e9,
-        ..TrackConfig::default()
+        ..alone
     };
     let without = run_configured("stick-figure", 600, None, Style::default(), gaps, carried);
     println!(
@@ -279,6 +280,45 @@ fn a_pose_that_does_not_explain_its_outline_is_lost() {
         with.rmse_deg,
         without.rmse_deg
     );
+}
+
+/// Runs of 25 frames skipped after every 20 shown: from the fifth frame
+/// after each gap on, the joint-angle RMSE over those frames is within 1°,
+/// and no gap leaves a wrong pose (its frames from the fifth on within 2°).
+/// The stick figure's recovery is the ambiguity search's
+/// ([`skelstream_tracker::ambiguity`]): after a gap, the fit from the last
+/// pose can bend a limb the wrong way or send a shin to the other's foot,
+/// and still fit the skeleton's ends and bends (without it, the stick
+/// figure is at 3.25° over those frames, and its worst gap at 13.4°).
+#[test]
+fn recovers_within_five_frames_of_every_gap() {
+    let (every, skip) = (20, 25);
+    for name in ["arm2", "arm3", "stick-figure"] {
+        let r = run_with_gaps(name, 400, None, Style::default(), Some((every, skip)));
+        let (mut sq, mut count, mut worst_gap) = (0.0, 0usize, 0.0f64);
+        for gap in r.per_frame_deg.chunks(every).skip(1) {
+            let after = &gap[5.min(gap.len())..];
+            let gap_sq: f64 = after.iter().map(|e| e * e).sum();
+            sq += gap_sq;
+            count += after.len();
+            if !after.is_empty() {
+                worst_gap = worst_gap.max((gap_sq / after.len() as f64).sqrt());
+            }
+        }
+        let rmse = (sq / count as f64).sqrt();
+        let first: Vec<String> = r
+            .per_frame_deg
+            .chunks(every)
+            .skip(1)
+            .map(|g| format!("{:.1}", g[0]))
+            .collect();
+        println!(
+            "{name}: from the fifth frame after a gap {rmse:.2}°, worst gap {worst_gap:.2}°; first frames after the gaps: {}",
+            first.join(" ")
+        );
+        assert!(rmse <= 1.0, "{name}: {rmse:.2}°");
+        assert!(worst_gap <= 2.0, "{name}: a gap at {worst_gap:.2}°");
+    }
 }
 
 #[test]
