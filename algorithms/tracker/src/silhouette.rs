@@ -195,7 +195,7 @@ impl Widths {
     /// the median depth of the bone's sample points that are clean (no
     /// other capsule within reach of their disc: a limb against another,
     /// or over the torso, reads deeper there), taken when within
-    /// [`CONTACT`]× the radius and above its inverse, or after [`RESTART`]
+    /// `CONTACT`× the radius and above its inverse, or after `RESTART`
     /// clean readings in a row outside that band. (The ridge of the map
     /// across the bone, read to be robust to a pose off the axis, was
     /// tried: it reads limbs in partial contact fatter, and the stick

@@ -1,0 +1,208 @@
+//! The tracker on every model and every hard sequence, through the real
+//! distance map, skeleton and graph: accuracy against the ground truth and
+//! the tracker's compute time per frame, with and without its time budget.
+//!
+//! `tracking [--frames N] [--budget-us B]` prints one markdown table: per
+//! model, sequence and budget (none, and B, 3000 by default), the
+//! joint-angle RMSE over the revolute joints, the worst joint, the share
+//! of frames tracked, the RMSE from the fifth frame after each gap (the
+//! recovery), and the tracker's compute p50 / p99 / max. With a budget the
+//! fit stops at the deadline as the tracker stage sets it (the budget less
+//! the stage's first margin, 200 µs). Single thread, one run; the frames
+//! are rendered before the clock starts.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use skelstream_model::{JointKind, Model};
+use skelstream_source::synthetic::{Style, Trajectory, radii};
+use skelstream_tracker::rendered::Rendered;
+use skelstream_tracker::track::{TrackConfig, Tracker};
+use skelstream_tracker::{Config, Solver};
+
+/// The stage's first margin for writing and sending the pose
+/// (services/stages/src/tracker.rs).
+const MARGIN: Duration = Duration::from_micros(200);
+
+#[derive(Clone, Copy)]
+enum Sequence {
+    AsDrawn,
+    Fast,
+    Gaps { every: usize, skip: usize },
+    Dropped { p: f64 },
+}
+
+impl Sequence {
+    fn name(self) -> String {
+        match self {
+            Sequence::AsDrawn => "as drawn".into(),
+            Sequence::Fast => "3× speed".into(),
+            Sequence::Gaps { every, skip } => format!("gaps {every}:{skip}"),
+            Sequence::Dropped { p } => format!("{:.0} % dropped", p * 100.0),
+        }
+    }
+
+    /// The trajectory's steps shown, `frames` of them.
+    fn steps(self, frames: usize) -> Vec<usize> {
+        match self {
+            Sequence::AsDrawn | Sequence::Fast => (0..frames).collect(),
+            Sequence::Gaps { every, skip } => (0..frames).map(|k| k + skip * (k / every)).collect(),
+            Sequence::Dropped { p } => {
+                // A fixed LCG: the same frames dropped on every run.
+                let mut state = 42u64;
+                let mut out = Vec::with_capacity(frames);
+                let mut t = 0;
+                while out.len() < frames {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    if (state >> 11) as f64 / (1u64 << 53) as f64 >= p {
+                        out.push(t);
+                    }
+                    t += 1;
+                }
+                out
+            }
+        }
+    }
+}
+
+struct Row {
+    rmse: f64,
+    worst: (String, f64),
+    tracked: f64,
+    recovery: Option<f64>,
+    times_us: Vec<u64>,
+    cut: usize,
+}
+
+fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) -> Row {
+    let n = model.dof();
+    let style = match seq {
+        Sequence::Fast => Style {
+            period: Style::default().period / 3.0,
+            ..Style::default()
+        },
+        _ => Style::default(),
+    };
+    let tr = Trajectory::new(model, &style, 42);
+    let mut tracker = Tracker::new(
+        Solver::new(model.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let mut sq = vec![0.0; n];
+    let (mut tracked, mut cut) = (0, 0);
+    let (mut rec_sq, mut rec_n) = (0.0, 0usize);
+    let mut times_us = Vec::with_capacity(frames);
+    let revolute: Vec<bool> = model
+        .joints
+        .iter()
+        .map(|j| j.kind == JointKind::Revolute)
+        .collect();
+    for (k, &t) in seq.steps(frames).iter().enumerate() {
+        tr.params(t, &mut truth);
+        radii(model, &style, 42, t, &mut r);
+        let (graph, map) = rendered.frame(model, &truth, &r);
+        let start = Instant::now();
+        tracker.set_deadline(budget.map(|b| start + b.saturating_sub(MARGIN)));
+        let res = tracker.track_with_map(graph, Some(&map));
+        times_us.push(start.elapsed().as_micros() as u64);
+        tracked += res.tracked as usize;
+        cut += res.cut as usize;
+        let mut frame_sq = 0.0;
+        for (i, (a, b)) in res.params.iter().zip(&truth).enumerate() {
+            sq[i] += (a - b).powi(2);
+            if revolute[i] {
+                frame_sq += (a - b).powi(2);
+            }
+        }
+        if let Sequence::Gaps { every, .. } = seq
+            && k >= every
+            && k % every >= 5
+        {
+            rec_sq += frame_sq;
+            rec_n += revolute.iter().filter(|&&r| r).count();
+        }
+    }
+    let revolute_n = revolute.iter().filter(|&&r| r).count();
+    let total: f64 = sq.iter().zip(&revolute).filter(|(_, r)| **r).map(|(s, _)| s).sum();
+    let worst = sq
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| revolute[*i])
+        .map(|(i, s)| (model.joints[i].name.clone(), (s / frames as f64).sqrt()))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or_default();
+    times_us.sort_unstable();
+    Row {
+        rmse: (total / (frames * revolute_n) as f64).sqrt(),
+        worst,
+        tracked: tracked as f64 / frames as f64,
+        recovery: (rec_n > 0).then(|| (rec_sq / rec_n as f64).sqrt()),
+        times_us,
+        cut,
+    }
+}
+
+fn main() -> Result<()> {
+    let (mut frames, mut budget_us) = (600usize, 3000u64);
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        let mut value = |what: &str| -> Result<u64> {
+            args.next()
+                .with_context(|| format!("{what} needs a value"))?
+                .parse()
+                .with_context(|| format!("{what}: not a number"))
+        };
+        match a.as_str() {
+            "--frames" => frames = value("--frames")? as usize,
+            "--budget-us" => budget_us = value("--budget-us")?,
+            _ => bail!("unknown argument `{a}` (expected --frames N, --budget-us B)"),
+        }
+    }
+    if frames == 0 || budget_us == 0 {
+        bail!("--frames and --budget-us must be > 0");
+    }
+    let sequences = [
+        Sequence::AsDrawn,
+        Sequence::Fast,
+        Sequence::Gaps {
+            every: 20,
+            skip: 25,
+        },
+        Sequence::Dropped { p: 0.05 },
+    ];
+    println!(
+        "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"
+    );
+    println!(
+        "| model | sequence | budget | joint RMSE | worst joint | tracked | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for name in Model::PRESET_NAMES {
+        let model = Model::preset(name)?;
+        for seq in sequences {
+            for budget in [None, Some(Duration::from_micros(budget_us))] {
+                let row = run(&model, seq, frames, budget);
+                let q = |p: f64| row.times_us[((row.times_us.len() - 1) as f64 * p) as usize];
+                println!(
+                    "| {name} | {} | {} | {:.2}° | {} {:.2}° | {:.1} % | {} | {} / {} / {} | {} |",
+                    seq.name(),
+                    budget.map_or("none".into(), |b| format!("{} µs", b.as_micros())),
+                    row.rmse,
+                    row.worst.0,
+                    row.worst.1,
+                    100.0 * row.tracked,
+                    row.recovery.map_or("".into(), |r| format!("{r:.2}°")),
+                    q(0.5),
+                    q(0.99),
+                    row.times_us.last().unwrap(),
+                    row.cut
+                );
+            }
+        }
+    }
+    Ok(())
+}
