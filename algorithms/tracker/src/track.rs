@@ -341,6 +341,60 @@ pub struct TrackResult {
 /// on 90 % of the stick figure's frames and keeps it out after every gap.
 const SEED_OUTLINE_PX: f64 = 2.5;
 
+/// A fit as it was: its pose, its targets and what they matched, for the
+/// ambiguity search to come back to without fitting it again.
+#[derive(Debug, Default)]
+struct Snapshot {
+    params: Vec<f64>,
+    targets: Vec<Target>,
+    from_feature: Vec<bool>,
+    matched_effectors: Vec<bool>,
+    status: Option<Status>,
+    fit: (f64, usize, usize),
+}
+
+impl Snapshot {
+    fn with_capacity(n: usize, targets: usize, effectors: usize) -> Self {
+        Snapshot {
+            params: Vec::with_capacity(n),
+            targets: Vec::with_capacity(targets),
+            from_feature: Vec::with_capacity(targets),
+            matched_effectors: Vec::with_capacity(effectors),
+            status: None,
+            fit: (0.0, 0, 0),
+        }
+    }
+
+    fn save(&mut self, t: &Tracker, fit: (f64, usize, usize, Status)) {
+        self.params.clear();
+        self.params.extend_from_slice(&t.solution.params);
+        self.targets.clear();
+        self.targets.extend_from_slice(&t.targets);
+        self.from_feature.clear();
+        self.from_feature.extend_from_slice(&t.from_feature);
+        self.matched_effectors.clear();
+        self.matched_effectors
+            .extend_from_slice(&t.result.matched_effectors);
+        self.status = Some(fit.3);
+        self.fit = (fit.0, fit.1, fit.2);
+    }
+
+    fn restore(&self, t: &mut Tracker) -> (f64, usize, usize, Status) {
+        t.solution.params.clear();
+        t.solution.params.extend_from_slice(&self.params);
+        t.targets.clear();
+        t.targets.extend_from_slice(&self.targets);
+        t.from_feature.clear();
+        t.from_feature.extend_from_slice(&self.from_feature);
+        t.result
+            .matched_effectors
+            .copy_from_slice(&self.matched_effectors);
+        let status = self.status.unwrap_or(Status::MaxIterations);
+        t.solution.status = status;
+        (self.fit.0, self.fit.1, self.fit.2, status)
+    }
+}
+
 /// Where a link's axis is checked against the silhouette, in thousandths
 /// of the link.
 const AXIS_POINTS: [u16; 5] = [0, 250, 500, 750, 1000];
@@ -354,6 +408,14 @@ const AMBIGUOUS_PX: f64 = 0.8;
 /// The turns tried of the link leaving the silhouette most (and of its
 /// parent, the link kept in its direction), degrees.
 const TURNS_DEG: [f64; 6] = [-120.0, -60.0, -30.0, 30.0, 60.0, 120.0];
+/// Frames a recovery searches from the last pose (resuming a search cut
+/// at the deadline) before it re-initialises from spread seeds.
+const RECOVERY_FRAMES: usize = 4;
+/// A candidate is screened by one association and a solve of at most
+/// this many iterations; fitted in full when its silhouette cost is then
+/// below this share of the best's.
+const SCREEN_ITERATIONS: usize = 20;
+const SCREEN_SLACK: f64 = 1.2;
 /// Rounds of ambiguities tried, at most.
 const AMBIGUITY_ROUNDS: usize = 3;
 
@@ -404,6 +466,14 @@ pub struct Tracker {
     /// cover, and the moved pose.
     moves: Vec<Move>,
     moved: Vec<f64>,
+    /// The next candidate the search tries (it resumes there when cut).
+    next_candidate: usize,
+    best_fit: Snapshot,
+    /// The last frame's recovery search was cut: the next resumes from
+    /// its best pose.
+    resume: bool,
+    /// Frames the recovery search from the last pose has gone on.
+    recovering: usize,
     pub result: TrackResult,
 }
 
@@ -469,6 +539,10 @@ impl Tracker {
             widths: Widths::new(&model),
             moves: ambiguity::moves(&model),
             moved: model.initial(),
+            next_candidate: 0,
+            resume: false,
+            recovering: 0,
+            best_fit: Snapshot::with_capacity(n, most, model.effectors.len()),
             solution: Solution {
                 params: Vec::with_capacity(n),
                 error: 0.0,
@@ -514,6 +588,8 @@ impl Tracker {
         self.previous.copy_from_slice(pose);
         self.velocity.iter_mut().for_each(|v| *v = 0.0);
         self.lost = true;
+        self.resume = false;
+        self.recovering = 0;
     }
 
     /// Associates `features` with the slots predicted from `pose`, into
@@ -943,25 +1019,51 @@ impl Tracker {
         }
         // Rounds: a move kept is tried from again (a wrong torso and a
         // wrong arm take two), while the axes still leave the silhouette.
-        self.kept.copy_from_slice(&self.solution.params);
-        let (mut cost, mut deficit, mut improved) = (cost, deficit, false);
+        // Each candidate is screened by one association and solve; only
+        // one the silhouette explains better is fitted in full. A search
+        // cut at the deadline resumes at the next frame with the next
+        // candidate (the pose carried on is the best so far).
+        let mut best = std::mem::take(&mut self.best_fit);
+        best.save(self, fit);
+        self.best_fit = best;
+        let gate = self.config.gate_px;
+        let candidates = self.moves.len() + 2 * TURNS_DEG.len();
+        let (mut cost, mut deficit) = (cost, deficit);
         for _ in 0..AMBIGUITY_ROUNDS {
-            if deficit <= AMBIGUOUS_PX {
+            if deficit <= AMBIGUOUS_PX || self.solver.past_deadline() {
                 break;
             }
-            self.first.copy_from_slice(&self.kept);
-            let kept = std::mem::take(&mut self.kept);
-            let worst = self.axis_deficits(&kept, map).map_or(0, |d| d.1);
-            self.kept = kept;
+            self.first.copy_from_slice(&self.best_fit.params);
+            let first = std::mem::take(&mut self.first);
+            let worst = self.axis_deficits(&first, map).map_or(0, |d| d.1);
+            let outline = self.explains_outline(&first);
+            self.first = first;
             let mut better = false;
-            for k in 0..self.moves.len() + 2 * TURNS_DEG.len() {
+            for i in 0..candidates {
                 if self.solver.past_deadline() {
                     break;
                 }
+                let k = (self.next_candidate + i) % candidates;
+                self.next_candidate = (k + 1) % candidates;
                 if !self.candidate(k, worst) {
                     continue;
                 }
-                self.seed.copy_from_slice(&self.moved);
+                let moved = std::mem::take(&mut self.moved);
+                self.associate(features, curves, &moved, gate, outline);
+                let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+                let iterations =
+                    std::mem::replace(&mut self.solver.config.max_iterations, SCREEN_ITERATIONS);
+                self.solver.solve(&self.targets, &moved, &mut self.solution);
+                self.solver.config.restarts = restarts;
+                self.solver.config.max_iterations = iterations;
+                self.moved = moved;
+                let screened = std::mem::take(&mut self.solution.params);
+                let c = self.silhouette_cost(&screened, map);
+                self.solution.params = screened;
+                if !c.is_some_and(|c| c < SCREEN_SLACK * cost) || self.solver.past_deadline() {
+                    continue;
+                }
+                self.seed.copy_from_slice(&self.solution.params);
                 let again = self.fit_without_restarts(features, curves);
                 let params = std::mem::take(&mut self.solution.params);
                 let c = self.silhouette_cost(&params, map);
@@ -972,27 +1074,94 @@ impl Tracker {
                     && c < cost
                 {
                     (cost, deficit, better) = (c, d, true);
-                    self.kept.copy_from_slice(&self.solution.params);
+                    let residual = self.feature_residual().unwrap_or(again.0);
+                    let mut best = std::mem::take(&mut self.best_fit);
+                    best.save(self, (residual, again.1, again.2, again.3));
+                    self.best_fit = best;
                 }
             }
-            improved |= better;
             if !better {
                 break;
             }
         }
-        if !improved {
-            // (The moves' fits took the targets: the first fit's again.)
-            self.seed.copy_from_slice(&self.kept);
+        // The best fit's targets, matches and pose, as it was fitted.
+        let best = std::mem::take(&mut self.best_fit);
+        let fit = best.restore(self);
+        self.best_fit = best;
+        fit
+    }
+
+    /// Whether the fit in `self.solution` tracks: half the slots matched,
+    /// its ends and bends within `lost_px` (`residual`), and, with the
+    /// silhouette, its outline explained within `lost_outline_px` (after
+    /// a gap, a wrong pose can match the ends and bends and not the
+    /// outline).
+    fn fits(&mut self, residual: f64, eff: usize, piv: usize) -> bool {
+        let fitted = std::mem::take(&mut self.solution.params);
+        let outline = self.outline_residual(&fitted);
+        self.solution.params = fitted;
+        2 * (eff + piv) >= self.slots.len()
+            && residual <= self.config.lost_px
+            && outline.is_none_or(|o| o <= self.config.lost_outline_px)
+    }
+
+    /// After a loss: with the silhouette, first the frame-to-frame fit
+    /// from the last pose and the ambiguity search from it (a search cut
+    /// at the deadline resumes at the next frame); the full
+    /// re-initialisation only when that does not track. After a gap, the
+    /// search from the last pose finds the figure in a frame where the
+    /// re-initialisation's spread seeds took 0.1–0.3 s, and it does not
+    /// start over at every frame of a budget.
+    fn recover(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        map: Option<&Map>,
+    ) -> (f64, usize, usize, Status) {
+        // A search from the last pose that has not tracked in
+        // RECOVERY_FRAMES frames gives way to the re-initialisation.
+        let searching = self.recovering < RECOVERY_FRAMES;
+        if let Some(map) = map.filter(|_| {
+            searching
+                && self.config.ambiguity_search
+                && curves.is_some()
+                && !self.outline.samples.is_empty()
+        }) {
+            self.recovering += 1;
+            // From where the last frame's search was cut, if it was: the
+            // search goes on from its best pose, not from before the gap.
+            if self.resume {
+                self.seed.copy_from_slice(&self.result.params);
+            } else {
+                self.seed.copy_from_slice(&self.previous);
+            }
             let fit = self.fit_without_restarts(features, curves);
             let residual = self.feature_residual().unwrap_or(fit.0);
-            return (residual, fit.1, fit.2, fit.3);
+            let fit = (residual, fit.1, fit.2, fit.3);
+            let fit = if self.solver.past_deadline() {
+                fit
+            } else {
+                self.resolve_ambiguity(features, curves, map, fit)
+            };
+            self.resume = self.solver.past_deadline();
+            if self.fits(fit.0, fit.1, fit.2) || self.resume {
+                return fit;
+            }
         }
-        // Fitted once more from the pose kept (its targets, for the
-        // residual and the counts; from a fitted pose, a short solve).
-        self.seed.copy_from_slice(&self.kept);
-        let again = self.fit_without_restarts(features, curves);
-        let residual = self.feature_residual().unwrap_or(again.0);
-        (residual, again.1, again.2, again.3)
+        self.resume = false;
+        let fit = self.reinitialise(features, curves);
+        // The re-initialisation's fit, searched from as a tracked one is.
+        let fit = match map {
+            Some(map) if self.config.ambiguity_search && !self.solver.past_deadline() => {
+                let residual = self.feature_residual().unwrap_or(fit.0);
+                self.resolve_ambiguity(features, curves, map, (residual, fit.1, fit.2, fit.3))
+            }
+            _ => fit,
+        };
+        if self.fits(fit.0, fit.1, fit.2) {
+            self.recovering = 0;
+        }
+        fit
     }
 
     /// Re-initialisation seed k: the last pose, the initial pose, then
@@ -1147,7 +1316,13 @@ impl Tracker {
             self.solver.model().clamp(&mut self.seed);
             let fit = self.fit_without_restarts(features, curves);
             let first = self.feature_residual().unwrap_or(fit.0);
-            if first <= self.config.suspect_px || self.solver.past_deadline() {
+            // With the silhouette, the ambiguity search looks for the
+            // other minimum instead (where the axes leave the silhouette,
+            // and from the moves that lead to it, not from the initial
+            // pose): the same accuracy, at a third of the p99 time.
+            let searched =
+                self.config.ambiguity_search && map.is_some() && !self.outline.samples.is_empty();
+            if first <= self.config.suspect_px || searched || self.solver.past_deadline() {
                 fit
             } else {
                 // A poor fit from the last pose may be a local minimum (a
@@ -1183,10 +1358,12 @@ impl Tracker {
                 }
             }
         } else {
-            self.reinitialise(features, curves)
+            self.recover(features, curves, map)
         };
         let (residual, eff, piv, status) = match map {
-            Some(map) if self.config.ambiguity_search && !self.solver.past_deadline() => {
+            Some(map)
+                if self.config.ambiguity_search && !self.lost && !self.solver.past_deadline() =>
+            {
                 self.resolve_ambiguity(features, curves, map, (residual, eff, piv, status))
             }
             _ => (residual, eff, piv, status),
@@ -1199,12 +1376,7 @@ impl Tracker {
         // is lost too, however well its ends and bends fit (after a gap,
         // a wrong pose can match them and not the outline): the next
         // frame re-initialises instead of carrying the wrong pose on.
-        let fitted = std::mem::take(&mut self.solution.params);
-        let outline = self.outline_residual(&fitted);
-        self.solution.params = fitted;
-        let tracked = 2 * (eff + piv) >= self.slots.len()
-            && residual <= self.config.lost_px
-            && outline.is_none_or(|o| o <= self.config.lost_outline_px);
+        let tracked = self.fits(residual, eff, piv);
         let jump = self
             .solution
             .params
@@ -1242,6 +1414,10 @@ impl Tracker {
             };
         }
         self.lost = !tracked;
+        self.resume &= !tracked;
+        if tracked {
+            self.recovering = 0;
+        }
         if tracked {
             self.previous.copy_from_slice(&self.solution.params);
         }

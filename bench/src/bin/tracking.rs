@@ -2,7 +2,8 @@
 //! distance map, skeleton and graph: accuracy against the ground truth and
 //! the tracker's compute time per frame, with and without its time budget.
 //!
-//! `tracking [--frames N] [--budget-us B]` prints one markdown table: per
+//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE]` prints one
+//! markdown table (`--only gaps`: the sequences whose name has it): per
 //! model, sequence and budget (none, and B, 3000 by default), the
 //! joint-angle RMSE over the revolute joints, the worst joint, the share
 //! of frames tracked, the RMSE from the fifth frame after each gap (the
@@ -127,7 +128,12 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         }
     }
     let revolute_n = revolute.iter().filter(|&&r| r).count();
-    let total: f64 = sq.iter().zip(&revolute).filter(|(_, r)| **r).map(|(s, _)| s).sum();
+    let total: f64 = sq
+        .iter()
+        .zip(&revolute)
+        .filter(|(_, r)| **r)
+        .map(|(s, _)| s)
+        .sum();
     let worst = sq
         .iter()
         .enumerate()
@@ -147,7 +153,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
 }
 
 fn main() -> Result<()> {
-    let (mut frames, mut budget_us) = (600usize, 3000u64);
+    let (mut frames, mut budget_us, mut only) = (600usize, 3000u64, None::<String>);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |what: &str| -> Result<u64> {
@@ -159,7 +165,10 @@ fn main() -> Result<()> {
         match a.as_str() {
             "--frames" => frames = value("--frames")? as usize,
             "--budget-us" => budget_us = value("--budget-us")?,
-            _ => bail!("unknown argument `{a}` (expected --frames N, --budget-us B)"),
+            "--only" => only = Some(args.next().context("--only needs a value")?),
+            _ => bail!(
+                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE)"
+            ),
         }
     }
     if frames == 0 || budget_us == 0 {
@@ -184,6 +193,12 @@ fn main() -> Result<()> {
     for name in Model::PRESET_NAMES {
         let model = Model::preset(name)?;
         for seq in sequences {
+            if only
+                .as_ref()
+                .is_some_and(|o| !seq.name().contains(o.as_str()))
+            {
+                continue;
+            }
             for budget in [None, Some(Duration::from_micros(budget_us))] {
                 let row = run(&model, seq, frames, budget);
                 let q = |p: f64| row.times_us[((row.times_us.len() - 1) as f64 * p) as usize];

@@ -289,7 +289,7 @@ fn a_pose_that_does_not_explain_its_outline_is_lost() {
 /// ([`skelstream_tracker::ambiguity`]): after a gap, the fit from the last
 /// pose can bend a limb the wrong way or send a shin to the other's foot,
 /// and still fit the skeleton's ends and bends (without it, the stick
-/// figure is at 3.25° over those frames, and its worst gap at 13.4°).
+/// figure is at 6.45° over those frames, and its worst gap at 27.7°).
 #[test]
 fn recovers_within_five_frames_of_every_gap() {
     let (every, skip) = (20, 25);
