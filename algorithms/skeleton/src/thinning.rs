@@ -341,8 +341,30 @@ fn parallel(method: Method, offs: &[isize; 8], scratch: &mut Scratch) {
     }
 }
 
-/// Removes the simple points that are not end points, smallest radius first,
-/// until there is none.
+/// Whether the clean-up may remove pixel `p`, of neighbourhood `n`:
+/// simple, and not an end point (one neighbour), nor the end of a ridge two
+/// pixels wide (see [`ridge_end`]).
+#[inline]
+fn removable(pad: &[u8], p: usize, n: u8) -> bool {
+    SIMPLE[n as usize] && degree(n) >= 2 && !ridge_end(pad, p, n)
+}
+
+/// Whether `p` ends a ridge two pixels wide: an anchor of `medial` whose
+/// two neighbours touch each other (side by side in the ring). Every pixel
+/// of such a band has two neighbours or more, so that, removed as simple
+/// points, the band was eaten pair by pair from its end down to its
+/// junction: a diagonal limb's ridge is such a band, and its branch was
+/// lost whole.
+#[inline]
+fn ridge_end(pad: &[u8], p: usize, n: u8) -> bool {
+    degree(n) == 2 && n & n.rotate_right(1) != 0 && pad[p] & ANCHOR != 0
+}
+
+/// Removes the simple points that are not end points, smallest radius
+/// first, until there is none. The end of a ridge two pixels wide is kept
+/// and made an end point: of the triangle it makes with its neighbours,
+/// one neighbour goes (the side one first), or, where neither may, the end
+/// itself.
 pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
     let Scratch {
         pad,
@@ -351,26 +373,51 @@ pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
         rad,
         ..
     } = scratch;
+    // Listed with this bit: a ridge end, resolved after the removals.
+    const END: u32 = 1 << 31;
     loop {
         list.clear();
         for &p in skel.iter() {
             let n = code(pad, p as usize, offs);
-            if degree(n) >= 2 && SIMPLE[n as usize] {
+            if removable(pad, p as usize, n) {
                 list.push(p);
+            } else if ridge_end(pad, p as usize, n) {
+                list.push(p | END);
             }
         }
-        if list.is_empty() {
-            return;
-        }
-        list.sort_unstable_by(|&a, &b| rad[a as usize].total_cmp(&rad[b as usize]).then(a.cmp(&b)));
+        list.sort_unstable_by(|&a, &b| {
+            let r = |p: u32| rad[(p & !END) as usize];
+            (a & END)
+                .cmp(&(b & END))
+                .then(r(a).total_cmp(&r(b)))
+                .then(a.cmp(&b))
+        });
         let mut removed = false;
         for &p in list.iter() {
-            let p = p as usize;
+            let (end, p) = (p & END != 0, (p & !END) as usize);
             let n = code(pad, p, offs);
-            if degree(n) >= 2 && SIMPLE[n as usize] {
-                pad[p] &= !FG;
-                removed = true;
+            if !end {
+                if removable(pad, p, n) {
+                    pad[p] &= !FG;
+                    removed = true;
+                }
+                continue;
             }
+            if pad[p] & FG == 0 || !ridge_end(pad, p, n) {
+                continue;
+            }
+            // The side neighbour (even bits: N, E, S, W) first.
+            let side_first = [0, 2, 4, 6, 1, 3, 5, 7];
+            let neighbour = side_first.into_iter().find(|&k| {
+                let nq = || code(pad, p.wrapping_add_signed(offs[k]), offs);
+                n >> k & 1 == 1 && SIMPLE[nq() as usize] && degree(nq()) >= 2
+            });
+            match neighbour {
+                Some(k) => pad[p.wrapping_add_signed(offs[k])] &= !FG,
+                None if SIMPLE[n as usize] => pad[p] &= !FG,
+                None => continue,
+            }
+            removed = true;
         }
         skel.retain(|&p| pad[p as usize] & FG != 0);
         if !removed {

@@ -425,3 +425,36 @@ fn the_stage_step_from_the_distance_map_equals_the_skeleton_of_the_shape() {
         assert_eq!(g.edges.len(), g_want.edges.len(), "case {case}: edges");
     }
 }
+
+/// A limb whose ridge is two pixels wide (a diagonal capsule whose axis
+/// runs between pixel centres) keeps its branch to its end cap, after a
+/// bend as arm6's last link makes one. The clean-up once ate such a band
+/// pair by pair from its end down to its junction, and the limb was lost
+/// whole: in 34 of these 704 placements (arm6 lost its tip so in 2 frames
+/// of 600, and the fit folded the last link back by 100-150°).
+#[test]
+fn a_ridge_two_pixels_wide_keeps_its_branch() {
+    let (w, h) = (100, 80);
+    let mut lost = Vec::new();
+    for (sx, sy) in (0..4).flat_map(|x| (0..4).map(move |y| (x, y))) {
+        for deg in (30..=60).step_by(3) {
+            for r in [8.5, 9.0, 9.2, 9.5] {
+                let bend = (55.0 + sx as f64 * 0.25, 55.0 + sy as f64 * 0.25);
+                let a = (deg as f64 + 180.0).to_radians();
+                let tip = (bend.0 + 26.0 * a.cos(), bend.1 + 26.0 * a.sin());
+                let mut px = vec![0u8; w * h];
+                capsule(&mut px, w, h, (90.0, 52.0), bend, 6.5);
+                capsule(&mut px, w, h, bend, tip, r);
+                let (_, g) = run(&px, w, h, Method::Medial, Params::default().prune());
+                let near = |e: &(f32, f32)| (e.0 as f64 - tip.0).hypot(e.1 as f64 - tip.1) <= r;
+                if !ends(&g).iter().any(near) {
+                    lost.push((bend, deg, r));
+                }
+            }
+        }
+    }
+    assert!(
+        lost.is_empty(),
+        "limbs lost (bend, angle, radius): {lost:?}"
+    );
+}

@@ -189,9 +189,10 @@ fn tracks_rendered_arms_within_the_accuracy_bounds() {
 /// the motion between two frames is then large, and tracking must hold.
 /// The motion prior carries fast motion: the stick figure at three times
 /// the demo's speed (its trajectory's period a third as long), from the
-/// pose the last motion predicts, tracks with at most 0.8× the joint RMSE
-/// of the same run started from the last pose (2.72° against 3.83° in
-/// `skelstream demo --speed 3`), and no worse at its own speed. Seen
+/// pose the last motion predicts, tracks with at most 0.9× the joint RMSE
+/// of the same run started from the last pose (0.66° against 0.78°; 0.8×
+/// before the skeleton kept the ridges two pixels wide, when the fit from
+/// the last pose lost more limbs), and no worse at its own speed. Seen
 /// failing with the prediction's step taken with the wrong sign (8.64°
 /// against 4.13°); without the step's cap of 5 per frame,
 /// `tracks_across_gaps_in_the_sequence` fails instead (arm3 2.72°: a
@@ -215,7 +216,7 @@ fn the_motion_prior_carries_fast_motion() {
     let with = run_configured("stick-figure", 600, None, fast, None, alone);
     let without = run_configured("stick-figure", 600, None, fast, None, still);
     assert!(
-        with.rmse_deg <= 0.8 * without.rmse_deg,
+        with.rmse_deg <= 0.9 * without.rmse_deg,
         "3x speed: {:.2}° with the prior, {:.2}° without",
         with.rmse_deg,
         without.rmse_deg
