@@ -335,6 +335,11 @@ impl Solver {
         self.cut = false;
     }
 
+    /// The deadline set, if any.
+    pub fn deadline(&self) -> Option<std::time::Instant> {
+        self.deadline
+    }
+
     /// Whether the deadline has passed.
     pub fn past_deadline(&self) -> bool {
         self.deadline

@@ -411,6 +411,10 @@ const TURNS_DEG: [f64; 6] = [-120.0, -60.0, -30.0, 30.0, 60.0, 120.0];
 /// Frames a recovery searches from the last pose (resuming a search cut
 /// at the deadline) before it re-initialises from spread seeds.
 const RECOVERY_FRAMES: usize = 4;
+/// With a deadline: the spread seeds do not fit in a frame's budget, and,
+/// spread over frames, they found the stick figure after a gap less often
+/// than the search from the last pose goes on to.
+const RECOVERY_FRAMES_BUDGETED: usize = 30;
 /// A candidate is screened by one association and a solve of at most
 /// this many iterations; fitted in full when its silhouette cost is then
 /// below this share of the best's.
@@ -1119,8 +1123,14 @@ impl Tracker {
         map: Option<&Map>,
     ) -> (f64, usize, usize, Status) {
         // A search from the last pose that has not tracked in
-        // RECOVERY_FRAMES frames gives way to the re-initialisation.
-        let searching = self.recovering < RECOVERY_FRAMES;
+        // RECOVERY_FRAMES frames (with a deadline, RECOVERY_FRAMES_BUDGETED)
+        // gives way to the re-initialisation.
+        let patience = if self.solver.deadline().is_some() {
+            RECOVERY_FRAMES_BUDGETED
+        } else {
+            RECOVERY_FRAMES
+        };
+        let searching = self.recovering < patience;
         if let Some(map) = map.filter(|_| {
             searching
                 && self.config.ambiguity_search

@@ -291,10 +291,12 @@ fn a_pose_that_does_not_explain_its_outline_is_lost() {
 /// pose can bend a limb the wrong way or send a shin to the other's foot,
 /// and still fit the skeleton's ends and bends (without it, the stick
 /// figure is at 6.45° over those frames, and its worst gap at 27.7°).
+/// arm6 holds it (0.96°, worst gap 1.88°) since the skeleton keeps a
+/// diagonal last link (3.36° and 11.4° with the ridge-end rule off).
 #[test]
 fn recovers_within_five_frames_of_every_gap() {
     let (every, skip) = (20, 25);
-    for name in ["arm2", "arm3", "stick-figure"] {
+    for name in ["arm2", "arm3", "arm6", "stick-figure"] {
         let r = run_with_gaps(name, 400, None, Style::default(), Some((every, skip)));
         let (mut sq, mut count, mut worst_gap) = (0.0, 0usize, 0.0f64);
         for gap in r.per_frame_deg.chunks(every).skip(1) {
