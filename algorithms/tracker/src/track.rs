@@ -1140,11 +1140,23 @@ impl Tracker {
             self.recovering += 1;
             // From where the last frame's search was cut, if it was: the
             // search goes on from its best pose, not from before the gap.
-            if self.resume {
-                self.seed.copy_from_slice(&self.result.params);
-            } else {
-                self.seed.copy_from_slice(&self.previous);
-            }
+            // With a deadline, also from the last frame's pose if the
+            // silhouette explains it better than the last tracked one: a
+            // recovery spread over frames goes on from where it got, not
+            // from further back every frame (stick figure after the gaps
+            // at 3 ms: 8.9° -> 1.6° from the 5th frame; without a
+            // deadline arm6 recovered worse so, 0.93° -> 1.25°).
+            let last = std::mem::take(&mut self.result.params);
+            let previous = std::mem::take(&mut self.previous);
+            let nearer = self.resume
+                || self.solver.deadline().is_some()
+                    && self
+                        .silhouette_cost(&last, map)
+                        .zip(self.silhouette_cost(&previous, map))
+                        .is_some_and(|(l, p)| l < p);
+            self.seed
+                .copy_from_slice(if nearer { &last } else { &previous });
+            (self.result.params, self.previous) = (last, previous);
             let fit = self.fit_without_restarts(features, curves);
             let residual = self.feature_residual().unwrap_or(fit.0);
             let fit = (residual, fit.1, fit.2, fit.3);
