@@ -1303,10 +1303,18 @@ fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
                 "captured {wall}, now {now}"
             );
         }
-        // The first frames gather the scale: their poses say so.
-        // (The scale is known at the 10th frame, seq 9.)
+        // The first frames gather the scale: their poses say so. The
+        // scale is known at the tracker's 10th frame: seq 9, or a few
+        // later when a frame of the start was dropped before it (seen
+        // once in a loaded CI run: still calibrating at seq 9).
+        let known = lines
+            .iter()
+            .find(|p| p["calibrating"] != true)
+            .map(|p| p["seq"].as_u64().unwrap())
+            .expect("a calibrated pose");
+        assert!((9..=15).contains(&known), "the scale known at seq {known}");
         for p in &lines {
-            let gathering = p["seq"].as_u64().unwrap() < 9;
+            let gathering = p["seq"].as_u64().unwrap() < known;
             assert_eq!(p["calibrating"] == true, gathering, "{p}");
             assert!(
                 !gathering || (p["scale"] == 1.0 && p["status"] == "lost"),
