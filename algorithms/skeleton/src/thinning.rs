@@ -409,8 +409,10 @@ pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
             // The side neighbour (even bits: N, E, S, W) first.
             let side_first = [0, 2, 4, 6, 1, 3, 5, 7];
             let neighbour = side_first.into_iter().find(|&k| {
-                let nq = || code(pad, p.wrapping_add_signed(offs[k]), offs);
-                n >> k & 1 == 1 && SIMPLE[nq() as usize] && degree(nq()) >= 2
+                n >> k & 1 == 1 && {
+                    let nq = code(pad, p.wrapping_add_signed(offs[k]), offs);
+                    SIMPLE[nq as usize] && degree(nq) >= 2
+                }
             });
             match neighbour {
                 Some(k) => pad[p.wrapping_add_signed(offs[k])] &= !FG,

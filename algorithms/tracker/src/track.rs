@@ -913,19 +913,15 @@ impl Tracker {
         Some((sum / self.outline.samples.len() as f64).sqrt())
     }
 
-    /// How far the model's axes leave the silhouette at `params`: the RMS
+    /// How far the model's axes leave the silhouette at `params` (the
+    /// deficit): the RMS
     /// over every drawn link's points (its ends, its quarters) of how much
     /// shallower than the link's radius the map is there, each at most the
     /// silhouette's gate (`None` before a radius is measured). Model to
     /// data, the other half of the outline's data to model: a limb bent
     /// the wrong way, or sent to another limb's end, lies off the
     /// silhouette however well its ends fit.
-    fn axis_deficit(&mut self, params: &[f64], map: &Map) -> Option<f64> {
-        self.axis_deficits(params, map).map(|d| d.0)
-    }
-
-    /// [`Self::axis_deficit`], and the link that leaves the silhouette
-    /// most (its joint).
+    /// Also the link that leaves the silhouette most (its joint).
     fn axis_deficits(&mut self, params: &[f64], map: &Map) -> Option<(f64, usize)> {
         let model = self.solver.model();
         forward(model, params, &mut self.frames);
@@ -993,11 +989,12 @@ impl Tracker {
     }
 
     /// How badly the silhouette explains `params`: the outline's RMS and
-    /// the axes' deficit, in quadrature (`None` without them).
-    fn silhouette_cost(&mut self, params: &[f64], map: &Map) -> Option<f64> {
+    /// the axes' deficit ([`Self::axis_deficits`]) in quadrature, and the
+    /// deficit (`None` without them).
+    fn silhouette_cost(&mut self, params: &[f64], map: &Map) -> Option<(f64, f64)> {
         let outline = self.outline_residual(params)?;
-        let axes = self.axis_deficit(params, map)?;
-        Some(outline.hypot(axes))
+        let axes = self.axis_deficits(params, map)?.0;
+        Some((outline.hypot(axes), axes))
     }
 
     /// A fit whose axes leave the silhouette by more than
@@ -1012,10 +1009,9 @@ impl Tracker {
         fit: (f64, usize, usize, Status),
     ) -> (f64, usize, usize, Status) {
         let fitted = std::mem::take(&mut self.solution.params);
-        let deficit = self.axis_deficit(&fitted, map);
         let cost = self.silhouette_cost(&fitted, map);
         self.solution.params = fitted;
-        let (Some(deficit), Some(cost)) = (deficit, cost) else {
+        let Some((cost, deficit)) = cost else {
             return fit;
         };
         if deficit <= AMBIGUOUS_PX {
@@ -1064,16 +1060,15 @@ impl Tracker {
                 let screened = std::mem::take(&mut self.solution.params);
                 let c = self.silhouette_cost(&screened, map);
                 self.solution.params = screened;
-                if !c.is_some_and(|c| c < SCREEN_SLACK * cost) || self.solver.past_deadline() {
+                if !c.is_some_and(|(c, _)| c < SCREEN_SLACK * cost) || self.solver.past_deadline() {
                     continue;
                 }
                 self.seed.copy_from_slice(&self.solution.params);
                 let again = self.fit_without_restarts(features, curves);
                 let params = std::mem::take(&mut self.solution.params);
                 let c = self.silhouette_cost(&params, map);
-                let d = self.axis_deficit(&params, map);
                 self.solution.params = params;
-                if let (Some(c), Some(d)) = (c, d)
+                if let Some((c, d)) = c
                     && again.1 >= fit.1
                     && c < cost
                 {
@@ -1144,8 +1139,9 @@ impl Tracker {
             // silhouette explains it better than the last tracked one: a
             // recovery spread over frames goes on from where it got, not
             // from further back every frame (stick figure after the gaps
-            // at 3 ms: 8.9° -> 1.6° from the 5th frame; without a
-            // deadline arm6 recovered worse so, 0.93° -> 1.25°).
+            // at 3 ms, from the 5th frame: 5.7-8.9° in three runs before,
+            // 1.6-8.6° in six after; without a deadline arm6 recovered
+            // worse so, 0.93° -> 1.25°).
             let last = std::mem::take(&mut self.result.params);
             let previous = std::mem::take(&mut self.previous);
             let nearer = self.resume
@@ -1153,7 +1149,7 @@ impl Tracker {
                     && self
                         .silhouette_cost(&last, map)
                         .zip(self.silhouette_cost(&previous, map))
-                        .is_some_and(|(l, p)| l < p);
+                        .is_some_and(|((l, _), (p, _))| l < p);
             self.seed
                 .copy_from_slice(if nearer { &last } else { &previous });
             (self.result.params, self.previous) = (last, previous);
@@ -1439,8 +1435,6 @@ impl Tracker {
         self.resume &= !tracked;
         if tracked {
             self.recovering = 0;
-        }
-        if tracked {
             self.previous.copy_from_slice(&self.solution.params);
         }
         &self.result
