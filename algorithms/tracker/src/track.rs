@@ -323,8 +323,11 @@ pub struct TrackResult {
     /// pose is the best found in the time, a re-initialisation's search
     /// goes on at the next frame.
     pub cut: bool,
-    /// Lost, and the re-initialisation's search was cut: it goes on at the
-    /// next frames (the pose is its best so far, not a fit to trust).
+    /// A search cut at its deadline, whose pose is its best so far and not
+    /// a fit to trust (not tracked, confidence 0): the re-initialisation's
+    /// after a loss, or the ambiguity search's with the axes still off the
+    /// silhouette (`UNRESOLVED_PX`, after a gap). It goes on at the next
+    /// frames.
     pub searching: bool,
     /// How much to trust the pose, 0 to 1: the share of slots matched
     /// times 1 − residual / `lost_px`; 0 when not tracked.
@@ -405,6 +408,9 @@ const AXIS_POINTS: [u16; 5] = [0, 250, 500, 750, 1000];
 /// px for the wrong ones its ends and bends fitted (an arm bent the wrong
 /// way, shins sent to each other's foot).
 const AMBIGUOUS_PX: f64 = 0.8;
+/// A search cut at its deadline leaves a pose whose axes leave the
+/// silhouette by more than this (px) unresolved: not tracked.
+const UNRESOLVED_PX: f64 = 1.2;
 /// The turns tried of the link leaving the silhouette most (and of its
 /// parent, the link kept in its direction), degrees.
 const TURNS_DEG: [f64; 6] = [-120.0, -60.0, -30.0, 30.0, 60.0, 120.0];
@@ -1394,7 +1400,25 @@ impl Tracker {
         // is lost too, however well its ends and bends fit (after a gap,
         // a wrong pose can match them and not the outline): the next
         // frame re-initialises instead of carrying the wrong pose on.
+        // With a deadline, a search cut before the axes are back on the
+        // silhouette has not decided anything: the pose is its best so
+        // far, reported searching, not tracked (after a gap such poses were
+        // 20-50° off and reported tracked). The tracker itself goes on from
+        // it as from a fit that tracks, so that the next frame's search
+        // resumes where this one was cut (taking the loss path instead,
+        // which starts each frame with a full fit, recovered worse: stick
+        // figure after the gaps at 3 ms, 10-13° against 6°).
+        let unresolved = match map {
+            Some(map) if self.config.ambiguity_search && self.solver.past_deadline() => {
+                let fitted = std::mem::take(&mut self.solution.params);
+                let deficit = self.axis_deficits(&fitted, map);
+                self.solution.params = fitted;
+                deficit.is_some_and(|(d, _)| d > UNRESOLVED_PX)
+            }
+            _ => false,
+        };
         let tracked = self.fits(residual, eff, piv);
+        let reported = tracked && !unresolved;
         let jump = self
             .solution
             .params
@@ -1404,12 +1428,12 @@ impl Tracker {
         self.result.params.copy_from_slice(&self.solution.params);
         self.result.residual = residual;
         self.result.matched_pivots = piv;
-        self.result.tracked = tracked;
+        self.result.tracked = reported;
         self.result.jump = jump && !self.lost;
         self.result.status = status;
         self.result.cut = self.solver.cut();
-        self.result.searching = self.lost && !tracked && self.result.cut;
-        self.result.confidence = if tracked {
+        self.result.searching = !reported && (unresolved || self.lost && self.result.cut);
+        self.result.confidence = if reported {
             (eff + piv) as f64 / self.slots.len().max(1) as f64
                 * (1.0 - residual / self.config.lost_px).max(0.0)
         } else {

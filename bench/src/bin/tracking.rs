@@ -6,7 +6,8 @@
 //! markdown table (`--only gaps`: the sequences whose name has it): per
 //! model, sequence and budget (none, and B, 3000 by default), the
 //! joint-angle RMSE over the revolute joints, the worst joint, the share
-//! of frames tracked, the RMSE from the fifth frame after each gap (the
+//! of frames tracked, how many of those are more than 5° off (joint RMS:
+//! confident wrong poses), the RMSE from the fifth frame after each gap (the
 //! recovery), and the tracker's compute p50 / p99 / max. With a budget the
 //! fit stops at the deadline as the tracker stage sets it (the budget less
 //! the stage's first margin, 200 µs). Single thread, one run; the frames
@@ -24,6 +25,10 @@ use skelstream_tracker::{Config, Solver};
 /// The stage's first margin for writing and sending the pose
 /// (services/stages/src/tracker.rs).
 const MARGIN: Duration = Duration::from_micros(200);
+
+/// A frame reported tracked further than this from the truth (joint RMS,
+/// degrees) is a confident wrong pose.
+const WRONG_DEG: f64 = 5.0;
 
 #[derive(Clone, Copy)]
 enum Sequence {
@@ -72,6 +77,9 @@ struct Row {
     rmse: f64,
     worst: (String, f64),
     tracked: f64,
+    /// Frames reported tracked whose joints are off by more than
+    /// [`WRONG_DEG`] RMS: confident wrong poses.
+    wrong: usize,
     recovery: Option<f64>,
     times_us: Vec<u64>,
     cut: usize,
@@ -94,7 +102,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
     let mut rendered = Rendered::new(640, 480);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let mut sq = vec![0.0; n];
-    let (mut tracked, mut cut) = (0, 0);
+    let (mut tracked, mut cut, mut wrong) = (0, 0, 0);
     let (mut rec_sq, mut rec_n) = (0.0, 0usize);
     let mut times_us = Vec::with_capacity(frames);
     let revolute: Vec<bool> = model
@@ -118,6 +126,10 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
             if revolute[i] {
                 frame_sq += (a - b).powi(2);
             }
+        }
+        let n_revolute = revolute.iter().filter(|&&r| r).count();
+        if res.tracked && (frame_sq / n_revolute as f64).sqrt() > WRONG_DEG {
+            wrong += 1;
         }
         if let Sequence::Gaps { every, .. } = seq
             && k >= every
@@ -146,6 +158,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         rmse: (total / (frames * revolute_n) as f64).sqrt(),
         worst,
         tracked: tracked as f64 / frames as f64,
+        wrong,
         recovery: (rec_n > 0).then(|| (rec_sq / rec_n as f64).sqrt()),
         times_us,
         cut,
@@ -187,9 +200,9 @@ fn main() -> Result<()> {
         "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"
     );
     println!(
-        "| model | sequence | budget | joint RMSE | worst joint | tracked | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
+        "| model | sequence | budget | joint RMSE | worst joint | tracked | tracked but > 5° off | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for name in Model::PRESET_NAMES {
         let model = Model::preset(name)?;
         for seq in sequences {
@@ -203,13 +216,14 @@ fn main() -> Result<()> {
                 let row = run(&model, seq, frames, budget);
                 let q = |p: f64| row.times_us[((row.times_us.len() - 1) as f64 * p) as usize];
                 println!(
-                    "| {name} | {} | {} | {:.2}° | {} {:.2}° | {:.1} % | {} | {} / {} / {} | {} |",
+                    "| {name} | {} | {} | {:.2}° | {} {:.2}° | {:.1} % | {} | {} | {} / {} / {} | {} |",
                     seq.name(),
                     budget.map_or("none".into(), |b| format!("{} µs", b.as_micros())),
                     row.rmse,
                     row.worst.0,
                     row.worst.1,
                     100.0 * row.tracked,
+                    row.wrong,
                     row.recovery.map_or("".into(), |r| format!("{r:.2}°")),
                     q(0.5),
                     q(0.99),

@@ -533,3 +533,67 @@ fn the_silhouette_holds_the_limbs_the_skeleton_does_not_show() {
         assert!(with.tracked >= 0.99, "{name}: tracked {}", with.tracked);
     }
 }
+
+/// A search cut at its deadline before the axes are back on the
+/// silhouette leaves its best pose so far: reported searching, not
+/// tracked, with no confidence. After each of ten gaps of 25 frames, one
+/// frame is tracked with a deadline already past (every solve makes one
+/// iteration, so the search is cut at once: deterministic, not timed);
+/// a pose further than 5° from the truth is reported searching (not
+/// tracked, nor lost: the search goes on at the next frame).
+#[test]
+fn a_search_cut_at_its_deadline_reports_searching_not_a_wrong_pose() {
+    let m = Model::preset("stick-figure").unwrap();
+    let n = m.dof();
+    let style = Style::default();
+    let tr = Trajectory::new(&m, &style, 42);
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let revolute: Vec<usize> = (0..n)
+        .filter(|&i| m.joints[i].kind == JointKind::Revolute)
+        .collect();
+    let (mut wrong, mut searching) = (Vec::new(), 0);
+    let mut t = 0;
+    for gap in 0..10 {
+        // Twenty frames tracked without a deadline, then a gap.
+        for k in 0..=20 {
+            if k == 20 {
+                t += 25;
+                tracker.set_deadline(Some(std::time::Instant::now()));
+            }
+            tr.params(t, &mut truth);
+            radii(&m, &style, 42, t, &mut r);
+            let (graph, map) = rendered.frame(&m, &truth, &r);
+            let res = tracker.track_with_map(graph, Some(&map));
+            let err = (revolute
+                .iter()
+                .map(|&i| (res.params[i] - truth[i]).powi(2))
+                .sum::<f64>()
+                / revolute.len() as f64)
+                .sqrt();
+            if k == 20 && err > 5.0 {
+                if res.searching {
+                    assert!(!res.tracked && res.confidence == 0.0, "{res:?}");
+                    searching += 1;
+                } else {
+                    wrong.push(format!(
+                        "gap {gap}: {err:.1}° off, tracked {}, confidence {:.2}",
+                        res.tracked, res.confidence
+                    ));
+                }
+            }
+            t += 1;
+        }
+        tracker.set_deadline(None);
+    }
+    println!("searching after {searching} of 10 gaps; off and not searching: {wrong:?}");
+    assert!(
+        wrong.is_empty(),
+        "poses off and not reported searching: {wrong:?}"
+    );
+    assert!(searching > 0, "no pose was off after a gap");
+}
