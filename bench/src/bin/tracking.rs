@@ -2,7 +2,7 @@
 //! distance map, skeleton and graph: accuracy against the ground truth and
 //! the tracker's compute time per frame, with and without its time budget.
 //!
-//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE]` prints one
+//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE] [--runs N]` prints one
 //! markdown table (`--only gaps`: the sequences whose name has it): per
 //! model, sequence and budget (none, and B, 3000 by default), the
 //! joint-angle RMSE over the revolute joints, the worst joint, the share
@@ -10,8 +10,12 @@
 //! confident wrong poses), the RMSE from the fifth frame after each gap (the
 //! recovery), and the tracker's compute p50 / p99 / max. With a budget the
 //! fit stops at the deadline as the tracker stage sets it (the budget less
-//! the stage's first margin, 200 µs). Single thread, one run; the frames
-//! are rendered before the clock starts.
+//! the stage's first margin, 200 µs). With `--runs N`, each budgeted row
+//! is run N times (timing decides where a search is cut, so they differ)
+//! and shows the median and the range of each figure, the worst joint of
+//! the worst run, and the compute percentiles over every run's frames;
+//! the rows without a budget are deterministic and run once. Single
+//! thread; the frames are rendered before the clock starts.
 
 use std::time::{Duration, Instant};
 
@@ -165,8 +169,23 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
     }
 }
 
+/// One value, or over several runs the median and the range.
+fn spread(mut values: Vec<f64>, fmt: impl Fn(f64) -> String) -> String {
+    values.sort_by(f64::total_cmp);
+    match values.len() {
+        0 => String::new(),
+        n if values[0] == values[n - 1] => fmt(values[0]),
+        n => format!(
+            "{} ({}–{})",
+            fmt(values[n / 2]),
+            fmt(values[0]),
+            fmt(values[n - 1])
+        ),
+    }
+}
+
 fn main() -> Result<()> {
-    let (mut frames, mut budget_us, mut only) = (600usize, 3000u64, None::<String>);
+    let (mut frames, mut budget_us, mut only, mut runs) = (600usize, 3000u64, None::<String>, 1);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |what: &str| -> Result<u64> {
@@ -179,13 +198,14 @@ fn main() -> Result<()> {
             "--frames" => frames = value("--frames")? as usize,
             "--budget-us" => budget_us = value("--budget-us")?,
             "--only" => only = Some(args.next().context("--only needs a value")?),
+            "--runs" => runs = value("--runs")? as usize,
             _ => bail!(
-                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE)"
+                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE, --runs N)"
             ),
         }
     }
-    if frames == 0 || budget_us == 0 {
-        bail!("--frames and --budget-us must be > 0");
+    if frames == 0 || budget_us == 0 || runs == 0 {
+        bail!("--frames, --budget-us and --runs must be > 0");
     }
     let sequences = [
         Sequence::AsDrawn,
@@ -213,22 +233,48 @@ fn main() -> Result<()> {
                 continue;
             }
             for budget in [None, Some(Duration::from_micros(budget_us))] {
-                let row = run(&model, seq, frames, budget);
-                let q = |p: f64| row.times_us[((row.times_us.len() - 1) as f64 * p) as usize];
+                // Without a budget a run is deterministic: once is enough.
+                let n = if budget.is_some() { runs } else { 1 };
+                let rows: Vec<Row> = (0..n).map(|_| run(&model, seq, frames, budget)).collect();
+                let mut times: Vec<u64> = rows
+                    .iter()
+                    .flat_map(|r| r.times_us.iter().copied())
+                    .collect();
+                times.sort_unstable();
+                let q = |p: f64| times[((times.len() - 1) as f64 * p) as usize];
+                let worst = rows
+                    .iter()
+                    .map(|r| &r.worst)
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+                    .expect("at least one run");
+                let recovery: Vec<f64> = rows.iter().filter_map(|r| r.recovery).collect();
                 println!(
-                    "| {name} | {} | {} | {:.2}° | {} {:.2}° | {:.1} % | {} | {} | {} / {} / {} | {} |",
+                    "| {name} | {} | {} | {} | {} {:.2}° | {} | {} | {} | {} / {} / {} | {} |",
                     seq.name(),
                     budget.map_or("none".into(), |b| format!("{} µs", b.as_micros())),
-                    row.rmse,
-                    row.worst.0,
-                    row.worst.1,
-                    100.0 * row.tracked,
-                    row.wrong,
-                    row.recovery.map_or("".into(), |r| format!("{r:.2}°")),
+                    spread(rows.iter().map(|r| r.rmse).collect(), |v| format!(
+                        "{v:.2}°"
+                    )),
+                    worst.0,
+                    worst.1,
+                    spread(
+                        rows.iter().map(|r| 100.0 * r.tracked).collect(),
+                        |v| format!("{v:.1} %")
+                    ),
+                    spread(rows.iter().map(|r| r.wrong as f64).collect(), |v| format!(
+                        "{v:.0}"
+                    )),
+                    if recovery.is_empty() {
+                        String::new()
+                    } else {
+                        spread(recovery, |v| format!("{v:.2}°"))
+                    },
                     q(0.5),
                     q(0.99),
-                    row.times_us.last().unwrap(),
-                    row.cut
+                    times.last().unwrap(),
+                    spread(rows.iter().map(|r| r.cut as f64).collect(), |v| format!(
+                        "{v:.0}"
+                    )),
                 );
             }
         }
