@@ -135,6 +135,19 @@ pub fn signal(pid: u32, sig: i32) -> bool {
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// This thread's share of [`ALLOCATIONS`] (a const-initialised `Cell`:
+    /// no lazy set-up, no destructor, so it can be used from inside the
+    /// allocator).
+    static THREAD_ALLOCATIONS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Counts one allocation, for the process and for this thread.
+fn count() {
+    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
 /// A global allocator that counts allocations (and reallocations), for
 /// the stages' steady-state check. Install it with
 /// `#[global_allocator] static A: CountingAlloc = CountingAlloc;`.
@@ -144,18 +157,18 @@ pub struct CountingAlloc;
 // the memory returned.
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -163,6 +176,13 @@ unsafe impl GlobalAlloc for CountingAlloc {
 /// Allocations so far (0 forever unless [`CountingAlloc`] is installed).
 pub fn allocations() -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+/// Allocations so far by the calling thread: what a test of one thread's
+/// work counts, without the test harness's own threads (which print
+/// results and allocate while another test is counting).
+pub fn thread_allocations() -> u64 {
+    THREAD_ALLOCATIONS.try_with(|c| c.get()).unwrap_or(0)
 }
 
 /// Locks every page of the process in memory, those mapped now and those

@@ -6,13 +6,14 @@
 use glam::DVec2;
 use skelstream_model::kinematics::Point;
 use skelstream_model::kinematics::{Frame, forward, point};
-use skelstream_runtime::process::{CountingAlloc, allocations};
+use skelstream_runtime::process::{CountingAlloc, thread_allocations};
 use skelstream_tracker::{Config, Solution, Solver, Status, Target, chains};
 
 #[global_allocator]
 static A: CountingAlloc = CountingAlloc;
 
-/// The count is the process's: the tests take turns.
+/// Each test counts its own thread's allocations (the harness's threads
+/// allocate as they print another test's result); they still take turns.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 #[test]
@@ -58,11 +59,11 @@ fn solves_allocate_nothing() {
         for (t, s) in &problems {
             solver.solve(t, s, &mut sol);
         }
-        let before = allocations() as usize;
+        let before = thread_allocations() as usize;
         for (t, s) in &problems {
             solver.solve(t, s, &mut sol);
         }
-        let after = allocations() as usize;
+        let after = thread_allocations() as usize;
         assert_eq!(
             after - before,
             0,
@@ -100,10 +101,10 @@ fn tracking_with_the_silhouette_allocates_nothing() {
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
         let (graph, map) = rendered.frame(&m, &truth, &r);
-        let before = allocations() as usize;
+        let before = thread_allocations() as usize;
         let res = tracker.track_with_map(graph, Some(&map));
         assert!(res.tracked, "frame {t}");
-        allocations() as usize - before
+        thread_allocations() as usize - before
     };
     // Warm-up: 360 frames; the buffers grow to the largest frame's needs
     // (the most features, curves and targets), as they do in a stage.
