@@ -114,6 +114,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         .iter()
         .map(|j| j.kind == JointKind::Revolute)
         .collect();
+    let revolute_n = revolute.iter().filter(|&&r| r).count();
     for (k, &t) in seq.steps(frames).iter().enumerate() {
         tr.params(t, &mut truth);
         radii(model, &style, 42, t, &mut r);
@@ -131,8 +132,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
                 frame_sq += (a - b).powi(2);
             }
         }
-        let n_revolute = revolute.iter().filter(|&&r| r).count();
-        if res.tracked && (frame_sq / n_revolute as f64).sqrt() > WRONG_DEG {
+        if res.tracked && (frame_sq / revolute_n as f64).sqrt() > WRONG_DEG {
             wrong += 1;
         }
         if let Sequence::Gaps { every, .. } = seq
@@ -143,7 +143,6 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
             rec_n += revolute.iter().filter(|&&r| r).count();
         }
     }
-    let revolute_n = revolute.iter().filter(|&&r| r).count();
     let total: f64 = sq
         .iter()
         .zip(&revolute)
@@ -220,7 +219,7 @@ fn main() -> Result<()> {
         "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"
     );
     println!(
-        "| model | sequence | budget | joint RMSE | worst joint | tracked | tracked but > 5° off | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
+        "| model | sequence | budget | joint RMSE | worst joint | tracked | tracked but > {WRONG_DEG}° off | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for name in Model::PRESET_NAMES {
@@ -264,11 +263,7 @@ fn main() -> Result<()> {
                     spread(rows.iter().map(|r| r.wrong as f64).collect(), |v| format!(
                         "{v:.0}"
                     )),
-                    if recovery.is_empty() {
-                        String::new()
-                    } else {
-                        spread(recovery, |v| format!("{v:.2}°"))
-                    },
+                    spread(recovery, |v| format!("{v:.2}°")),
                     q(0.5),
                     q(0.99),
                     times.last().unwrap(),
