@@ -121,20 +121,35 @@ def main():
     ap.add_argument("--own-rate", action="store_true",
                     help="also play each clip at its own rate into `run --live`, default budgets")
     ap.add_argument("--own-rate-loops", type=int, default=4)
+    ap.add_argument("--distmap-threads", default="",
+                    help="comma-separated [distmap] threads of the budgeted runs, a row each "
+                         "(default: the pipeline's own choice, one row)")
+    ap.add_argument("--no-unbudgeted", action="store_true",
+                    help="leave out the runs without budgets")
     a = ap.parse_args()
     wanted = a.clips.split(",")
     data = clip_dir()
     tmp = tempfile.mkdtemp(prefix="skel-realvideo-")
     plain = os.path.join(tmp, "plain.toml")
-    budgeted = os.path.join(tmp, "budgets.toml")
     with open(plain, "w") as f:
         # Without budgets: not even a file's default ones.
         f.write("[pipeline]\nbudgets = \"none\"\n[source]\npace = true\n")
-    with open(budgeted, "w") as f:
-        f.write("[source]\npace = true\n")
-        for kv in a.budgets.split(","):
-            stage, us = kv.split("=")
-            f.write(f"[{stage}]\nbudget_us = {int(us)}\n")
+    budget_of = dict(kv.split("=") for kv in a.budgets.split(","))
+    # One budgeted config per distance-map thread count asked for.
+    threads = [t for t in a.distmap_threads.split(",") if t] or [None]
+    budgeted_runs = []
+    for t in threads:
+        path = os.path.join(tmp, f"budgets-{t}.toml")
+        stages = dict(budget_of)
+        with open(path, "w") as f:
+            f.write("[source]\npace = true\n")
+            if t is not None:
+                f.write(f"[distmap]\nthreads = {int(t)}\n")
+                if "distmap" in stages:
+                    f.write(f"budget_us = {int(stages.pop('distmap'))}\n")
+            for stage, us in stages.items():
+                f.write(f"[{stage}]\nbudget_us = {int(us)}\n")
+        budgeted_runs.append(("on" if t is None else f"on, distmap threads {t}", path))
     lines = [
         f"{a.frames} frames per run at {a.fps:g} fps, Otsu silhouettes, model {a.model}; "
         f"budgets: {a.budgets}. Per stage: p50 / p99 compute, ms (received to published, "
@@ -151,7 +166,8 @@ def main():
                 continue
             y4m = os.path.join(tmp, name + ".y4m")
             decode(os.path.join(data, file), vf, a.frames, y4m)
-            for label, config in (("none", plain), ("on", budgeted)):
+            runs = ([] if a.no_unbudgeted else [("none", plain)]) + budgeted_runs
+            for label, config in runs:
                 r = run(a.skelstream, y4m, a.fps, config, os.path.join(tmp, "r.json"), a.model)
                 results[f"{name}/{label}"] = r
                 lines.append(row(name, label, r))

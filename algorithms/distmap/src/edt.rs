@@ -40,8 +40,12 @@
 //! candidates can only be confused when they tie), so [`squared`] returns the
 //! exact integer squared distances.
 
+use std::marker::PhantomData;
+use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use crate::runs::{bounding_box, runs};
-use crate::{DistMapError, Mask, Scratch, Spacing, check_output, ensure};
+use crate::{DistMapError, Helper, Mask, Scratch, Spacing, check_output, ensure};
 
 /// `g` of a column without any background pixel (so images are limited to
 /// 65 534 rows and columns).
@@ -50,6 +54,8 @@ const G_INF: u16 = u16::MAX;
 pub const NO_FEATURE: u32 = u32::MAX;
 /// Squared distance of a pixel that has no nearest background pixel.
 pub const UNREACHABLE: u32 = u32::MAX;
+/// Rows a thread takes at a time when the row pass is split over two.
+const CHUNK_ROWS: usize = 8;
 
 /// Exact Euclidean distance with pixel spacing.
 pub fn distance(
@@ -58,17 +64,29 @@ pub fn distance(
     out: &mut [f32],
     scratch: &mut Scratch,
 ) -> Result<(), DistMapError> {
+    distance_with(mask, spacing, out, scratch, None)
+}
+
+/// [`distance`], with the row pass split between this thread and `helper`
+/// (when given): the same result.
+pub fn distance_with(
+    mask: &Mask,
+    spacing: Spacing,
+    out: &mut [f32],
+    scratch: &mut Scratch,
+    helper: Option<&mut Helper>,
+) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
     // sqrt in f32 of an exact f32 equals sqrt in f64 rounded to f32: a
     // double rounding from 53 bits is innocuous for sqrt (53 >= 2*24 + 2).
-    let mut sink = ValueSink {
-        out,
+    let sink = ValueSink {
+        out: Shared::new(out),
         w,
         from_f64: |v: f64| v.sqrt() as f32,
         from_f32: f32::sqrt,
     };
-    transform(mask, spacing, scratch, &mut sink)
+    transform(mask, spacing, scratch, helper, &sink)
 }
 
 /// Exact squared Euclidean distance for unit spacing, as integers
@@ -85,13 +103,13 @@ pub fn squared(mask: &Mask, out: &mut [u32], scratch: &mut Scratch) -> Result<()
     }
     let w = mask.width();
     let from_f64 = |v: f64| if v.is_finite() { v as u32 } else { UNREACHABLE };
-    let mut sink = ValueSink {
-        out,
+    let sink = ValueSink {
+        out: Shared::new(out),
         w,
         from_f64,
         from_f32: |v: f32| v as u32,
     };
-    transform(mask, Spacing::UNIT, scratch, &mut sink)
+    transform(mask, Spacing::UNIT, scratch, None, &sink)
 }
 
 /// Squared Euclidean distance with pixel spacing, in f64 (+inf where there
@@ -104,13 +122,13 @@ pub fn squared_f64(
 ) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     let w = mask.width();
-    let mut sink = ValueSink {
-        out,
+    let sink = ValueSink {
+        out: Shared::new(out),
         w,
         from_f64: |v: f64| v,
         from_f32: |v: f32| v as f64,
     };
-    transform(mask, spacing, scratch, &mut sink)
+    transform(mask, spacing, scratch, None, &sink)
 }
 
 /// Distance and feature transform: `features[i]` is the index `y * width + x`
@@ -126,55 +144,95 @@ pub fn distance_with_features(
     check_output(mask, out.len())?;
     check_output(mask, features.len())?;
     let w = mask.width();
-    transform(
-        mask,
-        spacing,
-        scratch,
-        &mut FeatureSink { out, features, w },
-    )
+    let sink = FeatureSink {
+        out: Shared::new(out),
+        features: Shared::new(features),
+        w,
+    };
+    transform(mask, spacing, scratch, None, &sink)
+}
+
+/// An output shared by the threads of one transform, which write disjoint
+/// rows: a row's slice is made only for the call that writes it.
+struct Shared<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _out: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: it only hands out slices of rows that one thread at a time
+// writes (the contract of `Sink`), so sharing it is sharing `&mut [T]`
+// split by rows.
+unsafe impl<T: Send> Sync for Shared<'_, T> {}
+
+impl<'a, T> Shared<'a, T> {
+    fn new(out: &'a mut [T]) -> Self {
+        Shared {
+            ptr: out.as_mut_ptr(),
+            len: out.len(),
+            _out: PhantomData,
+        }
+    }
+
+    /// The `n` values from `i`.
+    ///
+    /// SAFETY: no other slice of `self` that overlaps them is alive: the
+    /// caller is the one thread that writes their row.
+    #[allow(clippy::mut_from_ref)]
+    #[inline(always)]
+    unsafe fn slice(&self, i: usize, n: usize) -> &mut [T] {
+        assert!(i <= self.len && n <= self.len - i);
+        // SAFETY: in bounds (checked), and not aliased (the caller's part).
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(i), n) }
+    }
 }
 
 /// Where the results go. Background pixels are written by `background`
 /// (columns `a..b` of row y);
 /// each foreground run of row y, from column x, by `run(y, x, d², features)`
-/// (features only when `FEATURES`).
-trait Sink {
+/// (features only when `FEATURES`). A sink is shared by the threads of one
+/// transform: each row is written by one of them only ([`rows`]).
+trait Sink: Sync {
     const FEATURES: bool;
-    fn background(&mut self, y: usize, a: usize, b: usize);
-    fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]);
+    fn background(&self, y: usize, a: usize, b: usize);
+    fn run(&self, y: usize, x: usize, d2: &[f64], features: &[u32]);
     /// A run whose squared distances are integers held exactly in f32.
-    fn run_f32(&mut self, y: usize, x: usize, d2: &[f32]);
+    fn run_f32(&self, y: usize, x: usize, d2: &[f32]);
 }
 
 /// One value per pixel, converted from the squared distance: `from_f64`
 /// for the envelope's results, `from_f32` for the window's (exact integers).
 struct ValueSink<'a, T, F, G> {
-    out: &'a mut [T],
+    out: Shared<'a, T>,
     w: usize,
     from_f64: F,
     from_f32: G,
 }
 
+// Every write below is of row y, which only the calling thread writes.
 impl<T, F, G> Sink for ValueSink<'_, T, F, G>
 where
-    T: Copy + Default,
-    F: Fn(f64) -> T,
-    G: Fn(f32) -> T,
+    T: Copy + Default + Send,
+    F: Fn(f64) -> T + Sync,
+    G: Fn(f32) -> T + Sync,
 {
     const FEATURES: bool = false;
-    fn background(&mut self, y: usize, a: usize, b: usize) {
-        self.out[y * self.w..][a..b].fill(T::default());
+    fn background(&self, y: usize, a: usize, b: usize) {
+        // SAFETY: row y is this thread's.
+        unsafe { self.out.slice(y * self.w + a, b - a) }.fill(T::default());
     }
     #[inline(always)]
-    fn run(&mut self, y: usize, x: usize, d2: &[f64], _: &[u32]) {
-        let row = &mut self.out[y * self.w + x..][..d2.len()];
+    fn run(&self, y: usize, x: usize, d2: &[f64], _: &[u32]) {
+        // SAFETY: row y is this thread's.
+        let row = unsafe { self.out.slice(y * self.w + x, d2.len()) };
         for (o, &v) in row.iter_mut().zip(d2) {
             *o = (self.from_f64)(v);
         }
     }
     #[inline(always)]
-    fn run_f32(&mut self, y: usize, x: usize, d2: &[f32]) {
-        let row = &mut self.out[y * self.w + x..][..d2.len()];
+    fn run_f32(&self, y: usize, x: usize, d2: &[f32]) {
+        // SAFETY: row y is this thread's.
+        let row = unsafe { self.out.slice(y * self.w + x, d2.len()) };
         for (o, &v) in row.iter_mut().zip(d2) {
             *o = (self.from_f32)(v);
         }
@@ -182,65 +240,133 @@ where
 }
 
 struct FeatureSink<'a> {
-    out: &'a mut [f32],
-    features: &'a mut [u32],
+    out: Shared<'a, f32>,
+    features: Shared<'a, u32>,
     w: usize,
 }
 impl Sink for FeatureSink<'_> {
     const FEATURES: bool = true;
-    fn run_f32(&mut self, _: usize, _: usize, _: &[f32]) {
+    fn run_f32(&self, _: usize, _: usize, _: &[f32]) {
         unreachable!("features always take the envelope, which knows the nearest column")
     }
-    fn background(&mut self, y: usize, a: usize, b: usize) {
-        let w = self.w;
-        self.out[y * w..][a..b].fill(0.0);
-        for (x, f) in self.features[y * w..][a..b].iter_mut().enumerate() {
+    fn background(&self, y: usize, a: usize, b: usize) {
+        let (w, n) = (self.w, b - a);
+        // SAFETY: row y is this thread's.
+        let (out, features) = unsafe {
+            (
+                self.out.slice(y * w + a, n),
+                self.features.slice(y * w + a, n),
+            )
+        };
+        out.fill(0.0);
+        for (x, f) in features.iter_mut().enumerate() {
             *f = (y * w + a + x) as u32;
         }
     }
-    fn run(&mut self, y: usize, x: usize, d2: &[f64], features: &[u32]) {
+    fn run(&self, y: usize, x: usize, d2: &[f64], features: &[u32]) {
         let i = y * self.w + x;
-        for (o, &v) in self.out[i..][..d2.len()].iter_mut().zip(d2) {
+        // SAFETY: row y is this thread's.
+        let (out, feats) = unsafe {
+            (
+                self.out.slice(i, d2.len()),
+                self.features.slice(i, d2.len()),
+            )
+        };
+        for (o, &v) in out.iter_mut().zip(d2) {
             *o = v.sqrt() as f32;
         }
-        self.features[i..][..d2.len()].copy_from_slice(features);
+        feats.copy_from_slice(features);
     }
 }
 
-/// Runs the transform, handing the results to `sink` row by row: compiled
-/// twice, for the baseline CPU and for AVX2 (chosen at run time), since the
-/// column passes and the window are vector code.
+/// The column passes' results, which the row pass reads: `g` (and the
+/// nearest background row, for features) of every pixel of the box.
+struct Columns<'a> {
+    mask: &'a Mask<'a>,
+    g: &'a [u16],
+    nearest_row: &'a [u32],
+    /// The box widened by one pixel: columns `cx0..cx1`, rows `ry0..ry1`.
+    cx0: usize,
+    cx1: usize,
+    ry0: usize,
+    ry1: usize,
+    sr2: f64,
+    sc2: f64,
+    unit: bool,
+}
+
+/// The row pass's buffers, one set per thread.
+struct RowBufs<'s> {
+    window16: &'s mut [u16],
+    window: &'s mut [f32],
+    speculated: &'s mut [f32],
+    feats: &'s mut [u32],
+    f: &'s mut [f64],
+    d2: &'s mut [f64],
+    z: &'s mut [[f64; 2]],
+    v: &'s mut [usize],
+    arg: &'s mut [usize],
+}
+
+impl<'s> RowBufs<'s> {
+    /// The buffers of rows of `cw` columns, from the fields of a
+    /// [`Scratch`] that the column passes do not use.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        u16_b: &'s mut Vec<u16>,
+        u32_c: &'s mut Vec<u32>,
+        f64_b: &'s mut Vec<f64>,
+        f64x2: &'s mut Vec<[f64; 2]>,
+        usize_a: &'s mut Vec<usize>,
+        usize_b: &'s mut Vec<usize>,
+        f32_a: &'s mut Vec<f32>,
+        cw: usize,
+        features: bool,
+    ) -> Self {
+        let window16 = ensure(u16_b, window16_len(cw), 0);
+        let feats = ensure(u32_c, if features { cw } else { 0 }, 0);
+        let (f, d2) = ensure(f64_b, 2 * cw, 0.0).split_at_mut(cw);
+        let window = ensure(f32_a, window_len(cw), f32::INFINITY);
+        let (window, speculated) = window.split_at_mut(window_len(cw) - (cw + LANES16));
+        RowBufs {
+            window16,
+            window,
+            speculated,
+            feats,
+            f,
+            d2,
+            z: ensure(f64x2, cw + 1, [0.0, 1.0]),
+            v: ensure(usize_a, cw, 0),
+            arg: ensure(usize_b, cw, 0),
+        }
+    }
+
+    /// The buffers of a whole [`Scratch`] (the helper's).
+    fn of(s: &'s mut Scratch, cw: usize, features: bool) -> Self {
+        let Scratch {
+            u16_b,
+            u32_c,
+            f64_b,
+            f64x2,
+            usize_a,
+            usize_b,
+            f32_a,
+            ..
+        } = s;
+        Self::new(
+            u16_b, u32_c, f64_b, f64x2, usize_a, usize_b, f32_a, cw, features,
+        )
+    }
+}
+
+/// Runs the transform, handing the results to `sink` row by row: the
+/// column passes here, the row pass here or split with `helper`.
 fn transform<S: Sink>(
     mask: &Mask,
     spacing: Spacing,
     scratch: &mut Scratch,
-    sink: &mut S,
-) -> Result<(), DistMapError> {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { transform_avx2(mask, spacing, scratch, sink) };
-    }
-    transform_impl(mask, spacing, scratch, sink)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn transform_avx2<S: Sink>(
-    mask: &Mask,
-    spacing: Spacing,
-    scratch: &mut Scratch,
-    sink: &mut S,
-) -> Result<(), DistMapError> {
-    transform_impl(mask, spacing, scratch, sink)
-}
-
-#[inline(always)]
-fn transform_impl<S: Sink>(
-    mask: &Mask,
-    spacing: Spacing,
-    scratch: &mut Scratch,
-    sink: &mut S,
+    helper: Option<&mut Helper>,
+    sink: &S,
 ) -> Result<(), DistMapError> {
     let spacing = Spacing::new(spacing.row, spacing.col)?;
     let (w, h) = (mask.width(), mask.height());
@@ -282,25 +408,95 @@ fn transform_impl<S: Sink>(
     let (cx0, cx1) = (x0.saturating_sub(1), (x1 + 1).min(w));
     let (ry0, ry1) = (y0.saturating_sub(1), (y1 + 1).min(h));
     let (cw, rh) = (cx1 - cx0, ry1 - ry0);
-    let row = |y: usize| &mask.row(y)[cx0..cx1];
-
     let g = ensure(u16_a, cw * rh, 0);
-    let rows = ensure(u16_b, 2 * cw + window16_len(cw), 0);
-    let (rows, window16) = rows.split_at_mut(2 * cw);
-    let (mut g_cur, mut g_below) = rows.split_at_mut(cw);
     let nearest_row = ensure(u32_b, if S::FEATURES { cw * rh } else { 0 }, 0);
-    let nr_rows = ensure(u32_c, if S::FEATURES { 3 * cw } else { 0 }, 0);
-    let (feats, nr_rows) = nr_rows.split_at_mut(if S::FEATURES { cw } else { 0 });
-    let (mut nr_cur, mut nr_below) = nr_rows.split_at_mut(if S::FEATURES { cw } else { 0 });
-    let fd = ensure(f64_b, 2 * cw, 0.0);
-    let (f, d2) = fd.split_at_mut(cw);
-    let z = ensure(f64x2, cw + 1, [0.0, 1.0]);
-    let v = ensure(usize_a, cw, 0);
-    let arg = ensure(usize_b, cw, 0);
-    let window = ensure(f32_a, window_len(cw), f32::INFINITY);
-    let (window, speculated) = window.split_at_mut(window_len(cw) - (cw + LANES16));
+    column_passes(mask, (cx0, cx1, ry0), g, nearest_row);
+    let cols = Columns {
+        mask,
+        g,
+        nearest_row,
+        cx0,
+        cx1,
+        ry0,
+        ry1,
+        sr2: spacing.row * spacing.row,
+        sc2: spacing.col * spacing.col,
+        unit: spacing.is_unit(),
+    };
+    let mut mine = RowBufs::new(
+        u16_b,
+        u32_c,
+        f64_b,
+        f64x2,
+        usize_a,
+        usize_b,
+        f32_a,
+        cw,
+        S::FEATURES,
+    );
+    match helper {
+        Some(helper) if cw * rh >= helper.min_pixels() => {
+            // Rows are independent now: each thread takes the next chunk
+            // of them until none is left, so neither waits for the other
+            // but for the last chunk.
+            let next = AtomicUsize::new(0);
+            let work = |bufs: &mut RowBufs| {
+                loop {
+                    let a = next.fetch_add(1, Ordering::Relaxed) * CHUNK_ROWS;
+                    if a >= h {
+                        break;
+                    }
+                    // Row y is written by the thread that took its chunk only.
+                    rows(&cols, a..(a + CHUNK_ROWS).min(h), bufs, sink);
+                }
+            };
+            helper.run(
+                &|s: &mut Scratch| work(&mut RowBufs::of(s, cw, S::FEATURES)),
+                || work(&mut mine),
+            );
+        }
+        _ => rows(&cols, 0..h, &mut mine, sink),
+    }
+    Ok(())
+}
 
-    // Forward column pass: rows above.
+/// `g(y, x)`, the rows from (y, x) to the nearest background pixel of its
+/// column, over the box (columns `cx0..cx1`, rows from `ry0`, `g.len() / cw`
+/// of them), and the row of that pixel when `nearest_row` is not empty:
+/// compiled twice, for the baseline CPU and for AVX2 (chosen at run time).
+fn column_passes(mask: &Mask, bx: (usize, usize, usize), g: &mut [u16], nearest_row: &mut [u32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { column_passes_avx2(mask, bx, g, nearest_row) };
+    }
+    column_passes_impl(mask, bx, g, nearest_row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn column_passes_avx2(
+    mask: &Mask,
+    bx: (usize, usize, usize),
+    g: &mut [u16],
+    nearest_row: &mut [u32],
+) {
+    column_passes_impl(mask, bx, g, nearest_row)
+}
+
+/// Both passes run a whole row at a time, never down a strided column
+/// (which aliases in the cache at power-of-two widths), and vectorise.
+#[inline(always)]
+fn column_passes_impl(
+    mask: &Mask,
+    (cx0, cx1, ry0): (usize, usize, usize),
+    g: &mut [u16],
+    nearest_row: &mut [u32],
+) {
+    let cw = cx1 - cx0;
+    let rh = g.len() / cw;
+    let row = |y: usize| &mask.row(y)[cx0..cx1];
+    // Forward: rows above.
     for (gx, &m) in g[..cw].iter_mut().zip(row(ry0)) {
         *gx = if m != 0 { G_INF } else { 0 };
     }
@@ -311,49 +507,81 @@ fn transform_impl<S: Sink>(
             *gx = up.saturating_add(1) & ((m != 0) as u16).wrapping_neg();
         }
     }
-    if S::FEATURES {
-        for ly in 0..rh {
-            let r = row(ry0 + ly);
-            for x in 0..cw {
-                nearest_row[ly * cw + x] = if r[x] == 0 {
-                    (ry0 + ly) as u32
-                } else if ly > 0 {
-                    nearest_row[(ly - 1) * cw + x]
-                } else {
-                    0
-                };
+    if nearest_row.is_empty() {
+        // Backward: rows below.
+        for ly in (0..rh - 1).rev() {
+            let (cur, below) = g[ly * cw..(ly + 2) * cw].split_at_mut(cw);
+            for (c, &b) in cur.iter_mut().zip(below.iter()) {
+                *c = (*c).min(b.saturating_add(1));
+            }
+        }
+        return;
+    }
+    for ly in 0..rh {
+        let r = row(ry0 + ly);
+        for x in 0..cw {
+            nearest_row[ly * cw + x] = if r[x] == 0 {
+                (ry0 + ly) as u32
+            } else if ly > 0 {
+                nearest_row[(ly - 1) * cw + x]
+            } else {
+                0
+            };
+        }
+    }
+    for ly in (0..rh - 1).rev() {
+        let (cur, below) = g[ly * cw..(ly + 2) * cw].split_at_mut(cw);
+        let (nr, nr_below) = nearest_row[ly * cw..(ly + 2) * cw].split_at_mut(cw);
+        for x in 0..cw {
+            let from_below = below[x].saturating_add(1);
+            if from_below < cur[x] {
+                (cur[x], nr[x]) = (from_below, nr_below[x]);
             }
         }
     }
+}
 
-    for y in (ry1..h).chain(0..ry0) {
-        sink.background(y, 0, w);
+/// The row pass over rows `ys`, which only this thread writes: compiled
+/// twice, for the baseline CPU and for AVX2 (chosen at run time), since
+/// the window is vector code.
+fn rows<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { rows_avx2(cols, ys, bufs, sink) };
     }
-    let sr2 = spacing.row * spacing.row;
-    let sc2 = spacing.col * spacing.col;
-    let unit = spacing.is_unit();
-    g_below.fill(G_INF);
-    for ly in (0..rh).rev() {
-        let y = ry0 + ly;
-        // Backward column pass for row y, into a row buffer: the big buffer
-        // is read once and never written back.
-        let g_row = &g[ly * cw..(ly + 1) * cw];
-        if S::FEATURES {
-            let nr = &nearest_row[ly * cw..(ly + 1) * cw];
-            for x in 0..cw {
-                let from_below = g_below[x].saturating_add(1);
-                (g_cur[x], nr_cur[x]) = if from_below < g_row[x] {
-                    (from_below, nr_below[x])
-                } else {
-                    (g_row[x], nr[x])
-                };
-            }
-        } else {
-            for ((c, &gy), &b) in g_cur.iter_mut().zip(g_row).zip(g_below.iter()) {
-                *c = gy.min(b.saturating_add(1));
-            }
+    rows_impl(cols, ys, bufs, sink)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn rows_avx2<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
+    rows_impl(cols, ys, bufs, sink)
+}
+
+#[inline(always)]
+fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &S) {
+    let &Columns {
+        mask,
+        g,
+        nearest_row,
+        cx0,
+        cx1,
+        ry0,
+        ry1,
+        sr2,
+        sc2,
+        unit,
+    } = cols;
+    let (w, cw) = (mask.width(), cx1 - cx0);
+    for y in ys {
+        if y < ry0 || y >= ry1 {
+            sink.background(y, 0, w);
+            continue;
         }
-        let gc: &[u16] = g_cur;
+        let ly = y - ry0;
+        let gc = &g[ly * cw..(ly + 1) * cw];
+        let row = &mask.row(y)[cx0..cx1];
         let todo = if !S::FEATURES && unit {
             // The whole row at once, as if every pixel were within
             // `MAX_WINDOW` columns of its nearest background pixel; the
@@ -362,30 +590,28 @@ fn transform_impl<S: Sink>(
             // columns outside are written as background.
             sink.background(y, 0, cx0);
             sink.background(y, cx1, w);
-            sink.run_f32(y, cx0, speculate(gc, window16, window, speculated));
-            Todo::Unsettled(Unsettled::new(row(y), speculated))
+            sink.run_f32(y, cx0, speculate(gc, b.window16, b.window, b.speculated));
+            Todo::Unsettled(Unsettled::new(row, b.speculated))
         } else {
             sink.background(y, 0, w);
-            Todo::All(runs(row(y)))
+            Todo::All(runs(row))
         };
-        for (a, b) in todo {
-            run_envelope(gc, a, b, sr2, sc2, d2, arg, f, v, z);
+        for (a, e) in todo {
+            run_envelope(gc, a, e, sr2, sc2, b.d2, b.arg, b.f, b.v, b.z);
             if S::FEATURES {
-                for x in a..b {
-                    feats[x] = if d2[x].is_finite() {
-                        nr_cur[arg[x]] * w as u32 + (cx0 + arg[x]) as u32
+                let nr = &nearest_row[ly * cw..(ly + 1) * cw];
+                for x in a..e {
+                    b.feats[x] = if b.d2[x].is_finite() {
+                        nr[b.arg[x]] * w as u32 + (cx0 + b.arg[x]) as u32
                     } else {
                         NO_FEATURE
                     };
                 }
             }
-            let fs: &[u32] = if S::FEATURES { &feats[a..b] } else { &[] };
-            sink.run(y, cx0 + a, &d2[a..b], fs);
+            let fs: &[u32] = if S::FEATURES { &b.feats[a..e] } else { &[] };
+            sink.run(y, cx0 + a, &b.d2[a..e], fs);
         }
-        std::mem::swap(&mut g_cur, &mut g_below);
-        std::mem::swap(&mut nr_cur, &mut nr_below);
     }
-    Ok(())
 }
 
 /// Unit spacing: `D²(x) = min over |δ| of g(x + δ)² + δ²` over the whole

@@ -23,6 +23,7 @@ pub mod chamfer;
 pub mod cityblock;
 pub mod danielsson;
 pub mod edt;
+mod helper;
 mod runs;
 mod scan16;
 
@@ -30,6 +31,7 @@ use std::fmt;
 use std::str::FromStr;
 
 pub use chamfer::{ChamferMask, ChamferStep};
+pub use helper::{DEFAULT_MIN_PIXELS, Helper};
 
 /// A binary mask: a pixel is foreground when its byte is nonzero.
 #[derive(Clone, Copy, Debug)]
@@ -173,6 +175,35 @@ pub struct Params {
     /// The stage's time per frame, µs (received → published): a frame
     /// over it counts in the stage's `over_budget` (0: no budget).
     pub budget_us: u64,
+    /// Threads of the stage: 1, or 2 to split `edt`'s row pass with a
+    /// helper thread on another CPU (the other methods use one); 0 (the
+    /// default) chooses from the frame size and the CPUs
+    /// (`skelstream_runtime::config::distmap_threads`).
+    pub threads: u8,
+}
+
+impl Params {
+    /// Checks every field; the error names it.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if self.threads > 2 {
+            return Err(ParamError {
+                field: "threads",
+                why: format!(
+                    "{} is not 0 (chosen from the frame size), 1 or 2",
+                    self.threads
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A parameter that [`Params::validate`] refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{field}: {why}")]
+pub struct ParamError {
+    pub field: &'static str,
+    pub why: String,
 }
 
 impl Method {
@@ -338,6 +369,20 @@ pub fn distance_map(
     out: &mut [f32],
     scratch: &mut Scratch,
 ) -> Result<(), DistMapError> {
+    distance_map_with(method, mask, spacing, out, scratch, None)
+}
+
+/// [`distance_map`], with a second thread: `edt` splits its row pass
+/// between this thread and `helper` (the same result); the other methods
+/// run on this thread alone.
+pub fn distance_map_with(
+    method: Method,
+    mask: &Mask,
+    spacing: Spacing,
+    out: &mut [f32],
+    scratch: &mut Scratch,
+    helper: Option<&mut Helper>,
+) -> Result<(), DistMapError> {
     check_output(mask, out.len())?;
     Spacing::new(spacing.row, spacing.col)?;
     if !spacing.is_unit() && !method.supports_spacing() {
@@ -354,7 +399,7 @@ pub fn distance_map(
             chamfer::distance(mask, &ChamferMask::chamfer_5_7_11(), out, scratch)
         }
         Method::Danielsson => danielsson::distance(mask, spacing, out, scratch),
-        Method::Edt => edt::distance(mask, spacing, out, scratch),
+        Method::Edt => edt::distance_with(mask, spacing, out, scratch, helper),
     }
 }
 

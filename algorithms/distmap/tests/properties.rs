@@ -5,7 +5,9 @@ use std::collections::BinaryHeap;
 
 use proptest::prelude::*;
 use skelstream_distmap::chamfer::{self, ChamferMask, ChamferStep, UNREACHABLE};
-use skelstream_distmap::{Mask, Method, Scratch, Spacing, brute, danielsson, distance_map, edt};
+use skelstream_distmap::{
+    Helper, Mask, Method, Scratch, Spacing, brute, danielsson, distance_map, distance_map_with, edt,
+};
 
 /// Masks of every shape the issue names: random noise of any density, blobs
 /// touching the border or not, single pixels, checkerboards, lines, and
@@ -239,6 +241,28 @@ proptest! {
             let dx = sp.col * ((f % w) as f64 - (i % w) as f64);
             let d2 = dy * dy + dx * dx;
             prop_assert!((d2 - want[i]).abs() <= 1e-9 * want[i], "pixel {}: feature at {} vs exact {}", i, d2, want[i]);
+        }
+    }
+
+    /// The row pass split over two threads (chunks of rows taken by
+    /// whichever thread is free) gives the one-thread result, bit for bit.
+    #[test]
+    fn edt_on_two_threads_equals_one((w, h, px) in prop_oneof![masks(), blobs()], sp in spacing()) {
+        let m = Mask::packed(&px, w, h).unwrap();
+        let mut helper = Helper::spawn(|| {}).unwrap();
+        // Every mask here is small: split them all.
+        helper.set_min_pixels(0);
+        let mut s = Scratch::new();
+        for spacing in [Spacing::UNIT, sp] {
+            let mut one = vec![0f32; w * h];
+            distance_map(Method::Edt, &m, spacing, &mut one, &mut s).unwrap();
+            // Twice: the second time on the helper's grown scratch.
+            for _ in 0..2 {
+                let mut two = vec![-1f32; w * h];
+                helper.join_next();
+                distance_map_with(Method::Edt, &m, spacing, &mut two, &mut s, Some(&mut helper)).unwrap();
+                prop_assert_eq!(&two, &one);
+            }
         }
     }
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use skelstream_distmap::{Mask, Method, Scratch, Spacing, distance_map};
+use skelstream_distmap::{Helper, Mask, Method, Scratch, Spacing, distance_map_with};
 
 use crate::imageio::{self, FloatFormat, SilhouetteArgs};
 
@@ -26,6 +26,18 @@ pub struct Args {
     /// Time N runs on the loaded mask and print one JSON line.
     #[arg(long, value_name = "N")]
     repeat: Option<u32>,
+    /// Threads: 2 splits `edt`'s row pass with a second thread (the other
+    /// methods use one).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    threads: u8,
+    /// Pin the second thread to this CPU (and the first with `taskset`, to
+    /// time the split as the pipeline's stage runs it).
+    #[arg(long, value_name = "CPU", requires = "threads")]
+    helper_cpu: Option<usize>,
+    /// With --repeat: sleep this long before each timed run, as between a
+    /// stream's frames (a core that has been idle computes slower).
+    #[arg(long, value_name = "MS", default_value_t = 0, requires = "repeat")]
+    gap_ms: u64,
 }
 
 pub fn parse_spacing(s: &str) -> Result<Spacing> {
@@ -68,14 +80,45 @@ pub fn run(args: Args) -> Result<()> {
     let mask = Mask::packed(&sil.pixels, sil.width, sil.height)?;
     let mut out = vec![0f32; mask.len()];
     let mut scratch = Scratch::new();
-    distance_map(method, &mask, spacing, &mut out, &mut scratch)?;
+    let mut helper = match args.threads {
+        2 => {
+            let cpu = args.helper_cpu;
+            Some(
+                Helper::spawn(move || {
+                    if let Some(c) = cpu
+                        && let Err(e) = skelstream_runtime::process::pin_to_cpu(c)
+                    {
+                        eprintln!("warning: cannot pin the second thread to CPU {c}: {e}");
+                    }
+                })
+                .context("cannot start the second thread")?,
+            )
+        }
+        _ => None,
+    };
+    distance_map_with(
+        method,
+        &mask,
+        spacing,
+        &mut out,
+        &mut scratch,
+        helper.as_mut(),
+    )?;
 
     if let Some(n) = args.repeat {
         // The run above sized the scratch: these are warm, as in a stream.
         let mut times = Vec::with_capacity(n as usize);
         for _ in 0..n {
+            std::thread::sleep(std::time::Duration::from_millis(args.gap_ms));
             let t = Instant::now();
-            distance_map(method, &mask, spacing, &mut out, &mut scratch)?;
+            distance_map_with(
+                method,
+                &mask,
+                spacing,
+                &mut out,
+                &mut scratch,
+                helper.as_mut(),
+            )?;
             times.push(t.elapsed().as_secs_f64() * 1e6);
         }
         println!(
@@ -108,7 +151,7 @@ pub fn repeat_timing<E: std::error::Error + Send + Sync + 'static>(
     Ok(timing_json(method, width, height, &mut times))
 }
 
-/// The `--repeat` line: `{"method", "width", "height", "runs", "median_us", "min_us"}`.
+/// The `--repeat` line: `{"method", "width", "height", "runs", "median_us", "min_us", "p99_us", "max_us"}`.
 pub fn timing_json(method: &str, width: usize, height: usize, times_us: &mut [f64]) -> String {
     times_us.sort_by(f64::total_cmp);
     let n = times_us.len();
@@ -125,6 +168,8 @@ pub fn timing_json(method: &str, width: usize, height: usize, times_us: &mut [f6
         runs: usize,
         median_us: f64,
         min_us: f64,
+        p99_us: f64,
+        max_us: f64,
     }
     serde_json::to_string(&Timing {
         method,
@@ -133,6 +178,9 @@ pub fn timing_json(method: &str, width: usize, height: usize, times_us: &mut [f6
         runs: n,
         median_us: median,
         min_us: times_us[0],
+        // The nearest rank.
+        p99_us: times_us[(n * 99).div_ceil(100).max(1) - 1],
+        max_us: times_us[n - 1],
     })
     .expect("plain numbers serialise")
 }

@@ -209,6 +209,33 @@ pub fn default_cpu(stage: StageId, pixels: usize, cores: usize) -> usize {
     }
 }
 
+/// The CPU for a helper of a stage on CPU `own`, of `cores`: the one
+/// before it (the second, for the first); None on one CPU.
+pub fn helper_cpu_beside(own: usize, cores: usize) -> Option<usize> {
+    match own {
+        0 if cores >= 2 => Some(1),
+        0 => None,
+        c => Some(c - 1),
+    }
+}
+
+/// The distance map's threads when `[distmap] threads` is 0: 2 when its
+/// helper has a CPU (`helper_cpu`) on which no stage runs (`stage_cpus`),
+/// else 1. On two CPUs that is up to 1280×720, where the stages share the
+/// last CPU and the first is free; above, the distance map has the first
+/// to itself and a helper would take the last from the other stages
+/// (Big Buck Bunny at 1920×1080: 12.5 % of frames dropped with it, 3 %
+/// without; bench/README.md, "Both cores").
+pub fn default_distmap_threads(
+    helper_cpu: Option<usize>,
+    mut stage_cpus: impl Iterator<Item = Option<usize>>,
+) -> usize {
+    match helper_cpu {
+        Some(c) if stage_cpus.all(|s| s != Some(c)) => 2,
+        _ => 1,
+    }
+}
+
 /// How the launcher starts one process.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -414,6 +441,9 @@ impl PipelineConfig {
         self.source
             .validate()
             .map_err(|e| bad(format!("source.{}", e.field), e.why))?;
+        self.distmap
+            .validate()
+            .map_err(|e| bad(format!("distmap.{}", e.field), e.why))?;
         self.skeleton.validate().map_err(|e| match e {
             skelstream_skeleton::SkeletonError::Parameter { name, value, why } => {
                 bad(format!("skeleton.{name}"), format!("{value} {why}"))
@@ -563,6 +593,25 @@ impl PipelineConfig {
         }
     }
 
+    /// The distance map's threads: `[distmap] threads`, or when it is 0,
+    /// [`default_distmap_threads`].
+    pub fn distmap_threads(&self) -> usize {
+        match self.distmap.threads {
+            0 => default_distmap_threads(
+                self.distmap_helper_cpu(),
+                StageId::STAGES.iter().map(|&s| self.cpu_of(s)),
+            ),
+            n => n as usize,
+        }
+    }
+
+    /// The CPU of the distance map's helper thread: the one before the
+    /// stage's own (the second, when the stage is on the first); None
+    /// when the stage is not pinned, or on one CPU.
+    pub fn distmap_helper_cpu(&self) -> Option<usize> {
+        helper_cpu_beside(self.cpu_of(StageId::Distmap)?, crate::process::cpu_count())
+    }
+
     /// Bytes of the largest frame.
     pub fn max_frame_pixels(&self) -> usize {
         self.pipeline.max_width as usize * self.pipeline.max_height as usize
@@ -645,6 +694,34 @@ mod tests {
     /// process stays on the last; at 1280×720 and below, and on one core,
     /// all stay together. Seen failing with `>=` for `>` (1280×720 spread)
     /// and with the tracker moved instead of the map.
+    #[test]
+    fn the_distance_map_takes_a_helper_on_a_cpu_no_stage_uses() {
+        let on = |pixels: usize, cores: usize| {
+            let cpus: Vec<usize> = StageId::STAGES
+                .iter()
+                .map(|&s| default_cpu(s, pixels, cores))
+                .collect();
+            let helper = helper_cpu_beside(default_cpu(StageId::Distmap, pixels, cores), cores);
+            default_distmap_threads(helper, cpus.into_iter().map(Some))
+        };
+        let (small, hd, big) = (640 * 480, 1280 * 720, 1920 * 1080);
+        assert_eq!(on(small, 2), 2, "640x480 on two CPUs: the first is free");
+        assert_eq!(on(hd, 2), 2, "1280x720 on two CPUs");
+        assert_eq!(
+            on(big, 2),
+            1,
+            "1920x1080 on two: the helper would share the others' CPU"
+        );
+        assert_eq!(on(big, 4), 2, "1920x1080 on four: CPU 1 is free");
+        assert_eq!(on(small, 1), 1, "one CPU");
+        // A stage placed on the helper's CPU keeps the map on one thread.
+        assert_eq!(
+            default_distmap_threads(Some(0), [Some(1), Some(0)].into_iter()),
+            1
+        );
+        assert_eq!(default_distmap_threads(None, [Some(1)].into_iter()), 1);
+    }
+
     #[test]
     fn large_frames_put_the_distance_map_on_a_cpu_of_its_own() {
         let big = 1920 * 1080;

@@ -26,9 +26,12 @@ pub fn cpu_ns() -> u64 {
     clock(libc::CLOCK_PROCESS_CPUTIME_ID)
 }
 
-/// CPUs this process may run on.
+/// CPUs this process may run on, read once, at the first call: a stage
+/// reads it (validating its config) before it pins itself to one CPU,
+/// after which the thread's own count would be 1.
 pub fn cpu_count() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    static COUNT: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *COUNT.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 /// Pins the calling process to one CPU.

@@ -4,7 +4,7 @@
 
 use std::process::ExitCode;
 
-use skelstream_distmap::{Mask, Method, Scratch, Spacing, distance_map};
+use skelstream_distmap::{Helper, Mask, Method, Scratch, Spacing, distance_map_with};
 use skelstream_protocol::{DistHeader, StageId};
 use skelstream_runtime::Stage;
 use skelstream_runtime::port::{Distmaps, Frames, Input, Output};
@@ -23,8 +23,23 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut output = Output::<Distmaps>::open_slice(&stage.ipc, StageId::Distmap, max_pixels)?;
     stage.adopt(&mut output);
     let mut scratch = Scratch::new();
+    // A second thread on the CPU beside the stage's, started once: `edt`
+    // splits its row pass with it.
+    let mut helper = match stage.config.distmap_threads() {
+        2 => {
+            let cpu = stage.config.distmap_helper_cpu();
+            Some(Helper::spawn(move || {
+                if let Some(c) = cpu
+                    && let Err(e) = skelstream_runtime::process::pin_to_cpu(c)
+                {
+                    tracing::warn!("distmap helper: cannot pin to CPU {c}: {e}");
+                }
+            })?)
+        }
+        _ => None,
+    };
     if stage.config.launcher.prefault {
-        warm_up(stage, method, &mut output, &mut scratch)?;
+        warm_up(stage, method, &mut output, &mut scratch, helper.as_mut())?;
     }
     let mut failure = None;
     stage.serve(&input, |stage| {
@@ -50,12 +65,13 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             }
         };
         // The distance map writes every element of the sample.
-        if let Err(e) = distance_map(
+        if let Err(e) = distance_map_with(
             method,
             &mask,
             Spacing::UNIT,
             sample.payload_mut(),
             &mut scratch,
+            helper.as_mut(),
         ) {
             return stage.refuse(format_args!("frame {}: {e}", h.head.seq));
         }
@@ -87,6 +103,7 @@ fn warm_up(
     method: Method,
     output: &mut Output<Distmaps>,
     scratch: &mut Scratch,
+    mut helper: Option<&mut Helper>,
 ) -> anyhow::Result<()> {
     let (w, h) = (
         stage.config.pipeline.max_width as usize,
@@ -98,6 +115,17 @@ fn warm_up(
     }
     let mask = Mask::new(&mask, w, h, w)?;
     let mut sample = output.loan_slice(w * h)?;
-    distance_map(method, &mask, Spacing::UNIT, sample.payload_mut(), scratch)?;
+    if let Some(h) = helper.as_deref_mut() {
+        // Its buffers grow now, not on a frame.
+        h.join_next();
+    }
+    distance_map_with(
+        method,
+        &mask,
+        Spacing::UNIT,
+        sample.payload_mut(),
+        scratch,
+        helper,
+    )?;
     Ok(())
 }

@@ -90,10 +90,23 @@ fn the_stages_run_at_their_real_time_priorities_and_the_rest_stays_normal() {
         std::thread::sleep(Duration::from_millis(50));
     };
     let rt = may_run_realtime();
+    let name = |pid: u32, tid: u32| {
+        std::fs::read_to_string(format!("/proc/{pid}/task/{tid}/comm")).unwrap_or_default()
+    };
+    // The distance map's helper (a second thread on the other CPU at
+    // 640x480, where the stages share the last) works on the frame too:
+    // it runs as the stage's main thread does.
+    let distmap = pids[1].0;
+    let helper = threads(distmap)
+        .into_iter()
+        .find(|&t| name(distmap, t).trim() == "distmap-helper");
+    if skelstream_runtime::process::cpu_count() >= 2 {
+        assert!(helper.is_some(), "no distmap-helper thread in {:?}", threads(distmap));
+    }
     for &(pid, priority) in &pids {
         for tid in threads(pid) {
             let (policy, prio) = scheduling(pid, tid);
-            if tid == pid && rt {
+            if (tid == pid || Some(tid) == helper) && rt {
                 assert_eq!((policy, prio), (SCHED_FIFO, priority), "stage {pid}");
             } else {
                 assert_eq!(policy, SCHED_OTHER, "thread {tid} of stage {pid}");
