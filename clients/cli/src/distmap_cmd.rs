@@ -96,35 +96,23 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => None,
     };
-    distance_map_with(
-        method,
-        &mask,
-        spacing,
-        &mut out,
-        &mut scratch,
-        helper.as_mut(),
-    )?;
-
-    if let Some(n) = args.repeat {
-        // The run above sized the scratch: these are warm, as in a stream.
-        let mut times = Vec::with_capacity(n as usize);
-        for _ in 0..n {
-            std::thread::sleep(std::time::Duration::from_millis(args.gap_ms));
-            let t = Instant::now();
-            distance_map_with(
-                method,
-                &mask,
-                spacing,
-                &mut out,
-                &mut scratch,
-                helper.as_mut(),
-            )?;
-            times.push(t.elapsed().as_secs_f64() * 1e6);
+    let (w, h) = (sil.width, sil.height);
+    let mut transform = || {
+        distance_map_with(
+            method,
+            &mask,
+            spacing,
+            &mut out,
+            &mut scratch,
+            helper.as_mut(),
+        )
+    };
+    match args.repeat {
+        Some(n) => {
+            let gap = std::time::Duration::from_millis(args.gap_ms);
+            println!("{}", repeat_timing(method.name(), w, h, n, gap, transform)?);
         }
-        println!(
-            "{}",
-            timing_json(method.name(), sil.width, sil.height, &mut times)
-        );
+        None => transform()?,
     }
     if let Some(path) = &args.output {
         imageio::write_float_image(path, sil.width, sil.height, &out)?;
@@ -133,17 +121,20 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// Runs `f` `n` times (after a first run, not counted, has sized the
-/// buffers: the runs are warm, as in a stream) and returns the timing line.
+/// buffers: the runs are warm, as in a stream), each after sleeping
+/// `gap` (as between a stream's frames), and returns the timing line.
 pub fn repeat_timing<E: std::error::Error + Send + Sync + 'static>(
     method: &str,
     width: usize,
     height: usize,
     n: u32,
+    gap: std::time::Duration,
     mut f: impl FnMut() -> Result<(), E>,
 ) -> Result<String> {
     f()?;
     let mut times = Vec::with_capacity(n as usize);
     for _ in 0..n {
+        std::thread::sleep(gap);
         let t = Instant::now();
         f()?;
         times.push(t.elapsed().as_secs_f64() * 1e6);

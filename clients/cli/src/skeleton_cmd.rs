@@ -93,9 +93,14 @@ pub fn run(args: Args) -> Result<()> {
     let mut scratch = Scratch::new();
     skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch)?;
     if let Some(n) = args.repeat {
-        let line = repeat_timing(params.method.name(), w, h, n, || {
-            skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch).map(|_| ())
-        })?;
+        let line = repeat_timing(
+            params.method.name(),
+            w,
+            h,
+            n,
+            std::time::Duration::ZERO,
+            || skeletonize(&mask, &dist, &params, &mut skel, &mut graph, &mut scratch).map(|_| ()),
+        )?;
         println!("{line}");
     }
     if let Some(path) = &args.output {

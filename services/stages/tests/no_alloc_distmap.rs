@@ -25,48 +25,40 @@ fn the_two_thread_distance_map_allocates_nothing_per_frame() {
             *p = (disc || rng % 100 < 40) as u8;
         }
     };
-    let mut px = vec![0u8; w * h];
-    let mut out = vec![0f32; w * h];
-    let mut scratch = Scratch::new();
-    let mut helper = Helper::spawn(|| {}).unwrap();
-    // The warm-up: both threads' buffers grow on the largest frame.
-    frame(0, &mut px);
-    helper.join_next();
-    let mask = Mask::packed(&px, w, h).unwrap();
-    distance_map_with(
-        Method::Edt,
-        &mask,
-        Spacing::UNIT,
-        &mut out,
-        &mut scratch,
-        Some(&mut helper),
-    )
-    .unwrap();
-    let frames: Vec<Vec<u8>> = (1..=20)
+    let frames: Vec<Vec<u8>> = (0..=20)
         .map(|k| {
             let mut f = vec![0u8; w * h];
             frame(k, &mut f);
             f
         })
         .collect();
-    let before = allocations();
-    for f in &frames {
-        let mask = Mask::packed(f, w, h).unwrap();
+    let mut out = vec![0f32; w * h];
+    let mut scratch = Scratch::new();
+    let mut helper = Helper::spawn(|| {}).unwrap();
+    let mut transform = |px: &[u8], helper: &mut Helper| {
+        let mask = Mask::packed(px, w, h).unwrap();
         distance_map_with(
             Method::Edt,
             &mask,
             Spacing::UNIT,
             &mut out,
             &mut scratch,
-            Some(&mut helper),
+            Some(helper),
         )
         .unwrap();
+    };
+    // The warm-up: both threads' buffers grow on the largest frame.
+    helper.join_next();
+    transform(&frames[0], &mut helper);
+    let before = allocations();
+    for f in &frames[1..] {
+        transform(f, &mut helper);
     }
     let n = allocations() - before;
     assert_eq!(
         n,
         0,
         "{n} allocations in {} two-thread transforms",
-        frames.len()
+        frames.len() - 1
     );
 }

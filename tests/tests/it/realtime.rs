@@ -101,7 +101,11 @@ fn the_stages_run_at_their_real_time_priorities_and_the_rest_stays_normal() {
         .into_iter()
         .find(|&t| name(distmap, t).trim() == "distmap-helper");
     if skelstream_runtime::process::cpu_count() >= 2 {
-        assert!(helper.is_some(), "no distmap-helper thread in {:?}", threads(distmap));
+        assert!(
+            helper.is_some(),
+            "no distmap-helper thread in {:?}",
+            threads(distmap)
+        );
     }
     for &(pid, priority) in &pids {
         for tid in threads(pid) {
