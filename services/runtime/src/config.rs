@@ -681,6 +681,7 @@ mod tests {
         assert!(err("[source]\nkind = \"webcam\"").contains("webcam"));
         assert!(err("[skeleton]\nmethod = \"x\"").contains("skeleton.method"));
         assert!(err("[distmap]\nmethod = \"x\"").contains("distmap.method"));
+        assert!(err("[distmap]\nthreads = 3").contains("`distmap.threads`: 3 is not 0"));
         assert!(err("[skeleton]\ntolerance = -1.0").contains("skeleton.tolerance"));
         assert!(err("[tracker]\ngate_px = 0.0").contains("tracker.gate_px"));
         assert!(err("[tracker]\ngate = 3.0").contains("gate"));
