@@ -13,9 +13,10 @@
 //!    on its own columns plus its two bounding background pixels, and the
 //!    work is proportional to the foreground.
 //!
-//! The backward column pass of row y is fused with the row pass of row y,
-//! into a row buffer, so the column buffer (u16) is written once and read
-//! once. With unit spacing, a whole row first takes a vectorised brute
+//! The column passes run to the end first (the backward one writes the
+//! u16 column buffer back), so every row is then independent: with a
+//! [`Helper`], two threads take chunks of rows, each writing only its own
+//! rows of the output. With unit spacing, a whole row first takes a vectorised brute
 //! force over shifts that grow until no column can be nearer, sixteen
 //! columns at a time in 16-bit lanes up to 253 px, eight in f32 lanes
 //! beyond (a pixel costs about its distance, background nothing;
@@ -581,6 +582,11 @@ fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &
         }
         let ly = y - ry0;
         let gc = &g[ly * cw..(ly + 1) * cw];
+        let nr = if S::FEATURES {
+            &nearest_row[ly * cw..(ly + 1) * cw]
+        } else {
+            &[]
+        };
         let row = &mask.row(y)[cx0..cx1];
         let todo = if !S::FEATURES && unit {
             // The whole row at once, as if every pixel were within
@@ -599,7 +605,6 @@ fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &
         for (a, e) in todo {
             run_envelope(gc, a, e, sr2, sc2, b.d2, b.arg, b.f, b.v, b.z);
             if S::FEATURES {
-                let nr = &nearest_row[ly * cw..(ly + 1) * cw];
                 for x in a..e {
                     b.feats[x] = if b.d2[x].is_finite() {
                         nr[b.arg[x]] * w as u32 + (cx0 + b.arg[x]) as u32

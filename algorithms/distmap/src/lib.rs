@@ -176,9 +176,9 @@ pub struct Params {
     /// over it counts in the stage's `over_budget` (0: no budget).
     pub budget_us: u64,
     /// Threads of the stage: 1, or 2 to split `edt`'s row pass with a
-    /// helper thread on another CPU (the other methods use one); 0 (the
-    /// default) chooses from the frame size and the CPUs
-    /// (`skelstream_runtime::config::distmap_threads`).
+    /// helper thread on the CPU before the stage's (the other methods use
+    /// one); 0 (the default): 2 when no stage runs on that CPU
+    /// (`skelstream_runtime::config::default_distmap_threads`).
     pub threads: u8,
 }
 
@@ -189,7 +189,7 @@ impl Params {
             return Err(ParamError {
                 field: "threads",
                 why: format!(
-                    "{} is not 0 (chosen from the frame size), 1 or 2",
+                    "{} is not 0 (chosen from the stages' CPUs), 1 or 2",
                     self.threads
                 ),
             });

@@ -24,9 +24,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     stage.adopt(&mut output);
     let mut scratch = Scratch::new();
     // A second thread on the CPU beside the stage's, started once: `edt`
-    // splits its row pass with it.
+    // splits its row pass with it (the other methods have no use for it).
     let mut helper = match stage.config.distmap_threads() {
-        2 => {
+        2 if method == Method::Edt => {
             let cpu = stage.config.distmap_helper_cpu();
             Some(Helper::spawn(move || {
                 if let Some(c) = cpu
