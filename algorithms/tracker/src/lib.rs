@@ -7,6 +7,7 @@
 //! | [`track`] | features of a skeleton graph, association (Hungarian), tracking from frame to frame |
 //! | [`assign`] | optimal assignment |
 //! | [`silhouette`] | the silhouette term: the model's capsules fitted to the outline read from the distance map |
+//! | [`search_thread`] | the recovery search after a gap, whole, on a second thread beside a budgeted tracker |
 //! | [`calibrate`] | the model's scale from the skeletons of the first frames, refined while tracking |
 //! | [`chains`] | generated chains and trees, for tests and benchmarks |
 //! | [`rendered`] | a model drawn, through the EDT and the skeleton: the frames of the tracking tests |
@@ -17,6 +18,7 @@ pub mod calibrate;
 pub mod chains;
 pub mod curves;
 pub mod rendered;
+pub mod search_thread;
 pub mod silhouette;
 pub mod solver;
 pub mod track;

@@ -185,6 +185,12 @@ impl Widths {
         }
     }
 
+    /// Takes `other`'s radii (of the same model), in place.
+    pub fn copy_from(&mut self, other: &Widths) {
+        self.radii.copy_from_slice(&other.radii);
+        self.outside.copy_from_slice(&other.outside);
+    }
+
     /// Forgets the radii (a new subject, a loss of long standing).
     pub fn reset(&mut self) {
         self.radii.iter_mut().for_each(|r| *r = 0.0);

@@ -205,6 +205,9 @@ pub struct Solver {
     /// Iterating stops here (the frame's time budget): see
     /// [`Solver::set_deadline`].
     deadline: Option<std::time::Instant>,
+    /// [`Solver::set_iteration_budget`], and the iterations made since.
+    iteration_budget: Option<usize>,
+    spent: usize,
     /// Whether a solve since [`Solver::set_deadline`] stopped at it.
     cut: bool,
 }
@@ -302,6 +305,8 @@ impl Solver {
             svd: SvdBuffers::new(),
             seed_counter: 0,
             deadline: None,
+            iteration_budget: None,
+            spent: 0,
             cut: false,
             model,
             config,
@@ -318,9 +323,6 @@ impl Solver {
         self.fk_of_q = false;
     }
 
-    /// Every solve from now on stops iterating at `deadline` (keeping the
-    /// best pose found so far: each solve makes at least one iteration);
-    /// `None`: no deadline. Clears [`Solver::cut`].
     /// Sizes the buffers for up to `targets` targets at once, so that no
     /// solve of as many allocates (they grow on their own otherwise).
     pub fn reserve(&mut self, targets: usize) {
@@ -330,20 +332,37 @@ impl Solver {
         self.svd.ensure(m, n);
     }
 
+    /// Every solve from now on stops iterating at `deadline` (keeping the
+    /// best pose found so far: each solve makes at least one iteration);
+    /// `None`: no deadline. Clears [`Solver::cut`] and the iterations
+    /// counted against [`Solver::set_iteration_budget`].
     pub fn set_deadline(&mut self, deadline: Option<std::time::Instant>) {
         self.deadline = deadline;
         self.cut = false;
+        self.spent = 0;
     }
 
-    /// The deadline set, if any.
-    pub fn deadline(&self) -> Option<std::time::Instant> {
-        self.deadline
+    /// A budget counted in iterations instead of time: past once the
+    /// solves since the last [`Solver::set_deadline`] (or this call) have
+    /// made `iterations` of them, as past a deadline. Deterministic, for
+    /// tests of what a budget does (a time budget depends on the machine).
+    pub fn set_iteration_budget(&mut self, iterations: Option<usize>) {
+        self.iteration_budget = iterations;
+        self.cut = false;
+        self.spent = 0;
     }
 
-    /// Whether the deadline has passed.
+    /// A deadline or an iteration budget is set.
+    pub fn budgeted(&self) -> bool {
+        self.deadline.is_some() || self.iteration_budget.is_some()
+    }
+
+    /// Whether the deadline has passed (or the iteration budget is spent).
     pub fn past_deadline(&self) -> bool {
-        self.deadline
-            .is_some_and(|d| std::time::Instant::now() >= d)
+        self.iteration_budget.is_some_and(|b| self.spent >= b)
+            || self
+                .deadline
+                .is_some_and(|d| std::time::Instant::now() >= d)
     }
 
     /// Whether a solve since [`Solver::set_deadline`] stopped at the
@@ -768,6 +787,7 @@ impl Solver {
                     self.cut = true;
                     break 'attempts;
                 }
+                self.spent += 1;
                 let (error, s0) = if self.config.kind == SolverKind::Ccd {
                     (
                         error_at(&self.model, &mut self.frames, targets, &self.q),

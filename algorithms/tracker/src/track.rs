@@ -59,6 +59,7 @@ use skelstream_skeleton::{Graph, NodeKind};
 use crate::ambiguity::{self, Move};
 use crate::assign::Hungarian;
 use crate::curves::CurveIndex;
+use crate::search_thread::SearchThread;
 use crate::silhouette::{self, Map, Outline, Widths};
 use crate::{Solution, Solver, Status, Target};
 use skelstream_model::JointKind;
@@ -146,6 +147,12 @@ pub struct TrackConfig {
     /// [`crate::ambiguity`]) and the one the silhouette explains best is
     /// kept; inside `budget_us`'s deadline when there is one.
     pub ambiguity_search: bool,
+    /// With a budget, the tracker stage also runs the recovery search of
+    /// the frames not reported tracked whole, without a deadline, on a
+    /// thread of its own ([`crate::search_thread`]) on the CPU beside its
+    /// own when no stage runs there, at idle priority; the frame after it
+    /// has found the figure starts from its pose.
+    pub search_thread: bool,
 }
 
 impl Default for TrackConfig {
@@ -170,6 +177,7 @@ impl Default for TrackConfig {
             silhouette_gate_px: 6.0,
             lost_outline_px: 3.0,
             ambiguity_search: true,
+            search_thread: true,
         }
     }
 }
@@ -484,6 +492,10 @@ pub struct Tracker {
     resume: bool,
     /// Frames the recovery search from the last pose has gone on.
     recovering: usize,
+    /// The recovery search on a second thread, if given.
+    search: Option<SearchThread>,
+    /// The model's scale ([`Tracker::rescale`]).
+    scale: f64,
     pub result: TrackResult,
 }
 
@@ -552,6 +564,8 @@ impl Tracker {
             next_candidate: 0,
             resume: false,
             recovering: 0,
+            search: None,
+            scale: 1.0,
             best_fit: Snapshot::with_capacity(n, most, model.effectors.len()),
             solution: Solution {
                 params: Vec::with_capacity(n),
@@ -583,6 +597,28 @@ impl Tracker {
     /// `s` from the next frame on: the pose carries on.
     pub fn rescale(&mut self, nominal: &Model, s: f64) {
         self.solver.rescale(nominal, s);
+        self.scale = s;
+    }
+
+    /// Runs the recovery search of the frames not reported tracked on
+    /// `search`'s thread too ([`crate::search_thread`]); the next frame
+    /// after it has found the figure starts from its pose.
+    pub fn set_search(&mut self, search: Option<SearchThread>) {
+        self.search = search;
+    }
+
+    /// The search thread given, if any (its counts).
+    pub fn search(&self) -> Option<&SearchThread> {
+        self.search.as_ref()
+    }
+
+    /// The capsules' radii measured so far.
+    pub fn widths(&self) -> &Widths {
+        &self.widths
+    }
+
+    pub(crate) fn widths_mut(&mut self) -> &mut Widths {
+        &mut self.widths
     }
 
     /// The next frame's fit stops at `deadline` (its time budget), keeping
@@ -591,6 +627,13 @@ impl Tracker {
     /// frame (an anytime search spread over frames). `None`: no deadline.
     pub fn set_deadline(&mut self, deadline: Option<std::time::Instant>) {
         self.solver.set_deadline(deadline);
+    }
+
+    /// The next frame's budget counted in solver iterations instead of
+    /// time ([`Solver::set_iteration_budget`]): what a budget does, the
+    /// same on every machine (the tests'). `None`: none.
+    pub fn set_iteration_budget(&mut self, iterations: Option<usize>) {
+        self.solver.set_iteration_budget(iterations);
     }
 
     /// Forgets the pose (as after a loss): the next frame re-initialises.
@@ -1126,7 +1169,7 @@ impl Tracker {
         // A search from the last pose that has not tracked in
         // RECOVERY_FRAMES frames (with a deadline, RECOVERY_FRAMES_BUDGETED)
         // gives way to the re-initialisation.
-        let patience = if self.solver.deadline().is_some() {
+        let patience = if self.solver.budgeted() {
             RECOVERY_FRAMES_BUDGETED
         } else {
             RECOVERY_FRAMES
@@ -1151,7 +1194,7 @@ impl Tracker {
             let last = std::mem::take(&mut self.result.params);
             let previous = std::mem::take(&mut self.previous);
             let nearer = self.resume
-                || self.solver.deadline().is_some()
+                || self.solver.budgeted()
                     && self
                         .silhouette_cost(&last, map)
                         .zip(self.silhouette_cost(&previous, map))
@@ -1283,6 +1326,16 @@ impl Tracker {
     /// it came from: the silhouette term then holds the model's capsules
     /// on the silhouette's outline ([`crate::silhouette`]).
     pub fn track_with_map(&mut self, graph: &Graph, map: Option<&Map>) -> &TrackResult {
+        if let Some(search) = &mut self.search
+            && search.take(&mut self.previous, &mut self.widths)
+        {
+            // The search thread found the figure in an earlier frame: on
+            // from its pose, as from a tracked frame (no motion carried).
+            self.velocity.iter_mut().for_each(|v| *v = 0.0);
+            self.lost = false;
+            self.resume = false;
+            self.recovering = 0;
+        }
         let mut feats = std::mem::take(&mut self.features);
         features(graph, self.config.bend_deg, &mut feats);
         self.outline.samples.clear();
@@ -1311,6 +1364,13 @@ impl Tracker {
             let model = self.solver.model();
             forward(model, &self.result.params, &mut self.frames);
             self.widths.update(model, &self.frames, map);
+        }
+        if let Some(search) = &mut self.search {
+            if self.result.tracked {
+                search.tracked(&self.result.params);
+            } else {
+                search.offer(graph, map, &self.widths, self.scale);
+            }
         }
         &self.result
     }

@@ -2,7 +2,7 @@
 //! distance map, skeleton and graph: accuracy against the ground truth and
 //! the tracker's compute time per frame, with and without its time budget.
 //!
-//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE] [--runs N]` prints one
+//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE] [--runs N] [--fps F]` prints one
 //! markdown table (`--only gaps`: the sequences whose name has it): per
 //! model, sequence and budget (none, and B, 3000 by default), the
 //! joint-angle RMSE over the revolute joints, the worst joint, the share
@@ -14,15 +14,22 @@
 //! is run N times (timing decides where a search is cut, so they differ)
 //! and shows the median and the range of each figure, the worst joint of
 //! the worst run, and the compute percentiles over every run's frames;
-//! the rows without a budget are deterministic and run once. Single
-//! thread; the frames are rendered before the clock starts.
+//! the rows without a budget are deterministic and run once. The third
+//! row of each sequence gives the tracker a search thread
+//! (`skelstream_tracker::search_thread`, as the tracker stage does with a
+//! budget) and paces the frames at `--fps F` (60 by default), so that the
+//! thread searches while the next frames are awaited; its last column
+//! counts the poses taken from it. Otherwise single thread; the frames
+//! are rendered before the clock starts.
 
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use skelstream_model::{JointKind, Model};
+use skelstream_runtime::process;
 use skelstream_source::synthetic::{Style, Trajectory, radii};
 use skelstream_tracker::rendered::Rendered;
+use skelstream_tracker::search_thread::SearchThread;
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
 
@@ -87,9 +94,27 @@ struct Row {
     recovery: Option<f64>,
     times_us: Vec<u64>,
     cut: usize,
+    /// Poses taken from the search thread.
+    taken: u64,
 }
 
-fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) -> Row {
+/// How a run is timed: no budget, frames back to back; the budget, the
+/// frames paced at `fps` as a camera's are (an idle gap before a frame
+/// slows its computation: bench/README.md); the same with the recovery
+/// search on a second thread (which searches while the next frames are
+/// awaited).
+#[derive(Clone, Copy, PartialEq)]
+enum Timing {
+    Unbudgeted,
+    Budget(Duration, f64),
+    Threaded(Duration, f64),
+}
+
+fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
+    let budget = match timing {
+        Timing::Unbudgeted => None,
+        Timing::Budget(b, _) | Timing::Threaded(b, _) => Some(b),
+    };
     let n = model.dof();
     let style = match seq {
         Sequence::Fast => Style {
@@ -99,10 +124,29 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         _ => Style::default(),
     };
     let tr = Trajectory::new(model, &style, 42);
-    let mut tracker = Tracker::new(
-        Solver::new(model.clone(), Config::default()),
-        TrackConfig::default(),
-    );
+    let new_tracker = || {
+        Tracker::new(
+            Solver::new(model.clone(), Config::default()),
+            TrackConfig::default(),
+        )
+    };
+    let mut tracker = new_tracker();
+    let period = match timing {
+        Timing::Unbudgeted => None,
+        Timing::Budget(_, fps) => Some(Duration::from_secs_f64(1.0 / fps)),
+        Timing::Threaded(_, fps) => {
+            // As the tracker stage runs it: on the first CPU (the stages
+            // are on the last), at idle priority.
+            let search = SearchThread::spawn(new_tracker(), || {
+                let _ = process::pin_to_cpu(0);
+                let _ = process::set_idle_priority();
+            })
+            .expect("the search thread starts");
+            tracker.set_search(Some(search));
+            Some(Duration::from_secs_f64(1.0 / fps))
+        }
+    };
+    let t0 = Instant::now();
     let mut rendered = Rendered::new(640, 480);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let mut sq = vec![0.0; n];
@@ -119,6 +163,11 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         tr.params(t, &mut truth);
         radii(model, &style, 42, t, &mut r);
         let (graph, map) = rendered.frame(model, &truth, &r);
+        if let Some(p) = period {
+            // The frame's arrival, as a camera would give it.
+            let due = t0 + p * k as u32;
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
         let start = Instant::now();
         tracker.set_deadline(budget.map(|b| start + b.saturating_sub(MARGIN)));
         let res = tracker.track_with_map(graph, Some(&map));
@@ -165,6 +214,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, budget: Option<Duration>) ->
         recovery: (rec_n > 0).then(|| (rec_sq / rec_n as f64).sqrt()),
         times_us,
         cut,
+        taken: tracker.search().map_or(0, |s| s.taken),
     }
 }
 
@@ -185,6 +235,7 @@ fn spread(mut values: Vec<f64>, fmt: impl Fn(f64) -> String) -> String {
 
 fn main() -> Result<()> {
     let (mut frames, mut budget_us, mut only, mut runs) = (600usize, 3000u64, None::<String>, 1);
+    let mut fps = 60u64;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |what: &str| -> Result<u64> {
@@ -198,13 +249,19 @@ fn main() -> Result<()> {
             "--budget-us" => budget_us = value("--budget-us")?,
             "--only" => only = Some(args.next().context("--only needs a value")?),
             "--runs" => runs = value("--runs")? as usize,
+            "--fps" => fps = value("--fps")?,
             _ => bail!(
-                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE, --runs N)"
+                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE, --runs N, --fps F)"
             ),
         }
     }
-    if frames == 0 || budget_us == 0 || runs == 0 {
-        bail!("--frames, --budget-us and --runs must be > 0");
+    if frames == 0 || budget_us == 0 || runs == 0 || fps == 0 {
+        bail!("--frames, --budget-us, --runs and --fps must be > 0");
+    }
+    // On the last CPU, as the stages are.
+    let cpus = process::cpu_count();
+    if cpus > 1 {
+        process::pin_to_cpu(cpus - 1).context("pinning to the last CPU")?;
     }
     let sequences = [
         Sequence::AsDrawn,
@@ -219,9 +276,9 @@ fn main() -> Result<()> {
         "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"
     );
     println!(
-        "| model | sequence | budget | joint RMSE | worst joint | tracked | tracked but > {WRONG_DEG}° off | from the 5th frame after a gap | compute p50 / p99 / max | cut |"
+        "| model | sequence | budget | joint RMSE | worst joint | tracked | tracked but > {WRONG_DEG}° off | from the 5th frame after a gap | compute p50 / p99 / max | cut | poses from the search thread |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for name in Model::PRESET_NAMES {
         let model = Model::preset(name)?;
         for seq in sequences {
@@ -231,10 +288,19 @@ fn main() -> Result<()> {
             {
                 continue;
             }
-            for budget in [None, Some(Duration::from_micros(budget_us))] {
+            let budget = Duration::from_micros(budget_us);
+            for timing in [
+                Timing::Unbudgeted,
+                Timing::Budget(budget, fps as f64),
+                Timing::Threaded(budget, fps as f64),
+            ] {
                 // Without a budget a run is deterministic: once is enough.
-                let n = if budget.is_some() { runs } else { 1 };
-                let rows: Vec<Row> = (0..n).map(|_| run(&model, seq, frames, budget)).collect();
+                let n = if timing == Timing::Unbudgeted {
+                    1
+                } else {
+                    runs
+                };
+                let rows: Vec<Row> = (0..n).map(|_| run(&model, seq, frames, timing)).collect();
                 let mut times: Vec<u64> = rows
                     .iter()
                     .flat_map(|r| r.times_us.iter().copied())
@@ -248,9 +314,14 @@ fn main() -> Result<()> {
                     .expect("at least one run");
                 let recovery: Vec<f64> = rows.iter().filter_map(|r| r.recovery).collect();
                 println!(
-                    "| {name} | {} | {} | {} | {} {:.2}° | {} | {} | {} | {} / {} / {} | {} |",
+                    "| {name} | {} | {} | {} | {} {:.2}° | {} | {} | {} | {} / {} / {} | {} | {} |",
                     seq.name(),
-                    budget.map_or("none".into(), |b| format!("{} µs", b.as_micros())),
+                    match timing {
+                        Timing::Unbudgeted => "none".into(),
+                        Timing::Budget(b, fps) => format!("{} µs, {fps} fps", b.as_micros()),
+                        Timing::Threaded(b, fps) =>
+                            format!("{} µs, search thread, {fps} fps", b.as_micros()),
+                    },
                     spread(rows.iter().map(|r| r.rmse).collect(), |v| format!(
                         "{v:.2}°"
                     )),
@@ -270,6 +341,13 @@ fn main() -> Result<()> {
                     spread(rows.iter().map(|r| r.cut as f64).collect(), |v| format!(
                         "{v:.0}"
                     )),
+                    match timing {
+                        Timing::Threaded(..) => spread(
+                            rows.iter().map(|r| r.taken as f64).collect(),
+                            |v| format!("{v:.0}")
+                        ),
+                        _ => String::new(),
+                    },
                 );
             }
         }

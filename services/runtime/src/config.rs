@@ -219,6 +219,17 @@ pub fn helper_cpu_beside(own: usize, cores: usize) -> Option<usize> {
     }
 }
 
+/// The CPU beside `own` ([`helper_cpu_beside`]) when none of
+/// `stage_cpus` is on it: where a stage's background thread goes.
+pub fn free_cpu_beside(
+    own: usize,
+    cores: usize,
+    mut stage_cpus: impl Iterator<Item = Option<usize>>,
+) -> Option<usize> {
+    let c = helper_cpu_beside(own, cores)?;
+    stage_cpus.all(|s| s != Some(c)).then_some(c)
+}
+
 /// The distance map's threads when `[distmap] threads` is 0: 2 when its
 /// helper has a CPU (`helper_cpu`) on which no stage runs (`stage_cpus`),
 /// else 1. On two CPUs that is up to 1280×720, where the stages share the
@@ -612,6 +623,24 @@ impl PipelineConfig {
         helper_cpu_beside(self.cpu_of(StageId::Distmap)?, crate::process::cpu_count())
     }
 
+    /// The CPU of the tracker's search thread: with `[tracker]
+    /// search_thread` and a budget, the one beside the tracker's
+    /// ([`helper_cpu_beside`]) when no stage runs on it (there, at idle
+    /// priority, it takes only what the stages and the distance map's
+    /// helper leave; on a stage's CPU, the kernel would still give it a
+    /// slice of a few ms now and then, in the middle of a frame). None:
+    /// no search thread.
+    pub fn tracker_search_cpu(&self) -> Option<usize> {
+        if !self.tracker.search_thread || self.tracker.budget_us == 0 {
+            return None;
+        }
+        free_cpu_beside(
+            self.cpu_of(StageId::Tracker)?,
+            crate::process::cpu_count(),
+            StageId::STAGES.iter().map(|&s| self.cpu_of(s)),
+        )
+    }
+
     /// Bytes of the largest frame.
     pub fn max_frame_pixels(&self) -> usize {
         self.pipeline.max_width as usize * self.pipeline.max_height as usize
@@ -721,6 +750,33 @@ mod tests {
             1
         );
         assert_eq!(default_distmap_threads(None, [Some(1)].into_iter()), 1);
+    }
+
+    /// The tracker's search thread: on the CPU beside the tracker's when
+    /// no stage uses it, with a budget and `search_thread` (mutation seen
+    /// failing: the stages' CPUs not checked, 1920x1080 on two CPUs then
+    /// putting it beside the distance map).
+    #[test]
+    fn the_search_thread_takes_a_cpu_no_stage_uses() {
+        let on = |pixels: usize, cores: usize| {
+            let cpus: Vec<usize> = StageId::STAGES
+                .iter()
+                .map(|&s| default_cpu(s, pixels, cores))
+                .collect();
+            let own = default_cpu(StageId::Tracker, pixels, cores);
+            free_cpu_beside(own, cores, cpus.into_iter().map(Some))
+        };
+        assert_eq!(on(640 * 480, 2), Some(0), "640x480 on two CPUs");
+        assert_eq!(on(1280 * 720, 2), Some(0), "1280x720 on two CPUs");
+        assert_eq!(on(1920 * 1080, 2), None, "1920x1080: the map is on CPU 0");
+        assert_eq!(on(1920 * 1080, 4), Some(2), "1920x1080 on four");
+        assert_eq!(on(640 * 480, 1), None, "one CPU");
+        let mut c = PipelineConfig::default();
+        c.tracker.budget_us = 0;
+        assert_eq!(c.tracker_search_cpu(), None, "no budget: no search thread");
+        c.tracker.budget_us = 3000;
+        c.tracker.search_thread = false;
+        assert_eq!(c.tracker_search_cpu(), None, "search_thread = false");
     }
 
     #[test]

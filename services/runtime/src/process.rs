@@ -70,6 +70,18 @@ pub fn set_scheduling(policy: crate::config::Scheduling, priority: i32) -> std::
     Ok(())
 }
 
+/// Puts the calling thread at idle priority (`SCHED_IDLE`): it runs only
+/// when its CPU has nothing else to run, so that a background search never
+/// delays a stage, real-time or not.
+pub fn set_idle_priority() -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a valid sched_param; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// The soft limit of `resource` (`getrlimit`).
 fn soft_limit(resource: libc::__rlimit_resource_t) -> libc::rlim_t {
     let mut r = libc::rlimit {

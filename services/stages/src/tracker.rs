@@ -7,7 +7,10 @@
 //! `[tracker] silhouette_weight` (the default), it also reads the distance
 //! maps (a `Companion` subscription, paired with the skeleton by frame)
 //! for the silhouette term; a skeleton whose map is no longer held is
-//! fitted on the skeleton alone and counted in `unpaired`.
+//! fitted on the skeleton alone and counted in `unpaired`. With a budget
+//! and a CPU beside its own that no stage uses, a search thread there
+//! (idle priority) runs the recovery search after a gap whole
+//! (`[tracker] search_thread`; `skelstream_tracker::search_thread`).
 
 use std::process::ExitCode;
 
@@ -19,6 +22,7 @@ use skelstream_runtime::pose_message::PoseWriter;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
+use skelstream_tracker::search_thread::SearchThread;
 use skelstream_tracker::silhouette::Map;
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
@@ -49,6 +53,22 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut last_tracked = false;
     let nominal = model.clone();
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
+    // With a budget, the recovery search after a gap, whole, on the CPU
+    // beside the stage's when no stage runs there, at idle priority.
+    if let Some(cpu) = stage.config.tracker_search_cpu() {
+        let own = Tracker::new(
+            Solver::new(nominal.clone(), Config::default()),
+            stage.config.tracker,
+        );
+        tracker.set_search(Some(SearchThread::spawn(own, move || {
+            if let Err(e) = skelstream_runtime::process::pin_to_cpu(cpu) {
+                tracing::warn!("tracker search thread: cannot pin to CPU {cpu}: {e}");
+            }
+            if let Err(e) = skelstream_runtime::process::set_idle_priority() {
+                tracing::warn!("tracker search thread: cannot take idle priority: {e}");
+            }
+        })?));
+    }
     let input = Input::<Skeletons>::open(&stage.ipc)?;
     // The distance maps, for the silhouette term: each skeleton is fitted
     // with its frame's map when it is still held.
@@ -143,6 +163,15 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
                 .min(budget_ns as i64 / 2);
         }
     });
+    if let Some(s) = tracker.search() {
+        tracing::info!(
+            handed = s.handed,
+            taken = s.taken,
+            "tracker search thread: {} frames searched, {} poses taken",
+            s.handed,
+            s.taken
+        );
+    }
     match failure {
         Some(f) => anyhow::bail!(f),
         None => Ok(()),

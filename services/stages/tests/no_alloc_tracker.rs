@@ -122,3 +122,52 @@ fn tracking_with_the_silhouette_allocates_nothing() {
     let counted: usize = (0..200).map(|k| frames_in(shown(k), &mut tracker)).sum();
     assert_eq!(counted, 0, "{counted} allocations in 200 frames with gaps");
 }
+
+/// A tracker on a budget (50 solver iterations a frame) with its recovery
+/// search on a search thread, run inline so that the hand-offs, the
+/// search's own tracker and the poses taken back are all on this thread:
+/// after a warm-up on the same gaps, nothing is allocated.
+#[test]
+fn the_search_thread_allocates_nothing_once_warm() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    use skelstream_model::Model;
+    use skelstream_source::synthetic::{Style, Trajectory, radii};
+    use skelstream_tracker::rendered::Rendered;
+    use skelstream_tracker::search_thread::SearchThread;
+    use skelstream_tracker::track::{TrackConfig, Tracker};
+    let m = Model::preset("stick-figure").unwrap();
+    let n = m.dof();
+    let style = Style::default();
+    let tr = Trajectory::new(&m, &style, 42);
+    let new_tracker = || {
+        Tracker::new(
+            Solver::new(m.clone(), Config::default()),
+            TrackConfig::default(),
+        )
+    };
+    let mut tracker = new_tracker();
+    tracker.set_search(Some(SearchThread::inline(new_tracker(), 3)));
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let mut frame = |t: usize, tracker: &mut Tracker| -> usize {
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        let (graph, map) = rendered.frame(&m, &truth, &r);
+        tracker.set_iteration_budget(Some(50));
+        let before = thread_allocations() as usize;
+        tracker.track_with_map(graph, Some(&map));
+        thread_allocations() as usize - before
+    };
+    let shown = |k: usize| k + 25 * (k / 20);
+    for k in 0..400 {
+        frame(shown(k), &mut tracker);
+    }
+    let handed = tracker.search().map_or(0, |s| s.handed);
+    let counted: usize = (0..400).map(|k| frame(shown(k), &mut tracker)).sum();
+    let handed = tracker.search().map_or(0, |s| s.handed) - handed;
+    assert!(handed > 0, "no frame was handed to the search");
+    assert_eq!(
+        counted, 0,
+        "{counted} allocations in 400 frames, {handed} handed over"
+    );
+}

@@ -39,10 +39,12 @@ fn may_run_realtime() -> bool {
 
 const SCHED_OTHER: u32 = 0;
 const SCHED_FIFO: u32 = 1;
+const SCHED_IDLE: u32 = 5;
 
 /// `--scheduling fifo`: each stage's main (working) thread runs SCHED_FIFO
 /// at its priority (source 10 < distmap 20 < skeleton 30 < tracker 40);
-/// every other thread (the y4m reader) and the launcher stay normal.
+/// every other thread (the y4m reader) and the launcher stay normal, but
+/// the tracker's search thread, at idle priority on the free CPU.
 /// Where real time may not be had, the launcher says so in one line and
 /// everything runs normal. Seen failing with the y4m reader left at the
 /// source's policy (it inherits it).
@@ -107,9 +109,29 @@ fn the_stages_run_at_their_real_time_priorities_and_the_rest_stays_normal() {
             threads(distmap)
         );
     }
+    // The tracker's search thread (with the y4m source's budget, on the
+    // CPU no stage uses) runs at idle priority, under any policy.
+    let tracker = pids[3].0;
+    let search = threads(tracker)
+        .into_iter()
+        .find(|&t| name(tracker, t).trim() == "tracker-search");
+    if skelstream_runtime::process::cpu_count() >= 2 {
+        let search =
+            search.unwrap_or_else(|| panic!("no tracker-search thread in {:?}", threads(tracker)));
+        assert_eq!(
+            scheduling(tracker, search).0,
+            SCHED_IDLE,
+            "the search thread"
+        );
+        // (/proc/TID is the thread's own.)
+        assert_eq!(cpus_allowed(search), "0", "the search thread's CPUs");
+    }
     for &(pid, priority) in &pids {
         for tid in threads(pid) {
             let (policy, prio) = scheduling(pid, tid);
+            if Some(tid) == search {
+                continue;
+            }
             if (tid == pid || Some(tid) == helper) && rt {
                 assert_eq!((policy, prio), (SCHED_FIFO, priority), "stage {pid}");
             } else {

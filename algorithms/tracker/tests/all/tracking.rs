@@ -597,3 +597,78 @@ fn a_search_cut_at_its_deadline_reports_searching_not_a_wrong_pose() {
     );
     assert!(searching > 0, "no pose was off after a gap");
 }
+
+/// The joint-angle RMSE from the fifth frame after each gap (25 frames
+/// skipped after every 20), with a budget of `budget` solver iterations
+/// per frame after the first gap (a deterministic budget: a time budget
+/// depends on the machine), and the recovery search on an inline
+/// `SearchThread` whose answer comes `search_delay` frames after each
+/// hand-off, if any.
+fn gaps_on_a_budget(name: &str, budget: usize, search_delay: Option<usize>) -> f64 {
+    use skelstream_tracker::search_thread::SearchThread;
+    let (every, skip, frames_n) = (20, 25, 400);
+    let m = Model::preset(name).unwrap();
+    let n = m.dof();
+    let style = Style::default();
+    let tr = Trajectory::new(&m, &style, 42);
+    let new_tracker = || {
+        Tracker::new(
+            Solver::new(m.clone(), Config::default()),
+            TrackConfig::default(),
+        )
+    };
+    let mut tracker = new_tracker();
+    tracker.set_search(search_delay.map(|d| SearchThread::inline(new_tracker(), d)));
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let (mut sq, mut count) = (0.0, 0usize);
+    for k in 0..frames_n {
+        let t = k + skip * (k / every);
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        let (graph, map) = rendered.frame(&m, &truth, &r);
+        tracker.set_iteration_budget((k >= every).then_some(budget));
+        let res = tracker.track_with_map(graph, Some(&map));
+        if k >= every && k % every >= 5 {
+            for (a, b) in res
+                .params
+                .iter()
+                .zip(&truth)
+                .zip(&m.joints)
+                .filter(|(_, j)| j.kind == JointKind::Revolute)
+                .map(|(p, _)| p)
+            {
+                sq += (a - b).powi(2);
+                count += 1;
+            }
+        }
+    }
+    let taken = tracker.search().map_or(0, |s| s.taken);
+    let rmse = (sq / count as f64).sqrt();
+    println!(
+        "{name}, {budget} iterations a frame, search answered {search_delay:?} frames late: {rmse:.2}° from the fifth frame after a gap, {taken} poses taken"
+    );
+    rmse
+}
+
+/// With 50 solver iterations a frame (enough for the frame-to-frame fits
+/// between the gaps, not for the search after one), the tracker alone is
+/// not back after the gaps; with the search run whole on
+/// a search thread whose answer comes three frames after each hand-off
+/// (a search of about 50 ms at 60 fps: the unbudgeted search's p99 on the
+/// stick figure is 25-40 ms here), it is back within 1° of the truth from
+/// the fifth frame after every gap. (arm6 is not: 15.7° with the search,
+/// 50.6° without; its search after a gap needs frames of its own.) Seen
+/// failing with the search's pose never taken (`take` returning false)
+/// and with it taken but the loss state kept (`lost` left true).
+#[test]
+fn a_search_thread_brings_a_budgeted_tracker_back_within_five_frames_of_every_gap() {
+    let budget = 50;
+    let alone = gaps_on_a_budget("stick-figure", budget, None);
+    assert!(alone > 2.0, "the budget alone recovers: {alone:.2}°");
+    for name in ["arm2", "arm3", "stick-figure"] {
+        let with = gaps_on_a_budget(name, budget, Some(3));
+        assert!(with <= 1.0, "{name}: {with:.2}° with the search thread");
+    }
+    gaps_on_a_budget("arm6", budget, Some(3));
+}
