@@ -39,7 +39,6 @@ use crate::track::Tracker;
 const MARGIN: usize = 8;
 
 /// One frame handed to the search, in buffers reused from job to job.
-#[derive(Default)]
 struct Job {
     /// Frames not reported tracked in a row are one episode; a new one
     /// starts the search again from `pose`.
@@ -54,20 +53,46 @@ struct Job {
     has_map: bool,
     /// The pose last reported tracked, the radii and the model's scale.
     pose: Vec<f64>,
-    widths: Option<Widths>,
+    widths: Widths,
     scale: f64,
 }
 
+impl Job {
+    fn new(model: &Model) -> Job {
+        Job {
+            episode: 0,
+            graph: Graph::default(),
+            map: Vec::new(),
+            width: 0,
+            height: 0,
+            region: [0; 4],
+            has_map: false,
+            pose: Vec::with_capacity(model.dof()),
+            widths: Widths::new(model),
+            scale: 1.0,
+        }
+    }
+}
+
 /// A pose the search tracked, for the episode it was found in.
-#[derive(Default)]
 struct Found {
     valid: bool,
     episode: u64,
     params: Vec<f64>,
-    widths: Option<Widths>,
+    widths: Widths,
 }
 
-#[derive(Default)]
+impl Found {
+    fn new(model: &Model) -> Found {
+        Found {
+            valid: false,
+            episode: 0,
+            params: Vec::with_capacity(model.dof()),
+            widths: Widths::new(model),
+        }
+    }
+}
+
 struct State {
     job: Job,
     /// `job` holds a frame the worker has not taken yet.
@@ -101,6 +126,15 @@ struct Worker {
 }
 
 impl Worker {
+    fn new(tracker: Tracker) -> Worker {
+        Worker {
+            nominal: tracker.model().clone(),
+            tracker,
+            scale: 1.0,
+            episode: 0,
+        }
+    }
+
     /// Searches `job`'s frame: whether its pose (in the tracker's result)
     /// tracks.
     fn search(&mut self, job: &Job) -> bool {
@@ -117,9 +151,7 @@ impl Worker {
             // 6.6° from the fifth frame after a gap in the test's model).
             self.episode = job.episode;
             self.tracker.reset(&job.pose);
-            if let Some(w) = &job.widths {
-                self.tracker.widths_mut().copy_from(w);
-            }
+            self.tracker.widths_mut().copy_from(&job.widths);
         }
         self.tracker.set_deadline(None);
         let map = job
@@ -137,10 +169,7 @@ impl Worker {
         found.episode = episode;
         found.params.clear();
         found.params.extend_from_slice(&self.tracker.result.params);
-        match &mut found.widths {
-            Some(w) => w.copy_from(self.tracker.widths()),
-            None => found.widths = Some(self.tracker.widths().clone()),
-        }
+        found.widths.copy_from(self.tracker.widths());
     }
 }
 
@@ -188,7 +217,14 @@ impl SearchThread {
         let worker = Worker::new(tracker);
         let n = worker.nominal.dof();
         let shared = Arc::new(Shared {
-            state: Mutex::new(State::default()),
+            state: Mutex::new(State {
+                job: Job::new(&worker.nominal),
+                full: false,
+                busy: false,
+                found: Found::new(&worker.nominal),
+                quit: false,
+                panicked: false,
+            }),
             wake: Condvar::new(),
         });
         let theirs = Arc::clone(&shared);
@@ -213,11 +249,12 @@ impl SearchThread {
     pub fn inline(tracker: Tracker, delay: usize) -> SearchThread {
         let worker = Worker::new(tracker);
         let n = worker.nominal.dof();
+        let (job, found) = (Job::new(&worker.nominal), Found::new(&worker.nominal));
         SearchThread::with_mode(
             Mode::Inline(Box::new(Inline {
                 worker,
-                job: Job::default(),
-                found: Found::default(),
+                job,
+                found,
                 delay: delay.max(1),
                 countdown: 0,
             })),
@@ -321,17 +358,6 @@ impl SearchThread {
     }
 }
 
-impl Worker {
-    fn new(tracker: Tracker) -> Worker {
-        Worker {
-            nominal: tracker.model().clone(),
-            tracker,
-            scale: 1.0,
-            episode: 0,
-        }
-    }
-}
-
 fn take_found(
     found: &mut Found,
     open: bool,
@@ -343,13 +369,11 @@ fn take_found(
         return false;
     }
     found.valid = false;
-    if !open || found.episode != episode || found.params.len() != params.len() {
+    if !open || found.episode != episode {
         return false;
     }
     params.copy_from_slice(&found.params);
-    if let Some(w) = &found.widths {
-        widths.copy_from(w);
-    }
+    widths.copy_from(&found.widths);
     true
 }
 
@@ -368,10 +392,7 @@ fn fill(
     job.scale = scale;
     job.pose.clear();
     job.pose.extend_from_slice(pose);
-    match &mut job.widths {
-        Some(w) => w.copy_from(widths),
-        None => job.widths = Some(widths.clone()),
-    }
+    job.widths.copy_from(widths);
     let g = &mut job.graph;
     (g.width, g.height) = (graph.width, graph.height);
     g.nodes.clear();
@@ -423,7 +444,7 @@ fn fill(
 
 /// The search's loop: a frame at a time until told to quit.
 fn serve(shared: &Shared, mut worker: Worker) {
-    let mut job = Job::default();
+    let mut job = Job::new(&worker.nominal);
     loop {
         {
             let mut s = shared.lock();
