@@ -35,38 +35,55 @@ fn describe(path: &Path) -> String {
 /// One `cargo install --path clients/cli` gives a `skelstream` whose `run`
 /// works: the stage processes are binaries of the same package, installed
 /// beside it, and the launcher starts those (not the workspace's). The
-/// install reuses the workspace's target directory: only the workspace's
-/// own crates are compiled again, not their dependencies.
+/// install reuses the workspace's target directory and profile, and
+/// compiles nothing again: the package resolves the same dependency
+/// features as the workspace build (clients/cli/Cargo.toml says how).
 /// Seen failing with the tracker's `[[bin]]` taken out of the package
-/// (`skelstream-tracker is not installed`).
+/// (`skelstream-tracker is not installed`), and with the cli's
+/// `regex-syntax` line taken out (18 crates compiled again, from
+/// regex-automata through tracing-subscriber and zenoh to the cli; the
+/// first run of a difference compiles 44 and took 11 minutes here, past
+/// this test's 600 s in one CI run).
 #[test]
 fn one_cargo_install_gives_a_skelstream_whose_run_works() {
     build_binaries();
     let workspace = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = bin("skelstream")
+    let built = bin("skelstream");
+    let profile_dir = built.parent().expect("target/<profile>/skelstream");
+    let target = profile_dir
         .parent()
-        .and_then(std::path::Path::parent)
-        .expect("target/<profile>/skelstream")
+        .expect("target/<profile>")
         .to_path_buf();
+    // The profile the binaries were built in (`debug` is cargo's `dev`).
+    let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
+        Some("debug") | None => "dev",
+        Some(other) => other,
+    };
     let root = scratch_dir("cli-install");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = run_with_timeout(
         std::process::Command::new(cargo)
             .args(["install", "--path"])
             .arg(workspace.join("clients/cli"))
-            .args([
-                "--debug",
-                "--locked",
-                "--offline",
-                "--no-track",
-                "--quiet",
-                "--root",
-            ])
+            .args(["--profile", profile])
+            .args(["--locked", "--offline", "--no-track", "--root"])
             .arg(&root)
-            .env("CARGO_TARGET_DIR", &target),
+            .env("CARGO_TARGET_DIR", &target)
+            .env("CARGO_TERM_COLOR", "never"),
         Duration::from_secs(600),
     );
-    assert!(out.status.success(), "cargo install: {}", stderr(&out));
+    let log = stderr(&out);
+    assert!(out.status.success(), "cargo install: {log}");
+    let compiled: Vec<&str> = log
+        .lines()
+        .filter(|l| l.trim_start().starts_with("Compiling "))
+        .collect();
+    assert!(
+        compiled.is_empty(),
+        "cargo install compiled {} crate(s) again (the package's dependency features differ \
+         from the workspace build's: see clients/cli/Cargo.toml): {compiled:#?}",
+        compiled.len()
+    );
     let installed = root.join("bin");
     for b in [
         "skelstream",
@@ -94,7 +111,7 @@ fn one_cargo_install_gives_a_skelstream_whose_run_works() {
         Err(e) => panic!(
             "exec of the installed skelstream: {e}; installed {}; built {}",
             describe(&exe),
-            describe(&bin("skelstream"))
+            describe(&built)
         ),
     };
     // Its stages are the installed ones.
