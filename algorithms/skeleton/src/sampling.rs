@@ -6,6 +6,13 @@
 //! instead of overrunning it. The skeleton's time is close to linear in
 //! the foreground it thins (the bench's scaling plot), which is what the
 //! estimate assumes.
+//!
+//! A factor is only measured on the frames it thins. A finer factor set
+//! aside on one slow measurement (a frame whose thread was preempted)
+//! would otherwise stay aside for good on a stream of frames of one size.
+//! So a finer factor not used for [`PROBE_AFTER`] frames is tried again on
+//! a frame it is predicted to fit within the whole budget (not only the
+//! planned share), and that frame's cost replaces its stale estimate.
 
 /// The sampling factors tried, finest first.
 pub const FACTORS: [usize; 3] = [1, 2, 4];
@@ -22,13 +29,20 @@ const PRIOR_NS_PER_PX: f64 = 70.0;
 /// Weight of the newest frame in each factor's running cost.
 const ALPHA: f64 = 0.2;
 
+/// Frames after which a factor's estimate is stale: the next frame it
+/// fits within the budget is thinned at it again (a second at 60 fps).
+pub const PROBE_AFTER: u32 = 60;
+
 /// Chooses each frame's sampling factor from its foreground pixel count
 /// and the running cost per thinned pixel of each factor.
 #[derive(Clone, Debug)]
 pub struct Sampler {
     budget_ns: f64,
     ns_per_px: [f64; FACTORS.len()],
-    measured: [bool; FACTORS.len()],
+    /// Frames since each factor last thinned one ([`PROBE_AFTER`] before
+    /// its first: the prior is as stale as an old measurement).
+    unused: [u32; FACTORS.len()],
+    frames: [u64; FACTORS.len()],
 }
 
 impl Sampler {
@@ -37,7 +51,8 @@ impl Sampler {
         Sampler {
             budget_ns: budget_us as f64 * 1000.0,
             ns_per_px: [PRIOR_NS_PER_PX; FACTORS.len()],
-            measured: [false; FACTORS.len()],
+            unused: [PROBE_AFTER; FACTORS.len()],
+            frames: [0; FACTORS.len()],
         }
     }
 
@@ -47,35 +62,48 @@ impl Sampler {
         self.budget_ns > 0.0
     }
 
+    /// The frames observed at each factor of [`FACTORS`].
+    pub fn frames(&self) -> [u64; FACTORS.len()] {
+        self.frames
+    }
+
     /// The factor for a frame of `foreground` pixels: the finest whose
     /// predicted time fits the planned share of the budget (the coarsest
-    /// when none does).
+    /// when none does); or, once its estimate is stale, the next finer
+    /// one when it fits the whole budget.
     pub fn factor(&self, foreground: usize) -> usize {
         if self.budget_ns <= 0.0 {
             return 1;
         }
-        let plan = PLAN * self.budget_ns;
-        FACTORS
-            .iter()
-            .zip(&self.ns_per_px)
-            .find(|&(&f, &c)| c * (foreground / (f * f)) as f64 <= plan)
-            .map_or(FACTORS[FACTORS.len() - 1], |(&f, _)| f)
+        let predicted =
+            |i: usize| self.ns_per_px[i] * (foreground / (FACTORS[i] * FACTORS[i])) as f64;
+        let fits = (0..FACTORS.len())
+            .find(|&i| predicted(i) <= PLAN * self.budget_ns)
+            .unwrap_or(FACTORS.len() - 1);
+        let probe = fits
+            .checked_sub(1)
+            .filter(|&i| self.unused[i] >= PROBE_AFTER && predicted(i) <= self.budget_ns);
+        FACTORS[probe.unwrap_or(fits)]
     }
 
     /// Learns from a frame of `foreground` pixels thinned at `factor` in
-    /// `elapsed_ns`.
+    /// `elapsed_ns`: a running average, or the frame's own cost when the
+    /// factor's estimate was stale.
     pub fn observe(&mut self, factor: usize, foreground: usize, elapsed_ns: u64) {
         let Some(i) = FACTORS.iter().position(|&f| f == factor) else {
             return;
         };
         let px = (foreground / (factor * factor)).max(1) as f64;
         let cost = elapsed_ns as f64 / px;
-        self.ns_per_px[i] = if self.measured[i] {
-            (1.0 - ALPHA) * self.ns_per_px[i] + ALPHA * cost
-        } else {
+        self.ns_per_px[i] = if self.unused[i] >= PROBE_AFTER {
             cost
+        } else {
+            (1.0 - ALPHA) * self.ns_per_px[i] + ALPHA * cost
         };
-        self.measured[i] = true;
+        self.frames[i] += 1;
+        for (j, n) in self.unused.iter_mut().enumerate() {
+            *n = if j == i { 0 } else { n.saturating_add(1) };
+        }
     }
 }
 
@@ -105,5 +133,42 @@ mod tests {
             s.observe(1, 60_000, 2_100_000);
         }
         assert_eq!(s.factor(60_000), 1);
+    }
+
+    /// One slow frame (preempted: four times the cost) sets full
+    /// resolution aside; after [`PROBE_AFTER`] frames at factor 2 one frame
+    /// is thinned at full resolution again, and its cost brings it back.
+    /// A factor that would not fit even the whole budget is never tried.
+    /// Seen failing with no probe (factor 2 for good), with the probe's
+    /// cost averaged into the stale estimate instead of replacing it (back
+    /// to 2 after the probe), and with the probe not held to the budget.
+    #[test]
+    fn a_factor_set_aside_on_one_slow_frame_is_tried_again() {
+        // 6 ms budget, 4.8 ms planned; 50 000 pixels at 70 ns: 3.5 ms.
+        let mut s = Sampler::new(6000);
+        s.observe(1, 50_000, 3_500_000);
+        assert_eq!(s.factor(50_000), 1);
+        // 0.8 × 70 + 0.2 × 280 = 112 ns: 5.6 ms, over the plan, within the budget.
+        s.observe(1, 50_000, 14_000_000);
+        for frame in 0..PROBE_AFTER {
+            assert_eq!(s.factor(50_000), 2, "frame {frame} after the slow one");
+            s.observe(2, 50_000, 875_000);
+        }
+        assert_eq!(s.factor(50_000), 1, "the probe");
+        s.observe(1, 50_000, 3_500_000);
+        for _ in 0..3 * PROBE_AFTER {
+            assert_eq!(s.factor(50_000), 1);
+            s.observe(1, 50_000, 3_500_000);
+        }
+        let n = u64::from(PROBE_AFTER);
+        assert_eq!(s.frames(), [3 + 3 * n, n, 0]);
+
+        // Really 300 ns per pixel: 15 ms, over the whole budget.
+        let mut s = Sampler::new(6000);
+        s.observe(1, 50_000, 15_000_000);
+        for _ in 0..3 * PROBE_AFTER {
+            assert_eq!(s.factor(50_000), 2);
+            s.observe(2, 50_000, 875_000);
+        }
     }
 }

@@ -112,6 +112,15 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             stage.refuse(format_args!("{e}"));
         }
     });
+    if sampler.has_budget() {
+        let [full, half, quarter] = sampler.frames();
+        tracing::info!(
+            full,
+            half,
+            quarter,
+            "skeleton sampling: {full} frames thinned at full resolution, {half} every 2 px, {quarter} every 4 px"
+        );
+    }
     match failure {
         Some(f) => anyhow::bail!(f),
         None => Ok(()),
