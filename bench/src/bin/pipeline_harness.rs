@@ -4,8 +4,14 @@
 //! thread), a copying transport (`uds_pipeline`: the same processes over
 //! Unix domain sockets) and the floor of a cross-process wake-up
 //! (`wakeup`); then the highest sustainable frame rate per resolution and
-//! latency under overload. Writes `pipeline.json`, `pipeline.md` and
-//! `pipeline.svg` into the output directory.
+//! latency under overload. The in-process bound is measured twice: back to
+//! back, and paced at the pipeline's rate (`demo --fps`, the same idle
+//! gaps between frames: the fair bound). The pipeline is run on the CPUs
+//! its defaults choose (at 1280×720 the distance map's helper thread on
+//! the first CPU, above it the distance map itself there) and on one CPU
+//! (every stage on the last, one distance-map thread), side by side.
+//! Writes `pipeline.json`, `pipeline.md` and `pipeline.svg` into the
+//! output directory.
 //!
 //! `cargo build --release --workspace --bins && target/release/pipeline_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
 
@@ -43,35 +49,61 @@ fn dropped(frames: &Value) -> f64 {
         .map_or(0.0, |m| m.values().filter_map(Value::as_f64).sum())
 }
 
-fn pipeline(o: &Opts, (w, h): (u32, u32), fps: f64, frames: u64, tag: &str) -> Result<Value> {
-    let report =
-        std::env::temp_dir().join(format!("skel-harness-{}-{tag}.json", std::process::id()));
-    let status = Command::new(o.bin.join("skelstream"))
-        .args([
-            "run",
-            "--quiet",
-            "--pipeline",
-            &format!("harness-{tag}"),
-            "--ipc-prefix",
-            "harness_",
-        ])
-        .args(["--width", &w.to_string(), "--height", &h.to_string()])
-        .args([
-            "--fps",
-            &fps.to_string(),
-            "--frames",
-            &frames.to_string(),
-            "--report",
-        ])
-        .arg(&report)
-        .status()?;
+/// The configuration of the one-CPU rows: every stage on the last CPU,
+/// the distance map on one thread.
+fn one_cpu_config() -> String {
+    let last = skelstream_runtime::process::cpu_count() - 1;
+    format!("[distmap]\nthreads = 1\n[launcher.stage.distmap]\ncpu = {last}\n")
+}
+
+/// One run of the real pipeline (with `config`, a TOML text, when given);
+/// its report.
+fn pipeline(
+    o: &Opts,
+    (w, h): (u32, u32),
+    fps: f64,
+    frames: u64,
+    tag: &str,
+    config: Option<&str>,
+) -> Result<Value> {
+    let tmp = |ext: &str| {
+        std::env::temp_dir().join(format!("skel-harness-{}-{tag}.{ext}", std::process::id()))
+    };
+    let report = tmp("json");
+    let mut cmd = Command::new(o.bin.join("skelstream"));
+    cmd.args([
+        "run",
+        "--quiet",
+        "--pipeline",
+        &format!("harness-{tag}"),
+        "--ipc-prefix",
+        "harness_",
+    ])
+    .args(["--width", &w.to_string(), "--height", &h.to_string()])
+    .args([
+        "--fps",
+        &fps.to_string(),
+        "--frames",
+        &frames.to_string(),
+        "--report",
+    ])
+    .arg(&report);
+    if let Some(text) = config {
+        std::fs::write(tmp("toml"), text)?;
+        cmd.arg("--config").arg(tmp("toml"));
+    }
+    let status = cmd.status()?;
     if !status.success() {
         bail!("skelstream run failed at {w}x{h}");
     }
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
     let _ = std::fs::remove_file(&report);
+    let _ = std::fs::remove_file(tmp("toml"));
     Ok(r)
 }
+
+/// The performance issue's allowance per hop between two stages, µs.
+const HOP_US: f64 = 25.0;
 
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
@@ -102,7 +134,14 @@ fn sustainable(o: &Opts, size: (u32, u32), start: f64) -> Result<(f64, Value)> {
     let mut fps = start;
     let mut last_good = Value::Null;
     for _ in 0..7 {
-        let r = pipeline(o, size, fps, frames_for(fps), &format!("max{}", size.0))?;
+        let r = pipeline(
+            o,
+            size,
+            fps,
+            frames_for(fps),
+            &format!("max{}", size.0),
+            None,
+        )?;
         if ok(&r) {
             good = fps;
             last_good = r;
@@ -226,8 +265,30 @@ fn main() -> Result<()> {
         let fps = o.fps.min((0.5 / per_frame_s).floor()).max(1.0);
         // At most 15 s of frames per run.
         let frames = o.frames.min((fps * 15.0) as u64).max(100);
+        eprintln!("{w}x{h}: in process, paced at {fps} fps ...");
+        let paced = run_json(Command::new(bin("skelstream")).args([
+            "demo",
+            "--json",
+            "--frames",
+            &o.frames.min((fps * 10.0) as u64).max(100).to_string(),
+            "--fps",
+            &fps.to_string(),
+            "--width",
+            &ws,
+            "--height",
+            &hs,
+        ]))?;
         eprintln!("{w}x{h}: iceoryx2 pipeline, {frames} frames at {fps} fps ...");
-        let ipc = pipeline(&o, (w, h), fps, frames, &format!("{w}"))?;
+        let ipc = pipeline(&o, (w, h), fps, frames, &format!("{w}"), None)?;
+        eprintln!("{w}x{h}: iceoryx2 pipeline on one CPU ...");
+        let one = pipeline(
+            &o,
+            (w, h),
+            fps,
+            frames,
+            &format!("one{w}"),
+            Some(&one_cpu_config()),
+        )?;
         eprintln!("{w}x{h}: socket pipeline at {fps} fps ...");
         let uds = run_json(Command::new(bin("uds_pipeline")).args([
             "--frames",
@@ -250,6 +311,7 @@ fn main() -> Result<()> {
             2.0 * max_fps.max(1.0),
             ((6.0 * max_fps) as u64).clamp(200, 4000),
             &format!("over{w}"),
+            None,
         )?;
         let e = |v: &Value| [f(&v["p50"]), f(&v["p99"])];
         let (a, b, c) = (
@@ -261,7 +323,9 @@ fn main() -> Result<()> {
         results.push(json!({
             "width": w, "height": h, "fps": fps,
             "in_process": inproc["latency_us"],
+            "in_process_paced": paced["latency_us"],
             "iceoryx2": {"latency_us": ipc["latency_us"], "frames": ipc["frames"], "stages": ipc["stages"]},
+            "iceoryx2_one_cpu": {"latency_us": one["latency_us"], "frames": one["frames"], "stages": one["stages"]},
             "sockets": uds["latency_us"],
             "max_sustainable_fps": max_fps,
             "overload": {"fps": 2.0 * max_fps, "frames": over["frames"], "end_to_end": over["latency_us"]["end_to_end"]},
@@ -281,7 +345,7 @@ fn main() -> Result<()> {
     let mut md = format!(
         "Machine: {}. One run on a possibly shared machine: read the ratios.\n\n\
          Wake-up floor (pipe ping-pong, one way, µs): {}\n\n\
-         | resolution | fps | in-process p50 / p99 | iceoryx2 p50 / p99 | sockets p50 / p99 | sockets / iceoryx2 (p50) | hops p50 (iceoryx2) | dropped | max sustainable fps | overload: fps, dropped, e2e p99 |\n|---|---|---|---|---|---|---|---|---|---|\n",
+         | resolution | fps | in-process p50 / p99 | in-process paced p50 / p99 | iceoryx2 p50 / p99 | iceoryx2 / bound (p50) | iceoryx2 one CPU p50 / p99, dropped | sockets p50 / p99 | sockets / iceoryx2 (p50) | hops p50 (iceoryx2) | dropped | max sustainable fps | overload: fps, dropped, e2e p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         machine(),
         wake
     );
@@ -295,15 +359,25 @@ fn main() -> Result<()> {
         .iter()
         .map(|k| format!("{:.0}", f(&l[k]["p50"])))
         .collect();
+        let (paced, one) = (&r["in_process_paced"], &r["iceoryx2_one_cpu"]);
+        // The performance issue's bound: the paced in-process source and
+        // frame-to-pose p50 and three hops of 25 µs.
+        let bound = f(&paced["source"]["p50"]) + f(&paced["frame_to_pose"]["p50"]) + 3.0 * HOP_US;
         md += &format!(
-            "| {}×{} | {} | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.2}× | {} µs | {} | {:.0} | {:.0}, {}, {:.0} µs |\n",
+            "| {}×{} | {} | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.0} / {:.0} µs | {:.2}× | {:.0} / {:.0} µs, {} | {:.0} / {:.0} µs | {:.2}× | {} µs | {} | {:.0} | {:.0}, {}, {:.0} µs |\n",
             r["width"],
             r["height"],
             r["fps"],
             f(&r["in_process"]["frame_to_pose"]["p50"]),
             f(&r["in_process"]["frame_to_pose"]["p99"]),
+            f(&paced["frame_to_pose"]["p50"]),
+            f(&paced["frame_to_pose"]["p99"]),
             f(&l["end_to_end"]["p50"]),
             f(&l["end_to_end"]["p99"]),
+            f(&l["end_to_end"]["p50"]) / bound,
+            f(&one["latency_us"]["end_to_end"]["p50"]),
+            f(&one["latency_us"]["end_to_end"]["p99"]),
+            dropped(&one["frames"]),
             f(&r["sockets"]["end_to_end"]["p50"]),
             f(&r["sockets"]["end_to_end"]["p99"]),
             f(&r["sockets"]["end_to_end"]["p50"]) / f(&l["end_to_end"]["p50"]),
