@@ -49,6 +49,18 @@ fn dropped(frames: &Value) -> f64 {
         .map_or(0.0, |m| m.values().filter_map(Value::as_f64).sum())
 }
 
+/// `skelstream demo` (the in-process bound) on `frames` frames, paced at
+/// `fps` when given, else back to back; its JSON.
+fn demo(o: &Opts, (w, h): (u32, u32), frames: u64, fps: Option<f64>) -> Result<Value> {
+    let mut cmd = Command::new(o.bin.join("skelstream"));
+    cmd.args(["demo", "--json", "--frames", &frames.to_string()])
+        .args(["--width", &w.to_string(), "--height", &h.to_string()]);
+    if let Some(fps) = fps {
+        cmd.args(["--fps", &fps.to_string()]);
+    }
+    run_json(&mut cmd)
+}
+
 /// The configuration of the one-CPU rows: every stage on the last CPU,
 /// the distance map on one thread.
 fn one_cpu_config() -> String {
@@ -249,16 +261,7 @@ fn main() -> Result<()> {
     for &(w, h) in &o.sizes {
         eprintln!("{w}x{h}: in process ...");
         let (ws, hs) = (w.to_string(), h.to_string());
-        let inproc = run_json(Command::new(bin("skelstream")).args([
-            "demo",
-            "--json",
-            "--frames",
-            &o.frames.min(300).to_string(),
-            "--width",
-            &ws,
-            "--height",
-            &hs,
-        ]))?;
+        let inproc = demo(&o, (w, h), o.frames.min(300), None)?;
         // At most half the machine's time per frame: the rate the
         // transports are compared at.
         let per_frame_s = f(&inproc["latency_us"]["frame_to_pose"]["p50"]) / 1e6;
@@ -266,18 +269,12 @@ fn main() -> Result<()> {
         // At most 15 s of frames per run.
         let frames = o.frames.min((fps * 15.0) as u64).max(100);
         eprintln!("{w}x{h}: in process, paced at {fps} fps ...");
-        let paced = run_json(Command::new(bin("skelstream")).args([
-            "demo",
-            "--json",
-            "--frames",
-            &o.frames.min((fps * 10.0) as u64).max(100).to_string(),
-            "--fps",
-            &fps.to_string(),
-            "--width",
-            &ws,
-            "--height",
-            &hs,
-        ]))?;
+        let paced = demo(
+            &o,
+            (w, h),
+            o.frames.min((fps * 10.0) as u64).max(100),
+            Some(fps),
+        )?;
         eprintln!("{w}x{h}: iceoryx2 pipeline, {frames} frames at {fps} fps ...");
         let ipc = pipeline(&o, (w, h), fps, frames, &format!("{w}"), None)?;
         eprintln!("{w}x{h}: iceoryx2 pipeline on one CPU ...");
