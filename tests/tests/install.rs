@@ -54,7 +54,8 @@ fn one_cargo_install_gives_a_skelstream_whose_run_works() {
         .parent()
         .expect("target/<profile>")
         .to_path_buf();
-    // The profile the binaries were built in (`debug` is cargo's `dev`).
+    // The profile the binaries were built in (`debug` is cargo's `dev`,
+    // and `test`'s; `release` is also `bench`'s, which inherits it).
     let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
         Some("debug") | None => "dev",
         Some(other) => other,
@@ -74,6 +75,12 @@ fn one_cargo_install_gives_a_skelstream_whose_run_works() {
     );
     let log = stderr(&out);
     assert!(out.status.success(), "cargo install: {log}");
+    // cargo said what it did (a quiet cargo would pass the check below
+    // without it).
+    assert!(
+        log.contains("Installing"),
+        "cargo install printed no `Installing` line: {log}"
+    );
     let compiled: Vec<&str> = log
         .lines()
         .filter(|l| l.trim_start().starts_with("Compiling "))

@@ -12,7 +12,12 @@
 //! would otherwise stay aside for good on a stream of frames of one size.
 //! So a finer factor not used for [`PROBE_AFTER`] frames is tried again on
 //! a frame it is predicted to fit within the whole budget (not only the
-//! planned share), and that frame's cost replaces its stale estimate.
+//! planned share), and that frame's cost replaces its stale estimate. The
+//! prediction takes the lower of its stale cost per pixel and the current
+//! factor's fresh one: a frame ten times slower than the rest would
+//! otherwise leave an estimate over the budget, never tried again.
+//! Frames of fewer than [`MIN_OBSERVED`] thinned pixels teach nothing:
+//! their time is the frame-wide passes, not the thinning.
 
 /// The sampling factors tried, finest first.
 pub const FACTORS: [usize; 3] = [1, 2, 4];
@@ -32,6 +37,9 @@ const ALPHA: f64 = 0.2;
 /// Frames after which a factor's estimate is stale: the next frame it
 /// fits within the budget is thinned at it again (a second at 60 fps).
 pub const PROBE_AFTER: u32 = 60;
+
+/// Thinned pixels below which a frame's time does not update the cost.
+pub const MIN_OBSERVED: usize = 1024;
 
 /// Chooses each frame's sampling factor from its foreground pixel count
 /// and the running cost per thinned pixel of each factor.
@@ -70,37 +78,42 @@ impl Sampler {
     /// The factor for a frame of `foreground` pixels: the finest whose
     /// predicted time fits the planned share of the budget (the coarsest
     /// when none does); or, once its estimate is stale, the next finer
-    /// one when it fits the whole budget.
+    /// one when it fits the whole budget at the lower of its cost per
+    /// pixel and the chosen factor's.
     pub fn factor(&self, foreground: usize) -> usize {
         if self.budget_ns <= 0.0 {
             return 1;
         }
-        let predicted =
-            |i: usize| self.ns_per_px[i] * (foreground / (FACTORS[i] * FACTORS[i])) as f64;
+        let thinned = |i: usize| (foreground / (FACTORS[i] * FACTORS[i])) as f64;
         let fits = (0..FACTORS.len())
-            .find(|&i| predicted(i) <= PLAN * self.budget_ns)
+            .find(|&i| self.ns_per_px[i] * thinned(i) <= PLAN * self.budget_ns)
             .unwrap_or(FACTORS.len() - 1);
-        let probe = fits
-            .checked_sub(1)
-            .filter(|&i| self.unused[i] >= PROBE_AFTER && predicted(i) <= self.budget_ns);
+        let probe = fits.checked_sub(1).filter(|&i| {
+            let cost = self.ns_per_px[i].min(self.ns_per_px[fits]);
+            self.unused[i] >= PROBE_AFTER && cost * thinned(i) <= self.budget_ns
+        });
         FACTORS[probe.unwrap_or(fits)]
     }
 
     /// Learns from a frame of `foreground` pixels thinned at `factor` in
     /// `elapsed_ns`: a running average, or the frame's own cost when the
-    /// factor's estimate was stale.
+    /// factor's estimate was stale (a frame of fewer than
+    /// [`MIN_OBSERVED`] thinned pixels is only counted).
     pub fn observe(&mut self, factor: usize, foreground: usize, elapsed_ns: u64) {
         let Some(i) = FACTORS.iter().position(|&f| f == factor) else {
             return;
         };
-        let px = (foreground / (factor * factor)).max(1) as f64;
-        let cost = elapsed_ns as f64 / px;
+        self.frames[i] += 1;
+        let px = foreground / (factor * factor);
+        if px < MIN_OBSERVED {
+            return;
+        }
+        let cost = elapsed_ns as f64 / px as f64;
         self.ns_per_px[i] = if self.unused[i] >= PROBE_AFTER {
             cost
         } else {
             (1.0 - ALPHA) * self.ns_per_px[i] + ALPHA * cost
         };
-        self.frames[i] += 1;
         for (j, n) in self.unused.iter_mut().enumerate() {
             *n = if j == i { 0 } else { n.saturating_add(1) };
         }
@@ -138,10 +151,15 @@ mod tests {
     /// One slow frame (preempted: four times the cost) sets full
     /// resolution aside; after [`PROBE_AFTER`] frames at factor 2 one frame
     /// is thinned at full resolution again, and its cost brings it back.
-    /// A factor that would not fit even the whole budget is never tried.
+    /// So is it after a frame ten times slower, whose average is over the
+    /// whole budget (the probe is predicted at factor 2's fresh cost per
+    /// pixel). A factor that would not fit the whole budget at either cost
+    /// is never tried, and near-empty frames teach nothing.
     /// Seen failing with no probe (factor 2 for good), with the probe's
     /// cost averaged into the stale estimate instead of replacing it (back
-    /// to 2 after the probe), and with the probe not held to the budget.
+    /// to 2 after the probe), with the probe not held to the budget, with
+    /// the probe predicted at the stale cost alone (the ten-times frame),
+    /// and with near-empty frames observed.
     #[test]
     fn a_factor_set_aside_on_one_slow_frame_is_tried_again() {
         // 6 ms budget, 4.8 ms planned; 50 000 pixels at 70 ns: 3.5 ms.
@@ -163,12 +181,33 @@ mod tests {
         let n = u64::from(PROBE_AFTER);
         assert_eq!(s.frames(), [3 + 3 * n, n, 0]);
 
-        // Really 300 ns per pixel: 15 ms, over the whole budget.
+        // One frame ten times slower: 0.8 × 70 + 0.2 × 700 = 196 ns, 9.8 ms.
+        let mut s = Sampler::new(6000);
+        s.observe(1, 50_000, 3_500_000);
+        s.observe(1, 50_000, 35_000_000);
+        for _ in 0..PROBE_AFTER {
+            assert_eq!(s.factor(50_000), 2);
+            s.observe(2, 50_000, 875_000);
+        }
+        assert_eq!(s.factor(50_000), 1, "the probe after a ten-times frame");
+
+        // Really 300 ns per pixel at every factor: 15 ms at full
+        // resolution, over the whole budget.
         let mut s = Sampler::new(6000);
         s.observe(1, 50_000, 15_000_000);
         for _ in 0..3 * PROBE_AFTER {
             assert_eq!(s.factor(50_000), 2);
-            s.observe(2, 50_000, 875_000);
+            s.observe(2, 50_000, 3_750_000);
         }
+
+        // Empty frames (their time is the frame-wide passes) do not make
+        // full resolution look slow.
+        let mut s = Sampler::new(6000);
+        s.observe(1, 50_000, 3_500_000);
+        for _ in 0..10 {
+            s.observe(1, 0, 1_000_000);
+        }
+        assert_eq!(s.factor(50_000), 1);
+        assert_eq!(s.frames(), [11, 0, 0]);
     }
 }

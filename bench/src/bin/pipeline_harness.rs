@@ -41,7 +41,6 @@ fn run_json(cmd: &mut Command) -> Result<Value> {
     Ok(serde_json::from_str(line)?)
 }
 
-/// One run of the real pipeline; its report.
 /// Frames dropped anywhere, from a report's `frames` section.
 fn dropped(frames: &Value) -> f64 {
     frames["dropped_at"]
@@ -104,14 +103,14 @@ fn pipeline(
         std::fs::write(tmp("toml"), text)?;
         cmd.arg("--config").arg(tmp("toml"));
     }
-    let status = cmd.status()?;
-    if !status.success() {
-        bail!("skelstream run failed at {w}x{h}");
-    }
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+    let status = cmd.status();
+    let text = std::fs::read_to_string(&report);
     let _ = std::fs::remove_file(&report);
     let _ = std::fs::remove_file(tmp("toml"));
-    Ok(r)
+    if !status?.success() {
+        bail!("skelstream run failed at {w}x{h}");
+    }
+    Ok(serde_json::from_str(&text?)?)
 }
 
 /// The performance issue's allowance per hop between two stages, µs.
