@@ -34,6 +34,11 @@ const PRIOR_NS_PER_PX: f64 = 70.0;
 /// Weight of the newest frame in each factor's running cost.
 const ALPHA: f64 = 0.2;
 
+/// Mean deviations of the cost per pixel added to its mean when a frame
+/// is planned: frames of one factor vary (a CPU shared with the other
+/// stages), and a plan on the mean alone overruns on the slower half.
+const SPREAD: f64 = 2.0;
+
 /// Frames after which a factor's estimate is stale: the next frame it
 /// fits within the budget is thinned at it again (a second at 60 fps).
 pub const PROBE_AFTER: u32 = 60;
@@ -47,6 +52,8 @@ pub const MIN_OBSERVED: usize = 1024;
 pub struct Sampler {
     budget_ns: f64,
     ns_per_px: [f64; FACTORS.len()],
+    /// The running mean deviation of each factor's cost per pixel.
+    dev_per_px: [f64; FACTORS.len()],
     /// Frames since each factor last thinned one ([`PROBE_AFTER`] before
     /// its first: the prior is as stale as an old measurement).
     unused: [u32; FACTORS.len()],
@@ -59,6 +66,7 @@ impl Sampler {
         Sampler {
             budget_ns: budget_us as f64 * 1000.0,
             ns_per_px: [PRIOR_NS_PER_PX; FACTORS.len()],
+            dev_per_px: [0.0; FACTORS.len()],
             unused: [PROBE_AFTER; FACTORS.len()],
             frames: [0; FACTORS.len()],
         }
@@ -76,7 +84,8 @@ impl Sampler {
     }
 
     /// The factor for a frame of `foreground` pixels: the finest whose
-    /// predicted time fits the planned share of the budget (the coarsest
+    /// predicted time (at its mean cost per pixel plus [`SPREAD`] mean
+    /// deviations) fits the planned share of the budget (the coarsest
     /// when none does); or, once its estimate is stale, the next finer
     /// one when it fits the whole budget at the lower of its cost per
     /// pixel and the chosen factor's.
@@ -86,7 +95,10 @@ impl Sampler {
         }
         let thinned = |i: usize| (foreground / (FACTORS[i] * FACTORS[i])) as f64;
         let fits = (0..FACTORS.len())
-            .find(|&i| self.ns_per_px[i] * thinned(i) <= PLAN * self.budget_ns)
+            .find(|&i| {
+                (self.ns_per_px[i] + SPREAD * self.dev_per_px[i]) * thinned(i)
+                    <= PLAN * self.budget_ns
+            })
             .unwrap_or(FACTORS.len() - 1);
         let probe = fits.checked_sub(1).filter(|&i| {
             let cost = self.ns_per_px[i].min(self.ns_per_px[fits]);
@@ -109,11 +121,13 @@ impl Sampler {
             return;
         }
         let cost = elapsed_ns as f64 / px as f64;
-        self.ns_per_px[i] = if self.unused[i] >= PROBE_AFTER {
-            cost
+        if self.unused[i] >= PROBE_AFTER {
+            (self.ns_per_px[i], self.dev_per_px[i]) = (cost, 0.0);
         } else {
-            (1.0 - ALPHA) * self.ns_per_px[i] + ALPHA * cost
-        };
+            let dev = (cost - self.ns_per_px[i]).abs();
+            self.dev_per_px[i] = (1.0 - ALPHA) * self.dev_per_px[i] + ALPHA * dev;
+            self.ns_per_px[i] = (1.0 - ALPHA) * self.ns_per_px[i] + ALPHA * cost;
+        }
         for (j, n) in self.unused.iter_mut().enumerate() {
             *n = if j == i { 0 } else { n.saturating_add(1) };
         }
@@ -146,6 +160,25 @@ mod tests {
             s.observe(1, 60_000, 2_100_000);
         }
         assert_eq!(s.factor(60_000), 1);
+    }
+
+    /// A factor whose frames vary (50 and 90 ns per pixel in turn: a mean
+    /// of 70) is planned at its mean plus two deviations: 50 000 pixels
+    /// fit the plan at the mean (3.5 ms of 4.8) but not at the spread.
+    /// Seen failing with the plan on the mean alone.
+    #[test]
+    fn a_factor_whose_cost_varies_is_planned_with_its_spread() {
+        let mut s = Sampler::new(6000);
+        s.observe(1, 50_000, 3_500_000);
+        for k in 0..40 {
+            s.observe(1, 50_000, if k % 2 == 0 { 2_500_000 } else { 4_500_000 });
+        }
+        assert_eq!(s.factor(50_000), 2);
+        // Steady again: the spread decays, full resolution fits.
+        for _ in 0..40 {
+            s.observe(1, 50_000, 3_500_000);
+        }
+        assert_eq!(s.factor(50_000), 1);
     }
 
     /// One slow frame (preempted: four times the cost) sets full
