@@ -54,8 +54,9 @@ pub struct Sampler {
     ns_per_px: [f64; FACTORS.len()],
     /// The running mean deviation of each factor's cost per pixel.
     dev_per_px: [f64; FACTORS.len()],
-    /// Frames since each factor last thinned one ([`PROBE_AFTER`] before
-    /// its first: the prior is as stale as an old measurement).
+    /// Frames measured (of [`MIN_OBSERVED`] thinned pixels or more) since
+    /// each factor last measured one ([`PROBE_AFTER`] before its first:
+    /// the prior is as stale as an old measurement).
     unused: [u32; FACTORS.len()],
     frames: [u64; FACTORS.len()],
 }
