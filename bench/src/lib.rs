@@ -195,25 +195,41 @@ pub fn mask(name: &str, width: usize, height: usize) -> Result<Vec<u8>, String> 
 }
 
 /// The options of the pipeline harnesses: `--frames N --fps F --sizes
-/// WxH,... --out DIR`, with the binaries beside the running one.
+/// WxH,... --masks NAME,... --out DIR`, with the binaries beside the
+/// running one.
 #[derive(Clone, Debug)]
 pub struct HarnessOpts {
     pub frames: u64,
     pub fps: f64,
     pub sizes: Vec<(u32, u32)>,
+    /// Corpus masks (of [`MASKS`]) to run the pipeline on, besides the
+    /// synthetic source (`pipeline_harness`; `--masks none`: none).
+    pub masks: Vec<String>,
     pub out: std::path::PathBuf,
     pub bin: std::path::PathBuf,
 }
 
 impl HarnessOpts {
     /// The command line's options over the defaults `frames` and `sizes`
-    /// (60 fps, `bench/out`).
-    pub fn parse(frames: u64, sizes: &[(u32, u32)]) -> Result<HarnessOpts, String> {
+    /// (60 fps, `bench/out`, every mask if `masks`, else none and no
+    /// `--masks` option); on a bad option, a message and exit code 2.
+    pub fn parse_or_exit(frames: u64, sizes: &[(u32, u32)], masks: bool) -> HarnessOpts {
+        Self::parse(frames, sizes, masks).unwrap_or_else(|e| {
+            eprintln!("{e}");
+            std::process::exit(2)
+        })
+    }
+
+    fn parse(frames: u64, sizes: &[(u32, u32)], masks: bool) -> Result<HarnessOpts, String> {
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
         let mut o = HarnessOpts {
             frames,
             fps: 60.0,
             sizes: sizes.to_vec(),
+            masks: match masks {
+                true => MASKS.iter().map(|m| m.to_string()).collect(),
+                false => Vec::new(),
+            },
             out: "bench/out".into(),
             bin: exe.parent().ok_or("no binary directory")?.to_path_buf(),
         };
@@ -225,6 +241,16 @@ impl HarnessOpts {
                 "--frames" => o.frames = v.parse().map_err(|_| bad(&k, &v))?,
                 "--fps" => o.fps = v.parse().map_err(|_| bad(&k, &v))?,
                 "--out" => o.out = v.into(),
+                "--masks" if masks && v == "none" => o.masks.clear(),
+                "--masks" if masks => {
+                    o.masks = v.split(',').map(str::to_string).collect();
+                    if let Some(m) = o.masks.iter().find(|m| !MASKS.contains(&m.as_str())) {
+                        return Err(format!(
+                            "--masks: no mask {m} in the corpus ({})",
+                            MASKS.join(", ")
+                        ));
+                    }
+                }
                 "--sizes" => {
                     o.sizes = v
                         .split(',')

@@ -34,8 +34,8 @@ use skelstream_runtime::process::now_ns;
 
 type Opts = skelstream_bench::HarnessOpts;
 
-fn opts() -> Result<Opts> {
-    Opts::parse(3000, &[(640, 480), (1280, 720)]).map_err(anyhow::Error::msg)
+fn opts() -> Opts {
+    Opts::parse_or_exit(3000, &[(640, 480), (1280, 720)], false)
 }
 
 /// A hog: spins (`cpu`) or streams memory (`memory`) until `seconds`
@@ -308,7 +308,7 @@ fn main() -> Result<()> {
         );
         return hog(kind, secs.parse()?);
     }
-    let o = opts()?;
+    let o = opts();
     std::fs::create_dir_all(&o.out)?;
     let mut md = first_frames(&o)?;
     let run_seconds = o.frames as f64 / o.fps;

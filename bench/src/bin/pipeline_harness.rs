@@ -10,21 +10,30 @@
 //! its defaults choose (at 1280×720 the distance map's helper thread on
 //! the first CPU, above it the distance map itself there) and on one CPU
 //! (every stage on the last, one distance-map thread), side by side.
-//! Writes `pipeline.json`, `pipeline.md` and `pipeline.svg` into the
-//! output directory.
+//! Then, per resolution, the pipeline on each mask of the benchmark
+//! corpus (`skelstream_bench::MASKS`: sparse and dense figures, blobs,
+//! noise, thresholded photographs), fed as a y4m stream at the same rate,
+//! as a file or a camera would be (the default budgets, the stick figure):
+//! its drops and per-stage times on the masks that are not the synthetic
+//! figure. Writes `pipeline.json`, `pipeline.md` and `pipeline.svg` into
+//! the output directory.
 //!
-//! `cargo build --release --workspace --bins && target/release/pipeline_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--out bench/out]`
+//! `cargo build --release --workspace --bins && target/release/pipeline_harness [--frames N] [--fps F] [--sizes 640x480,1280x720] [--masks dense-figure,real-cameraman | none] [--out bench/out]`
 
-use std::process::Command;
+use std::io::Write;
+use std::process::{Command, Stdio};
 
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
 type Opts = skelstream_bench::HarnessOpts;
 
-fn opts() -> Result<Opts> {
-    Opts::parse(2000, &[(640, 480), (1280, 720), (1920, 1080), (3840, 2160)])
-        .map_err(anyhow::Error::msg)
+fn opts() -> Opts {
+    Opts::parse_or_exit(
+        2000,
+        &[(640, 480), (1280, 720), (1920, 1080), (3840, 2160)],
+        true,
+    )
 }
 
 fn run_json(cmd: &mut Command) -> Result<Value> {
@@ -109,6 +118,84 @@ fn pipeline(
     let _ = std::fs::remove_file(tmp("toml"));
     if !status?.success() {
         bail!("skelstream run failed at {w}x{h}");
+    }
+    Ok(serde_json::from_str(&text?)?)
+}
+
+/// Distinct frames of a corpus run: the mask shifted right by 0 to
+/// `SHIFTS - 1` pixels (wrapping), so that no two frames in a row are the
+/// same.
+const SHIFTS: usize = 16;
+
+/// The pipeline on the corpus mask `name` at `w × h`: `frames` gray frames
+/// (255 on the mask's foreground, shifted right by t mod [`SHIFTS`] px)
+/// written as y4m into `skelstream run --source y4m --silhouette
+/// threshold`, held to `fps` (`[source] pace`), with the stick figure and
+/// the budgets a file gets by default; its report.
+fn corpus(o: &Opts, (w, h): (u32, u32), name: &str, fps: f64, frames: u64) -> Result<Value> {
+    let (wu, hu) = (w as usize, h as usize);
+    let mask = skelstream_bench::mask(name, wu, hu).map_err(anyhow::Error::msg)?;
+    let shifted: Vec<Vec<u8>> = (0..SHIFTS)
+        .map(|s| {
+            let mut f = vec![0u8; wu * hu];
+            for (src, dst) in mask.chunks_exact(wu).zip(f.chunks_exact_mut(wu)) {
+                for (x, &m) in src.iter().enumerate() {
+                    dst[(x + s) % wu] = if m != 0 { 255 } else { 0 };
+                }
+            }
+            f
+        })
+        .collect();
+    let tmp = |ext: &str| {
+        std::env::temp_dir().join(format!(
+            "skel-harness-{}-{name}-{w}.{ext}",
+            std::process::id()
+        ))
+    };
+    let (report, config) = (tmp("json"), tmp("toml"));
+    std::fs::write(&config, "[source]\npace = true\nthreshold = 128\n")?;
+    let mut child = Command::new(o.bin.join("skelstream"))
+        .args([
+            "run",
+            "--quiet",
+            "--pipeline",
+            &format!("harness-{name}-{w}"),
+        ])
+        .args(["--ipc-prefix", "harness_", "--source", "y4m"])
+        .args(["--silhouette", "threshold", "--model", "stick-figure"])
+        .args(["--fps", &fps.to_string(), "--config"])
+        .arg(&config)
+        .arg("--report")
+        .arg(&report)
+        .stdin(Stdio::piped())
+        .spawn()
+        .context("skelstream run")?;
+    let stdin = child.stdin.take().context("no stdin")?;
+    let writer = std::thread::spawn(move || -> std::io::Result<()> {
+        let mut out = std::io::BufWriter::new(stdin);
+        writeln!(
+            out,
+            "YUV4MPEG2 W{w} H{h} F{}:1000 Ip A1:1 Cmono",
+            (fps * 1000.0).round()
+        )?;
+        for t in 0..frames as usize {
+            out.write_all(b"FRAME\n")?;
+            out.write_all(&shifted[t % SHIFTS])?;
+        }
+        out.flush()
+    });
+    let status = child.wait();
+    let written = writer.join();
+    let text = std::fs::read_to_string(&report);
+    let _ = std::fs::remove_file(&report);
+    let _ = std::fs::remove_file(&config);
+    if !status?.success() {
+        bail!("skelstream run failed on {name} at {w}x{h}");
+    }
+    match written {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => bail!("writing {name} at {w}x{h} into the pipeline: {e}"),
+        Err(_) => bail!("the writer of {name} panicked"),
     }
     Ok(serde_json::from_str(&text?)?)
 }
@@ -240,7 +327,7 @@ fn svg(rows: &[(String, [f64; 6])]) -> String {
 }
 
 fn main() -> Result<()> {
-    let o = opts()?;
+    let o = opts();
     std::fs::create_dir_all(&o.out)?;
     let bin = |n: &str| o.bin.join(n);
     for n in ["skelstream", "skelstream-source", "uds_pipeline", "wakeup"] {
@@ -327,11 +414,29 @@ fn main() -> Result<()> {
             "overload": {"fps": 2.0 * max_fps, "frames": over["frames"], "end_to_end": over["latency_us"]["end_to_end"]},
         }));
     }
+    let mut corpus_rows = Vec::new();
+    for &(w, h) in &o.sizes {
+        for name in &o.masks {
+            eprintln!(
+                "{w}x{h}: iceoryx2 pipeline on the {name} mask, {} frames at {} fps ...",
+                o.frames, o.fps
+            );
+            let r = corpus(&o, (w, h), name, o.fps, o.frames)?;
+            let mask =
+                skelstream_bench::mask(name, w as usize, h as usize).map_err(anyhow::Error::msg)?;
+            let foreground = mask.iter().filter(|&&m| m != 0).count() as f64 / mask.len() as f64;
+            corpus_rows.push(json!({
+                "mask": name, "width": w, "height": h, "foreground": foreground, "fps": o.fps,
+                "latency_us": r["latency_us"], "frames": r["frames"], "stages": r["stages"],
+            }));
+        }
+    }
     let report = json!({
         "machine": machine(),
         "note": "one run on a possibly shared machine: compare the ratios measured side by side, not the absolute times",
         "wakeup_floor_us": wake,
         "resolutions": results,
+        "corpus": corpus_rows,
     });
     std::fs::write(
         o.out.join("pipeline.json"),
@@ -384,6 +489,44 @@ fn main() -> Result<()> {
             dropped(&r["overload"]["frames"]),
             f(&r["overload"]["end_to_end"]["p99"]),
         );
+    }
+    if !corpus_rows.is_empty() {
+        md += "\nThe corpus masks through the pipeline (y4m, fixed threshold, the stick figure, the default budgets; compute p50 / p99 per stage, ms):\n\n\
+               | mask | resolution | foreground | fps | dropped | source | distmap | skeleton | tracker | end to end | hops p50 (µs) |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+        for r in &corpus_rows {
+            let l = &r["latency_us"];
+            let ms = |k: &str| {
+                format!(
+                    "{:.2} / {:.2}",
+                    f(&l[k]["p50"]) / 1e3,
+                    f(&l[k]["p99"]) / 1e3
+                )
+            };
+            let hops: Vec<String> = [
+                "source_to_distmap",
+                "distmap_to_skeleton",
+                "skeleton_to_tracker",
+            ]
+            .iter()
+            .map(|k| format!("{:.0}", f(&l[k]["p50"])))
+            .collect();
+            md += &format!(
+                "| {} | {}×{} | {:.0} % | {} | {} of {} | {} | {} | {} | {} | {} | {} |\n",
+                r["mask"].as_str().unwrap_or("?"),
+                r["width"],
+                r["height"],
+                100.0 * f(&r["foreground"]),
+                r["fps"],
+                dropped(&r["frames"]),
+                f(&r["frames"]["published"]),
+                ms("source"),
+                ms("distmap"),
+                ms("skeleton"),
+                ms("tracker"),
+                ms("end_to_end"),
+                hops.join(", "),
+            );
+        }
     }
     std::fs::write(o.out.join("pipeline.md"), &md)?;
     print!("{md}");
