@@ -1,15 +1,23 @@
 //! The floor every event-driven hop pays: one process waking another.
 //! A pipe ping-pong between two processes, pinned to the same core or to
 //! two cores, either back to back (busy) or after an idle gap like a frame
-//! period (the pipeline's case). Prints JSON: one-way latency quantiles
-//! (half the round trip), µs.
+//! period (the pipeline's case): one-way latency quantiles (half the
+//! round trip). Then one iceoryx2 hop alone, as the pipeline's stages make
+//! it but without their work: a `u64` sample loaned, written and sent, the
+//! event service's notifier notified, and the other process waking in
+//! poll(2) on its listener's descriptor (`skelstream_runtime::stage::wait`),
+//! draining it and receiving the sample, after the same idle gap: the
+//! one-way latency from before the send to after the receive (one
+//! CLOCK_MONOTONIC), and the sender's own time in `send` and in `notify`.
+//! Prints JSON, µs.
 //!
 //! `wakeup [--rounds N] [--gap-us G]`
 
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
+use iceoryx2::prelude::*;
 use skelstream_runtime::process::{cpu_count, now_ns, pin_to_cpu};
 
 fn echo(cpu: usize) -> Result<()> {
@@ -55,15 +63,155 @@ fn measure(
     }
     drop(to);
     child.wait()?;
+    Ok(quantiles(v))
+}
+
+/// p50, p90, p99 and max of `v` (ns), µs.
+fn quantiles(mut v: Vec<u64>) -> serde_json::Value {
     v.sort_unstable();
     let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1e3;
-    Ok(serde_json::json!({"p50": at(0.5), "p90": at(0.9), "p99": at(0.99), "max": at(1.0)}))
+    serde_json::json!({"p50": at(0.5), "p90": at(0.9), "p99": at(0.99), "max": at(1.0)})
+}
+
+/// Warm-up rounds left out of every measurement.
+const WARMUP: usize = 50;
+
+/// The iceoryx2 service of one measurement (publish-subscribe and event).
+fn iox_name(id: &str) -> Result<ServiceName> {
+    ServiceName::new(&format!("skelstream-wakeup/{id}")).map_err(|e| anyhow::anyhow!("{e:?}"))
+}
+
+/// The receiving side of the iceoryx2 hop, pinned to `cpu`: waits on the
+/// listener, drains it and takes the samples until `u64::MAX` comes, then
+/// prints the one-way latencies' quantiles.
+fn iox_echo(cpu: usize, id: &str) -> Result<()> {
+    pin_to_cpu(cpu)?;
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let name = iox_name(id)?;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<u64>()
+        .open()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let subscriber = ps
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .open()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let listener = event
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    println!("ready");
+    std::io::stdout().flush()?;
+    let mut v = Vec::new();
+    loop {
+        if skelstream_runtime::stage::wait(&[&listener], std::time::Duration::from_secs(10)) == 0 {
+            bail!("no sample in 10 s");
+        }
+        let _ = listener.try_wait(|_| {});
+        while let Some(s) = subscriber.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+            let sent = *s.payload();
+            if sent == u64::MAX {
+                v.drain(..WARMUP.min(v.len()));
+                println!("{}", quantiles(v));
+                return Ok(());
+            }
+            v.push(now_ns() - sent);
+        }
+    }
+}
+
+/// One iceoryx2 hop from `here` to `there` after `gap_us` of idle, `rounds`
+/// times: the one-way latency and the sender's `send` and `notify`.
+fn iox_measure(
+    exe: &std::path::Path,
+    here: usize,
+    there: usize,
+    rounds: usize,
+    gap_us: u64,
+) -> Result<serde_json::Value> {
+    pin_to_cpu(here)?;
+    let id = format!("{}-{here}-{there}-{gap_us}", std::process::id());
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let name = iox_name(&id)?;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<u64>()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publisher = ps
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let notifier = event
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let mut child = Command::new(exe)
+        .args(["--iox-echo", &there.to_string(), &id])
+        .stdout(Stdio::piped())
+        .spawn()?;
+    let mut from = std::io::BufReader::new(child.stdout.take().context("stdout")?);
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut from, &mut line)?;
+    if line.trim() != "ready" {
+        bail!("the iceoryx2 echo did not start: {line:?}");
+    }
+    let (mut send, mut notify) = (Vec::with_capacity(rounds), Vec::with_capacity(rounds));
+    let hop = |value: u64| -> Result<(u64, u64)> {
+        let t0 = now_ns();
+        let sample = publisher
+            .loan_uninit()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .write_payload(if value == 0 { t0 } else { value });
+        sample.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let t1 = now_ns();
+        notifier.notify().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        Ok((t1 - t0, now_ns() - t1))
+    };
+    for k in 0..rounds + WARMUP {
+        std::thread::sleep(std::time::Duration::from_micros(gap_us));
+        let (s, n) = hop(0)?;
+        if k >= WARMUP {
+            send.push(s);
+            notify.push(n);
+        }
+    }
+    // Long enough for the last sample to be taken before the end marker.
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    hop(u64::MAX)?;
+    line.clear();
+    std::io::BufRead::read_line(&mut from, &mut line)?;
+    if !child.wait()?.success() {
+        bail!("the iceoryx2 echo failed");
+    }
+    let one_way: serde_json::Value = serde_json::from_str(line.trim())?;
+    Ok(
+        serde_json::json!({"one_way": one_way, "send": quantiles(send), "notify": quantiles(notify)}),
+    )
 }
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).is_some_and(|a| a == "--echo") {
         return echo(args[2].parse()?);
+    }
+    if args.get(1).is_some_and(|a| a == "--iox-echo") {
+        return iox_echo(args[2].parse()?, &args[3]);
     }
     let get = |k: &str, d: u64| -> u64 {
         args.iter()
@@ -83,6 +231,10 @@ fn main() -> Result<()> {
         out.insert(
             format!("{name}_after_{gap}us_idle"),
             measure(&exe, a, b, rounds, gap)?,
+        );
+        out.insert(
+            format!("iceoryx2_{name}_after_{gap}us_idle"),
+            iox_measure(&exe, a, b, rounds, gap)?,
         );
     }
     println!("{}", serde_json::Value::Object(out));
