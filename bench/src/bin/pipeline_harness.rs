@@ -207,6 +207,19 @@ fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
 }
 
+/// The three hops' p50s of a report's `latency_us`, µs.
+fn hops(l: &Value) -> String {
+    [
+        "source_to_distmap",
+        "distmap_to_skeleton",
+        "skeleton_to_tracker",
+    ]
+    .iter()
+    .map(|k| format!("{:.0}", f(&l[k]["p50"])))
+    .collect::<Vec<_>>()
+    .join(", ")
+}
+
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .unwrap_or_default()
@@ -452,14 +465,6 @@ fn main() -> Result<()> {
     );
     for r in &results {
         let l = &r["iceoryx2"]["latency_us"];
-        let hops: Vec<String> = [
-            "source_to_distmap",
-            "distmap_to_skeleton",
-            "skeleton_to_tracker",
-        ]
-        .iter()
-        .map(|k| format!("{:.0}", f(&l[k]["p50"])))
-        .collect();
         let (paced, one) = (&r["in_process_paced"], &r["iceoryx2_one_cpu"]);
         // The performance issue's bound: the paced in-process source and
         // frame-to-pose p50 and three hops of 25 µs.
@@ -482,7 +487,7 @@ fn main() -> Result<()> {
             f(&r["sockets"]["end_to_end"]["p50"]),
             f(&r["sockets"]["end_to_end"]["p99"]),
             f(&r["sockets"]["end_to_end"]["p50"]) / f(&l["end_to_end"]["p50"]),
-            hops.join(", "),
+            hops(l),
             dropped(&r["iceoryx2"]["frames"]),
             f(&r["max_sustainable_fps"]),
             f(&r["overload"]["fps"]),
@@ -502,14 +507,6 @@ fn main() -> Result<()> {
                     f(&l[k]["p99"]) / 1e3
                 )
             };
-            let hops: Vec<String> = [
-                "source_to_distmap",
-                "distmap_to_skeleton",
-                "skeleton_to_tracker",
-            ]
-            .iter()
-            .map(|k| format!("{:.0}", f(&l[k]["p50"])))
-            .collect();
             md += &format!(
                 "| {} | {}×{} | {:.0} % | {} | {} of {} | {} | {} | {} | {} | {} | {} |\n",
                 r["mask"].as_str().unwrap_or("?"),
@@ -524,7 +521,7 @@ fn main() -> Result<()> {
                 ms("skeleton"),
                 ms("tracker"),
                 ms("end_to_end"),
-                hops.join(", "),
+                hops(l),
             );
         }
     }

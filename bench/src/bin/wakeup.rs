@@ -77,8 +77,34 @@ fn quantiles(mut v: Vec<u64>) -> serde_json::Value {
 const WARMUP: usize = 50;
 
 /// The iceoryx2 service of one measurement (publish-subscribe and event).
-fn iox_name(id: &str) -> Result<ServiceName> {
-    ServiceName::new(&format!("skelstream-wakeup/{id}")).map_err(|e| anyhow::anyhow!("{e:?}"))
+/// An iceoryx2 result as anyhow's (its errors are `Debug` only).
+fn iox<T, E: std::fmt::Debug>(r: Result<T, E>) -> Result<T> {
+    r.map_err(|e| anyhow::anyhow!("{e:?}"))
+}
+
+type PubSub =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, u64, ()>;
+type Events = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// The node and the two iceoryx2 services (publish-subscribe of a `u64`
+/// and its event) of one measurement, `id`: created by the sender, opened
+/// by the receiver.
+fn iox_services(id: &str, create: bool) -> Result<(Node<ipc::Service>, PubSub, Events)> {
+    let node = iox(NodeBuilder::new().create::<ipc::Service>())?;
+    let name = iox(ServiceName::new(&format!("skelstream-wakeup/{id}")))?;
+    let ps = node.service_builder(&name).publish_subscribe::<u64>();
+    let ps = if create {
+        iox(ps.create())?
+    } else {
+        iox(ps.open())?
+    };
+    let event = node.service_builder(&name).event();
+    let event = if create {
+        iox(event.create())?
+    } else {
+        iox(event.open())?
+    };
+    Ok((node, ps, event))
 }
 
 /// The receiving side of the iceoryx2 hop, pinned to `cpu`: waits on the
@@ -86,28 +112,9 @@ fn iox_name(id: &str) -> Result<ServiceName> {
 /// prints the one-way latencies' quantiles.
 fn iox_echo(cpu: usize, id: &str) -> Result<()> {
     pin_to_cpu(cpu)?;
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let name = iox_name(id)?;
-    let ps = node
-        .service_builder(&name)
-        .publish_subscribe::<u64>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let subscriber = ps
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let event = node
-        .service_builder(&name)
-        .event()
-        .open()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let listener = event
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let (_node, ps, event) = iox_services(id, false)?;
+    let subscriber = iox(ps.subscriber_builder().create())?;
+    let listener = iox(event.listener_builder().create())?;
     println!("ready");
     std::io::stdout().flush()?;
     let mut v = Vec::new();
@@ -116,7 +123,7 @@ fn iox_echo(cpu: usize, id: &str) -> Result<()> {
             bail!("no sample in 10 s");
         }
         let _ = listener.try_wait(|_| {});
-        while let Some(s) = subscriber.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+        while let Some(s) = iox(subscriber.receive())? {
             let sent = *s.payload();
             if sent == u64::MAX {
                 v.drain(..WARMUP.min(v.len()));
@@ -139,28 +146,9 @@ fn iox_measure(
 ) -> Result<serde_json::Value> {
     pin_to_cpu(here)?;
     let id = format!("{}-{here}-{there}-{gap_us}", std::process::id());
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let name = iox_name(&id)?;
-    let ps = node
-        .service_builder(&name)
-        .publish_subscribe::<u64>()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let publisher = ps
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let event = node
-        .service_builder(&name)
-        .event()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let notifier = event
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let (_node, ps, event) = iox_services(&id, true)?;
+    let publisher = iox(ps.publisher_builder().create())?;
+    let notifier = iox(event.notifier_builder().create())?;
     let mut child = Command::new(exe)
         .args(["--iox-echo", &there.to_string(), &id])
         .stdout(Stdio::piped())
@@ -174,13 +162,11 @@ fn iox_measure(
     let (mut send, mut notify) = (Vec::with_capacity(rounds), Vec::with_capacity(rounds));
     let hop = |value: u64| -> Result<(u64, u64)> {
         let t0 = now_ns();
-        let sample = publisher
-            .loan_uninit()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-            .write_payload(if value == 0 { t0 } else { value });
-        sample.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let sample =
+            iox(publisher.loan_uninit())?.write_payload(if value == 0 { t0 } else { value });
+        iox(sample.send())?;
         let t1 = now_ns();
-        notifier.notify().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        iox(notifier.notify())?;
         Ok((t1 - t0, now_ns() - t1))
     };
     for k in 0..rounds + WARMUP {
