@@ -226,10 +226,11 @@ impl HarnessOpts {
             frames,
             fps: 60.0,
             sizes: sizes.to_vec(),
-            masks: match masks {
-                true => MASKS.iter().map(|m| m.to_string()).collect(),
-                false => Vec::new(),
-            },
+            masks: MASKS
+                .iter()
+                .filter(|_| masks)
+                .map(|m| m.to_string())
+                .collect(),
             out: "bench/out".into(),
             bin: exe.parent().ok_or("no binary directory")?.to_path_buf(),
         };

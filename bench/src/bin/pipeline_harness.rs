@@ -127,14 +127,20 @@ fn pipeline(
 /// same.
 const SHIFTS: usize = 16;
 
-/// The pipeline on the corpus mask `name` at `w × h`: `frames` gray frames
-/// (255 on the mask's foreground, shifted right by t mod [`SHIFTS`] px)
-/// written as y4m into `skelstream run --source y4m --silhouette
-/// threshold`, held to `fps` (`[source] pace`), with the stick figure and
-/// the budgets a file gets by default; its report.
-fn corpus(o: &Opts, (w, h): (u32, u32), name: &str, fps: f64, frames: u64) -> Result<Value> {
+/// The pipeline on `mask`, the corpus mask `name` at `w × h`: `frames`
+/// gray frames (255 on the mask's foreground, shifted right by t mod
+/// [`SHIFTS`] px) written as y4m into `skelstream run --source y4m
+/// --silhouette threshold`, held to `fps` (`[source] pace`), with the
+/// stick figure and the budgets a file gets by default; its report.
+fn corpus(
+    o: &Opts,
+    (w, h): (u32, u32),
+    name: &str,
+    mask: &[u8],
+    fps: f64,
+    frames: u64,
+) -> Result<Value> {
     let (wu, hu) = (w as usize, h as usize);
-    let mask = skelstream_bench::mask(name, wu, hu).map_err(anyhow::Error::msg)?;
     let shifted: Vec<Vec<u8>> = (0..SHIFTS)
         .map(|s| {
             let mut f = vec![0u8; wu * hu];
@@ -434,9 +440,9 @@ fn main() -> Result<()> {
                 "{w}x{h}: iceoryx2 pipeline on the {name} mask, {} frames at {} fps ...",
                 o.frames, o.fps
             );
-            let r = corpus(&o, (w, h), name, o.fps, o.frames)?;
             let mask =
                 skelstream_bench::mask(name, w as usize, h as usize).map_err(anyhow::Error::msg)?;
+            let r = corpus(&o, (w, h), name, &mask, o.fps, o.frames)?;
             let foreground = mask.iter().filter(|&&m| m != 0).count() as f64 / mask.len() as f64;
             corpus_rows.push(json!({
                 "mask": name, "width": w, "height": h, "foreground": foreground, "fps": o.fps,

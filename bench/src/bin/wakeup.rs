@@ -76,7 +76,6 @@ fn quantiles(mut v: Vec<u64>) -> serde_json::Value {
 /// Warm-up rounds left out of every measurement.
 const WARMUP: usize = 50;
 
-/// The iceoryx2 service of one measurement (publish-subscribe and event).
 /// An iceoryx2 result as anyhow's (its errors are `Debug` only).
 fn iox<T, E: std::fmt::Debug>(r: Result<T, E>) -> Result<T> {
     r.map_err(|e| anyhow::anyhow!("{e:?}"))
@@ -160,10 +159,10 @@ fn iox_measure(
         bail!("the iceoryx2 echo did not start: {line:?}");
     }
     let (mut send, mut notify) = (Vec::with_capacity(rounds), Vec::with_capacity(rounds));
-    let hop = |value: u64| -> Result<(u64, u64)> {
+    // A sample of its send time, or `value` (the end marker).
+    let hop = |value: Option<u64>| -> Result<(u64, u64)> {
         let t0 = now_ns();
-        let sample =
-            iox(publisher.loan_uninit())?.write_payload(if value == 0 { t0 } else { value });
+        let sample = iox(publisher.loan_uninit())?.write_payload(value.unwrap_or(t0));
         iox(sample.send())?;
         let t1 = now_ns();
         iox(notifier.notify())?;
@@ -171,7 +170,7 @@ fn iox_measure(
     };
     for k in 0..rounds + WARMUP {
         std::thread::sleep(std::time::Duration::from_micros(gap_us));
-        let (s, n) = hop(0)?;
+        let (s, n) = hop(None)?;
         if k >= WARMUP {
             send.push(s);
             notify.push(n);
@@ -179,7 +178,7 @@ fn iox_measure(
     }
     // Long enough for the last sample to be taken before the end marker.
     std::thread::sleep(std::time::Duration::from_millis(20));
-    hop(u64::MAX)?;
+    hop(Some(u64::MAX))?;
     line.clear();
     std::io::BufRead::read_line(&mut from, &mut line)?;
     if !child.wait()?.success() {
