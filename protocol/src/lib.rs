@@ -387,7 +387,8 @@ pub mod pose_flags {
     /// The fit stopped at the tracker's `budget_us` (its best pose then).
     pub const CUT: u32 = 1;
     /// The model's scale is still being estimated (`[tracker] calibrate`,
-    /// its first frames): no fit was made.
+    /// its first frames): the pose, if any, is fitted at a provisional
+    /// scale (the median of the frames measured so far).
     pub const CALIBRATING: u32 = 2;
 }
 

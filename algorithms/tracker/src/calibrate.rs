@@ -12,8 +12,10 @@
 //! and the ratio is taken against that, on the frames whose skeleton shows
 //! every limb apart (as many ends as the figure's). [`Calibrator`] takes the median of the ratio over the
 //! first frames (robust to a frame with limbs together, a spur, a missing
-//! limb), then refines it slowly from the frames the tracker tracked, a
-//! median over a window of them, a fraction of the way each time.
+//! limb; meanwhile each frame is fitted at the median of those so far,
+//! provisional), then refines it slowly from the frames the tracker
+//! tracked, a median over a window of them, a fraction of the way each
+//! time.
 
 use skelstream_distmap::{Mask, Method, Spacing, distance_map};
 use skelstream_model::Model;
@@ -150,9 +152,11 @@ pub const RANGE: (f64, f64) = (0.2, 5.0);
 /// What a frame did to the estimate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Step {
-    /// Still gathering the first frames: no scale yet.
+    /// No frame measured yet: no scale.
     Gathering,
-    /// The scale is this, and changed with this frame.
+    /// The scale is this, and changed with this frame (while the first
+    /// frames are gathered, [`Calibrator::settled`] false, the median of
+    /// those so far: provisional).
     Changed(f64),
     /// The scale is this, unchanged.
     Kept(f64),
@@ -169,6 +173,8 @@ pub struct Calibrator {
     next: usize,
     since: usize,
     scale: Option<f64>,
+    /// The first estimate is made (its frames gathered).
+    settled: bool,
 }
 
 impl Calibrator {
@@ -183,6 +189,7 @@ impl Calibrator {
             next: 0,
             since: 0,
             scale: None,
+            settled: false,
         }
     }
 
@@ -205,8 +212,15 @@ impl Calibrator {
         }
     }
 
+    /// The scale: provisional until [`Calibrator::settled`].
     pub fn scale(&self) -> Option<f64> {
         self.scale
+    }
+
+    /// Whether the first estimate is made: the first frames
+    /// ([`FIRST_FRAMES`] of them measured) are gathered.
+    pub fn settled(&self) -> bool {
+        self.settled
     }
 
     fn median(&mut self) -> f64 {
@@ -224,26 +238,38 @@ impl Calibrator {
         if let Some((figure, ends)) = &mut self.figure {
             if end_count(graph) != *ends {
                 reference = None;
-            } else if let (Some(_), Some(q)) = (self.scale, tracked) {
+            } else if let (true, Some(q)) = (self.settled, tracked) {
                 reference = figure.measure(q).map(|(l, _)| l);
             }
         }
         let ratio = reference.map_or(f64::NAN, |r| graph_length(graph) / r);
         let usable = ratio.is_finite() && ratio >= RANGE.0 && ratio <= RANGE.1;
         let tracked = tracked.is_some();
-        match self.scale {
-            None => {
-                if usable {
-                    self.ratios.push(ratio);
-                }
-                if self.ratios.len() < FIRST_FRAMES {
-                    return Step::Gathering;
-                }
-                let s = self.median();
-                self.scale = Some(s);
-                self.ratios.clear();
-                Step::Changed(s)
+        if !self.settled {
+            // The median of the frames so far, provisional: the poses
+            // of the first frames are fitted at it rather than not
+            // at all (they were lost, and the fit after them started
+            // from the initial pose, far from the subject's).
+            if usable {
+                self.ratios.push(ratio);
             }
+            if self.ratios.is_empty() {
+                return Step::Gathering;
+            }
+            let s = self.median();
+            if self.ratios.len() >= FIRST_FRAMES {
+                self.settled = true;
+                self.ratios.clear();
+            }
+            if self.scale == Some(s) {
+                return Step::Kept(s);
+            }
+            self.scale = Some(s);
+            return Step::Changed(s);
+        }
+        // Settled: the scale was set with the frames gathered.
+        match self.scale {
+            None => Step::Gathering,
             Some(s) => {
                 if !(usable && tracked) {
                     return Step::Kept(s);

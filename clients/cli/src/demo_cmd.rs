@@ -278,7 +278,8 @@ pub fn run(args: Args) -> Result<()> {
             tracker.rescale(&model, s);
         }
         if step == Some(Step::Gathering) {
-            // No scale yet: no pose (counted as not tracked).
+            // No frame measured yet: no scale, no pose (counted as not
+            // tracked).
             tracker.result.tracked = false;
             tracker.result.params.copy_from_slice(&model.initial());
         } else {

@@ -114,10 +114,17 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
                 .and_then(|()| Map::new(s.payload(), h.width as usize, h.height as usize))
         });
         let previous = last_tracked.then_some(&tracker.result.params[..]);
+        let gathering = calibrator.as_ref().is_some_and(|c| !c.settled());
         let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
         if let Some(Step::Changed(s)) = step {
             tracker.rescale(&nominal, s);
             writer.rescale(&nominal, s);
+        }
+        // Logged when the first estimate is made, and at each refinement.
+        let settled = calibrator.as_ref().is_some_and(|c| c.settled());
+        if let (Some(Step::Changed(s) | Step::Kept(s)), true) = (step, settled)
+            && (gathering || matches!(step, Some(Step::Changed(_))))
+        {
             tracing::info!(
                 scale = s,
                 frame = head.seq,
@@ -131,9 +138,11 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             let left = budget_ns.saturating_sub(spent + margin_ns as u64);
             std::time::Instant::now() + std::time::Duration::from_nanos(left)
         }));
-        writer.calibrating = step == Some(Step::Gathering);
+        // Until the first estimate is made, poses are fitted at the
+        // provisional scale and flagged; before any frame is measured, no
+        // scale: no pose.
+        writer.calibrating = calibrator.is_some() && !settled;
         let r = if step == Some(Step::Gathering) {
-            // No scale yet: no pose.
             tracker.result.tracked = false;
             &tracker.result
         } else {

@@ -1216,12 +1216,14 @@ fn replays_are_deterministic_and_follow_the_recording() {
 }
 
 /// `[tracker] calibrate`: a subject drawn at 0.7 and 1.2 of arm3's size
-/// (`[source] scale`) is tracked by the pipeline once the tracker has
-/// estimated the scale from the first skeletons: its first poses are
-/// `lost` while it gathers them (the report's figures include them), then,
-/// from the 30th frame on (as `record` saw the poses and their truths),
-/// the joint RMSE and effector errors are those of a tracker of the right
-/// size. Seen failing with `calibrate = false` (the nominal links).
+/// (`[source] scale`) is tracked by the pipeline as the tracker estimates
+/// the scale from the first skeletons: while it gathers them its poses
+/// are flagged `calibrating` and fitted at the median of the frames so
+/// far (each within 5 % of the drawn scale, tracked), then, from the 30th
+/// frame on (as `record` saw the poses and their truths), the joint RMSE
+/// and effector errors are those of a tracker of the right size. Seen
+/// failing with `calibrate = false` (the nominal links), and with the
+/// first frames not fitted (their poses `lost`, as before 2026-12-22).
 #[test]
 fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
     let dir = scratch_dir("pipeline-calibrate");
@@ -1303,10 +1305,11 @@ fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
                 "captured {wall}, now {now}"
             );
         }
-        // The first frames gather the scale: their poses say so. The
-        // scale is known at the tracker's 10th frame: seq 9, or a few
-        // later when a frame of the start was dropped before it (seen
-        // once in a loaded CI run: still calibrating at seq 9).
+        // The first frames gather the scale: their poses say so, fitted
+        // at the scale so far. The scale is settled at the tracker's 10th
+        // frame: seq 9, or a few later when a frame of the start was
+        // dropped before it (seen once in a loaded CI run: still
+        // calibrating at seq 9).
         let known = lines
             .iter()
             .find(|p| p["calibrating"] != true)
@@ -1316,8 +1319,11 @@ fn a_subject_of_unknown_size_is_tracked_once_calibrated() {
         for p in &lines {
             let gathering = p["seq"].as_u64().unwrap() < known;
             assert_eq!(p["calibrating"] == true, gathering, "{p}");
+            let s = p["scale"].as_f64().unwrap();
             assert!(
-                !gathering || (p["scale"] == 1.0 && p["status"] == "lost"),
+                !gathering
+                    || ((s / scale - 1.0).abs() < 0.05
+                        && (p["status"] == "tracked" || p["status"] == "reacquired")),
                 "{p}"
             );
         }

@@ -23,6 +23,10 @@ struct Calibrated {
     /// the 30th, and the tracked share of them.
     rmse_deg: f64,
     tracked: f64,
+    /// The same over the first 30 frames (the first estimate's and the
+    /// frames right after it).
+    early_rmse_deg: f64,
+    early_tracked: f64,
 }
 
 /// How the tracker learns the size.
@@ -55,19 +59,23 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let (mut first, mut last_tracked) = (None, false);
     let (mut sq, mut count, mut tracked, mut scored) = (0.0, 0, 0, 0);
+    let (mut early_sq, mut early_count, mut early_tracked) = (0.0, 0, 0);
     for t in 0..frames {
         tr.params(t, &mut truth);
         radii(&m, &style, 42, t, &mut r);
         r.iter_mut().for_each(|r| *r *= scale);
         let (graph, map) = rendered.frame(&drawn, &truth, &r);
+        let gathering = !calibrator.settled();
         let step = if size == Size::Calibrated {
             calibrator.observe(graph, last_tracked.then_some(&tracker.result.params[..]))
         } else {
             Step::Kept(1.0)
         };
         if let Step::Changed(s) = step {
-            first.get_or_insert(s);
             tracker.rescale(&m, s);
+        }
+        if gathering && calibrator.settled() {
+            first = calibrator.scale();
         }
         if step == Step::Gathering {
             assert!(t < FIRST_FRAMES, "frame {t}: still gathering");
@@ -77,6 +85,13 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         let res = tracker.track_with_map(graph, Some(&map));
         last_tracked = res.tracked;
         if t < 30 {
+            early_tracked += res.tracked as usize;
+            for (j, (a, b)) in m.joints.iter().zip(res.params.iter().zip(&truth)) {
+                if j.kind == JointKind::Revolute {
+                    early_sq += (a - b).powi(2);
+                    early_count += 1;
+                }
+            }
             continue;
         }
         scored += 1;
@@ -93,6 +108,8 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         last: calibrator.scale().unwrap_or(1.0),
         rmse_deg: (sq / count as f64).sqrt(),
         tracked: tracked as f64 / scored as f64,
+        early_rmse_deg: (early_sq / early_count.max(1) as f64).sqrt(),
+        early_tracked: early_tracked as f64 / 30.0,
     }
 }
 
@@ -178,6 +195,36 @@ fn a_calibrated_arm_tracks_as_well_as_one_of_known_size() {
             if scale >= 1.0 {
                 assert!(c.rmse_deg <= 1.5 * nominal.rmse_deg, "{what}");
             }
+        }
+    }
+}
+
+/// While the first estimate gathers its frames, each frame is fitted at
+/// the median of the frames so far: the first 30 frames of a subject at
+/// 0.7 and 1.3 of the model's size are all tracked, within 1.5× (and
+/// 0.3°) of the joint RMSE of the same frames with the size known
+/// (0.12–0.89° against 0.12–0.91°). Seen failing with the first frames
+/// not fitted, as before 2026-12-22 (arm2 at 0.7: 70 % of them tracked),
+/// and with the provisional scale not applied to the tracker (the
+/// provisional changes reported `Kept`: arm2 at 0.7, 24°).
+#[test]
+fn the_first_frames_are_tracked_at_a_provisional_scale() {
+    for name in ["arm2", "arm3", "stick-figure"] {
+        for scale in [0.7, 1.3] {
+            let c = calibrated_run(name, scale, Size::Calibrated, 30);
+            let known = calibrated_run(name, scale, Size::Known, 30);
+            let what = format!(
+                "{name} at {scale}: first 30 frames {:.2}° ({:.1} % tracked); size known {:.2}° ({:.1} %)",
+                c.early_rmse_deg,
+                100.0 * c.early_tracked,
+                known.early_rmse_deg,
+                100.0 * known.early_tracked
+            );
+            assert!(c.early_tracked >= known.early_tracked.min(1.0), "{what}");
+            assert!(
+                c.early_rmse_deg <= 1.5 * known.early_rmse_deg + 0.3,
+                "{what}"
+            );
         }
     }
 }
