@@ -78,14 +78,17 @@ pub struct CleanupParams {
 impl CleanupParams {
     /// The background method's clean-up: gaps of up to 5 px closed, then
     /// specks, hairs and lumps thinner than 5 px opened away, holes up
-    /// to 400 px filled, components under 200 px removed. (An opening of
+    /// to 100 px filled, components under 200 px removed. (An opening of
     /// radius 1 left lumps on the outline that the skeleton followed:
     /// arm3 over a texture with noise σ 8 went from 11.8° to 1.2° joint
-    /// RMSE with radius 2.)
+    /// RMSE with radius 2. Holes up to 400 px filled the figure's own
+    /// gaps, the triangle between a forearm across the torso and its
+    /// upper arm: the stick figure over a texture at 3.8° joint RMSE
+    /// against 1.0° with 100.)
     pub const BACKGROUND: Cleanup = Cleanup {
         open_radius: 2,
         close_radius: 2,
-        max_hole_area: 400,
+        max_hole_area: 100,
         min_area: 200,
         keep: crate::cleanup::Keep::All,
     };

@@ -94,3 +94,112 @@ impl Segmenter {
         Segmented::Mask(self.cleaner.apply(mask))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::appearance::Scene;
+    use crate::synthetic::{Trajectory, radii, render};
+    use skelstream_model::Model;
+    use skelstream_model::kinematics::Frame;
+
+    /// The enclosed background regions of `mask` (4-connected, not
+    /// reaching the border), as lists of pixel indices.
+    fn holes(mask: &[u8], w: usize, h: usize) -> Vec<Vec<usize>> {
+        let mut seen = vec![false; w * h];
+        let mut out = Vec::new();
+        for start in 0..w * h {
+            if mask[start] != 0 || seen[start] {
+                continue;
+            }
+            let (mut region, mut stack, mut border) = (Vec::new(), vec![start], false);
+            seen[start] = true;
+            while let Some(i) = stack.pop() {
+                region.push(i);
+                let (x, y) = (i % w, i / w);
+                border |= x == 0 || y == 0 || x == w - 1 || y == h - 1;
+                let near = [
+                    (x > 0).then(|| i - 1),
+                    (x + 1 < w).then(|| i + 1),
+                    (y > 0).then(|| i - w),
+                    (y + 1 < h).then(|| i + w),
+                ];
+                for j in near.into_iter().flatten() {
+                    if mask[j] == 0 && !seen[j] {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+            if !border {
+                out.push(region);
+            }
+        }
+        out
+    }
+
+    /// The background method's clean-up keeps the figure's own gaps: the
+    /// triangle between a forearm across the torso and its upper arm is
+    /// a hole of the figure, not of the segmentation, and the skeleton
+    /// needs it to see the forearm. Seen failing with holes up to 400 px
+    /// filled (the default before: the stick figure's elbows at 7° over
+    /// those frames, 3.8° joint RMSE against 1.0°).
+    #[test]
+    fn the_figures_own_holes_are_kept() {
+        let model = Model::load("stick-figure").unwrap();
+        let (w, h) = (640, 480);
+        let params = Params {
+            silhouette: Silhouette::Background,
+            noise_sigma: 8.0,
+            ..Params::default()
+        };
+        let style = params.style();
+        let mut scene = Scene::from_params(&params, w, h).unwrap();
+        let mut seg = Segmenter::new(&params, w, h).unwrap();
+        let traj = Trajectory::new(&model, &style, params.seed);
+        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
+        let mut frames = vec![Frame::default(); model.dof()];
+        let (mut fig, mut gray, mut mask) = (vec![0u8; w * h], vec![0u8; w * h], vec![0u8; w * h]);
+        let empty = params.background.bootstrap_frames as usize;
+        for t in 0..empty {
+            scene.draw(None, t, &mut gray);
+            seg.segment(&gray, w, &mut mask);
+        }
+        let (mut checked, mut kept) = (0, 0);
+        for t in 0..240 {
+            traj.params(t, &mut q);
+            radii(&model, &style, params.seed, t, &mut r);
+            render(&model, &q, &r, &mut frames, &mut fig, w, h);
+            scene.draw(Some(&fig), t + empty, &mut gray);
+            assert!(matches!(
+                seg.segment(&gray, w, &mut mask),
+                Segmented::Mask(_)
+            ));
+            // Holes wider than the closing fills (radius 2): their core,
+            // the pixels with a 5×5 square of background about them, at
+            // least 10 px. Kept: most of the core still background.
+            for hole in holes(&fig, w, h) {
+                let core: Vec<usize> = hole
+                    .into_iter()
+                    .filter(|&i| {
+                        let (x, y) = ((i % w) as isize, (i / w) as isize);
+                        let inside = x >= 2 && y >= 2 && x + 2 < w as isize && y + 2 < h as isize;
+                        inside
+                            && (-2..=2).all(|dy| {
+                                (-2..=2)
+                                    .all(|dx| fig[((y + dy) as usize) * w + (x + dx) as usize] == 0)
+                            })
+                    })
+                    .collect();
+                if core.len() < 10 {
+                    continue;
+                }
+                checked += 1;
+                let open = core.iter().filter(|&&i| mask[i] == 0).count();
+                kept += (2 * open >= core.len()) as usize;
+            }
+        }
+        assert!(checked >= 20, "the sequence has holes to check: {checked}");
+        assert_eq!(kept, checked, "holes of the figure filled by the clean-up");
+    }
+}

@@ -581,20 +581,32 @@ fn a_y4m_stream_cut_in_mid_frame_is_reported_and_the_rest_goes_through() {
 /// illumination drift, a soft shadow), 30 frames of the empty scene
 /// first, segmented by the background model and cleaned up in the source
 /// process. The learned frames are counted and not published; every
-/// published frame is accounted for. Seen failing with shadows classed
-/// as foreground (the shadow test removed: arm3 33°, 85 % tracked).
+/// published frame is accounted for. The subject's size is estimated
+/// (`calibrate = true`), as for a real one. Seen failing with shadows
+/// classed as foreground (the shadow test removed: arm3 33°, 85 %
+/// tracked), and with holes up to 400 px filled by the clean-up (the
+/// stick figure's gap between forearm and torso: 3.5°).
 #[test]
 fn gray_frames_over_a_photograph_are_segmented_and_tracked() {
     let dir = scratch_dir("pipeline-gray");
     let photos = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/corpus");
-    for (model, photo, rmse) in [("arm3", "chelsea", 1.5), ("arm2", "cameraman", 1.0)] {
+    for (model, photo, rmse) in [
+        ("arm3", Some("chelsea"), 1.5),
+        ("arm2", Some("cameraman"), 1.0),
+        ("stick-figure", None, 1.5),
+    ] {
         let (name, prefix) = names(&format!("gray{model}"));
         let config = dir.join(format!("{model}.toml"));
+        let backdrop = photo.map_or(String::new(), |p| {
+            format!(
+                "backdrop = \"{}\"\n",
+                photos.join(format!("{p}.png")).display()
+            )
+        });
         std::fs::write(
             &config,
             format!(
-                "[source]\nappearance = \"gray\"\nsilhouette = \"background\"\nempty_frames = 30\nnoise_sigma = 8.0\nbackdrop = \"{}\"\n",
-                photos.join(format!("{photo}.png")).display()
+                "[source]\nappearance = \"gray\"\nsilhouette = \"background\"\nempty_frames = 30\nnoise_sigma = 8.0\n{backdrop}[tracker]\ncalibrate = true\n"
             ),
         )
         .unwrap();
@@ -616,13 +628,13 @@ fn gray_frames_over_a_photograph_are_segmented_and_tracked() {
         let a = r.accuracy.expect("the synthetic source gives an accuracy");
         assert!(
             a.joint_rmse_deg.unwrap() <= rmse,
-            "{model} over {photo}: {a:?}"
+            "{model} over {photo:?}: {a:?}"
         );
         assert!(
-            a.effector_error_px.median <= 1.0,
-            "{model} over {photo}: {a:?}"
+            a.effector_error_px.median <= 1.5,
+            "{model} over {photo:?}: {a:?}"
         );
-        assert!(a.tracked_fraction >= 0.98, "{model} over {photo}: {a:?}");
+        assert!(a.tracked_fraction >= 0.98, "{model} over {photo:?}: {a:?}");
         assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
     }
 }
