@@ -8,20 +8,23 @@
 //! inside its torso and its junctions shortcut the links that meet there,
 //! so its skeleton is 5 % shorter than its links. A [`Figure`]
 //! measures what the model's own figure gives instead (drawn through the
-//! same EDT and skeleton at the initial pose, then at each pose tracked),
-//! and the ratio is taken against that, on the frames whose skeleton shows
-//! every limb apart (as many ends as the figure's). [`Calibrator`] takes the median of the ratio over the
-//! first frames (robust to a frame with limbs together, a spur, a missing
-//! limb; meanwhile each frame is fitted at the median of those so far,
-//! provisional), then refines it slowly from the frames the tracker
-//! tracked, a median over a window of them, a fraction of the way each
-//! time.
+//! same EDT and skeleton at the initial pose), and the ratio is taken
+//! against that, on the frames whose skeleton shows every limb apart (as
+//! many ends as the figure's). [`Calibrator`] takes the median of the
+//! ratio over the first frames (robust to a frame with limbs together, a
+//! spur, a missing limb; meanwhile each frame is fitted at the median of
+//! those so far, provisional). Then the fit refines it
+//! ([`Calibrator::refine`]): where the silhouette's ends are ragged the
+//! skeleton is longer than the figure (2 % over a photograph), and a
+//! model 2 % too large costs the fit as much as a wrong branch.
 
 use skelstream_distmap::{Mask, Method, Spacing, distance_map};
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params};
 use skelstream_source::synthetic::render;
+
+use crate::track::Tracker;
 
 /// The model's own figure, drawn at its nominal size and skeletonized
 /// through the exact EDT and [`skelstream_skeleton::skeletonize`], in a
@@ -138,14 +141,18 @@ pub fn graph_length(graph: &Graph) -> f64 {
         .sum()
 }
 
-/// Frames the first estimate takes, tracked frames between refinements,
-/// the window of a refinement, and the fraction of the way it moves.
+/// Frames the first estimate takes; tracked frames between refinements
+/// (each the median of as many probes).
 pub const FIRST_FRAMES: usize = 10;
-pub const REFINE_EVERY: usize = 30;
-const WINDOW: usize = 60;
-const RATE: f64 = 0.25;
+pub const REFINE_EVERY: usize = 10;
+/// The probe's step: the fit's objective at the scale times 1 ± this.
+const PROBE: f64 = 0.01;
 /// A refinement smaller than this (relative) is not applied.
-const DEADBAND: f64 = 0.01;
+const DEADBAND: f64 = 0.001;
+/// How far a refinement goes, in units of the probes' median: with the
+/// pose held it says a third to a half of the way (the pose takes up the
+/// rest), so twice that.
+const GAIN: f64 = 2.0;
 /// The scales the estimate is kept within.
 pub const RANGE: (f64, f64) = (0.2, 5.0);
 
@@ -164,14 +171,12 @@ pub enum Step {
 
 pub struct Calibrator {
     model_length: f64,
-    /// The model's own figure: the reference of each frame, at the pose
-    /// tracked; only frames whose skeleton has its ends are measured.
-    figure: Option<(Figure, usize)>,
+    /// The ends of the model's own figure, when it is the reference: only
+    /// frames whose skeleton has as many are measured.
+    ends: Option<usize>,
+    /// The first frames' ratios, then the refinement's probes.
     ratios: Vec<f64>,
     scratch: Vec<f64>,
-    /// Next slot of the refinement window (a ring, once full).
-    next: usize,
-    since: usize,
     scale: Option<f64>,
     /// The first estimate is made (its frames gathered).
     settled: bool,
@@ -183,20 +188,17 @@ impl Calibrator {
     pub fn new(nominal: &Model) -> Self {
         Calibrator {
             model_length: nominal.length(),
-            figure: None,
-            ratios: Vec::with_capacity(WINDOW),
-            scratch: Vec::with_capacity(WINDOW),
-            next: 0,
-            since: 0,
+            ends: None,
+            ratios: Vec::with_capacity(FIRST_FRAMES.max(REFINE_EVERY)),
+            scratch: Vec::with_capacity(FIRST_FRAMES.max(REFINE_EVERY)),
             scale: None,
             settled: false,
         }
     }
 
     /// A calibrator against the model's own figure ([`Figure`]): the first
-    /// estimate against its skeleton at the initial pose, each refinement
-    /// against its skeleton at the pose tracked; only frames whose
-    /// skeleton has the figure's ends (every limb apart) count. A chain
+    /// estimate against its skeleton at the initial pose; only frames
+    /// whose skeleton has the figure's ends (every limb apart) count. A chain
     /// (a figure of two ends, whose skeleton is its links: there the
     /// links' fixed total is the steadier reference, measured) and a model
     /// whose figure gives no skeleton get [`Calibrator::new`].
@@ -205,10 +207,21 @@ impl Calibrator {
         match figure.measure(&initial) {
             Some((length, ends)) if ends > 2 => Calibrator {
                 model_length: length,
-                figure: Some((figure, ends)),
+                ends: Some(ends),
                 ..Self::new(nominal)
             },
             _ => Self::new(nominal),
+        }
+    }
+
+    /// A calibrator whose first estimate is given (a size known roughly):
+    /// settled at `scale`, only the fit's refinement runs. The caller
+    /// rescales the tracker to it.
+    pub fn starting_at(nominal: &Model, scale: f64) -> Self {
+        Calibrator {
+            scale: Some(scale.clamp(RANGE.0, RANGE.1)),
+            settled: true,
+            ..Self::new(nominal)
         }
     }
 
@@ -230,69 +243,77 @@ impl Calibrator {
         *self.scratch.select_nth_unstable_by(mid, f64::total_cmp).1
     }
 
-    /// One frame's skeleton; `tracked`: the pose of the frame before, if
-    /// the tracker tracked it (refinements learn from those only; with a
-    /// [`Figure`], against the figure at that pose). Allocates nothing.
-    pub fn observe(&mut self, graph: &Graph, tracked: Option<&[f64]>) -> Step {
-        let mut reference = Some(self.model_length);
-        if let Some((figure, ends)) = &mut self.figure {
-            if end_count(graph) != *ends {
-                reference = None;
-            } else if let (true, Some(q)) = (self.settled, tracked) {
-                reference = figure.measure(q).map(|(l, _)| l);
-            }
+    /// One frame's skeleton, before its fit: until [`Calibrator::settled`],
+    /// the provisional estimate (the median of the ratios so far; each
+    /// frame is fitted at it rather than not at all). Then the scale is
+    /// kept: [`Calibrator::refine`] moves it. Allocates nothing.
+    pub fn observe(&mut self, graph: &Graph) -> Step {
+        if self.settled {
+            return self.scale.map_or(Step::Gathering, Step::Kept);
         }
+        let reference = match self.ends {
+            Some(ends) if end_count(graph) != ends => None,
+            _ => Some(self.model_length),
+        };
         let ratio = reference.map_or(f64::NAN, |r| graph_length(graph) / r);
-        let usable = ratio.is_finite() && ratio >= RANGE.0 && ratio <= RANGE.1;
-        let tracked = tracked.is_some();
-        if !self.settled {
-            // The median of the frames so far, provisional: the poses
-            // of the first frames are fitted at it rather than not
-            // at all (they were lost, and the fit after them started
-            // from the initial pose, far from the subject's).
-            if usable {
-                self.ratios.push(ratio);
-            }
-            if self.ratios.is_empty() {
-                return Step::Gathering;
-            }
-            let s = self.median();
-            if self.ratios.len() >= FIRST_FRAMES {
-                self.settled = true;
-                self.ratios.clear();
-            }
-            if self.scale == Some(s) {
-                return Step::Kept(s);
-            }
-            self.scale = Some(s);
-            return Step::Changed(s);
+        if ratio.is_finite() && ratio >= RANGE.0 && ratio <= RANGE.1 {
+            self.ratios.push(ratio);
         }
-        // Settled: the scale was set with the frames gathered.
-        match self.scale {
-            None => Step::Gathering,
-            Some(s) => {
-                if !(usable && tracked) {
-                    return Step::Kept(s);
-                }
-                if self.ratios.len() < WINDOW {
-                    self.ratios.push(ratio);
-                } else {
-                    self.ratios[self.next] = ratio;
-                    self.next = (self.next + 1) % WINDOW;
-                }
-                self.since += 1;
-                if self.since < REFINE_EVERY {
-                    return Step::Kept(s);
-                }
-                self.since = 0;
-                let target = self.median();
-                let next = (s + RATE * (target - s)).clamp(RANGE.0, RANGE.1);
-                if ((next - s) / s).abs() < DEADBAND {
-                    return Step::Kept(s);
-                }
-                self.scale = Some(next);
-                Step::Changed(next)
-            }
+        if self.ratios.is_empty() {
+            return Step::Gathering;
         }
+        let s = self.median();
+        if self.ratios.len() >= FIRST_FRAMES {
+            self.settled = true;
+            self.ratios.clear();
+        }
+        if self.scale == Some(s) {
+            return Step::Kept(s);
+        }
+        self.scale = Some(s);
+        Step::Changed(s)
+    }
+
+    /// After a frame's fit, once settled: the refinement. The skeleton's
+    /// length is biased where the silhouette's ends are ragged (its ends
+    /// reach into them: 2 % long over a photograph), the fit is not: with
+    /// the pose held, the fit's objective at the scale times 1 ± 1 %
+    /// ([`Tracker::objective_at_scales`]) gives, through a parabola, the
+    /// scale it would rather have. Every [`REFINE_EVERY`] tracked frames
+    /// the scale moves twice as far as the median of theirs says (with the
+    /// pose held, it says a third to a half of the way: the pose takes
+    /// up the rest); with the pose then fitted again, a descent over pose
+    /// and scale in turn, to the scale at which the fit is best (measured:
+    /// from 2–3 % off, within 0.5 % in 30–90 frames; it then wanders by
+    /// 0.2–0.5 % about it). A change under 0.1 % is not applied. The
+    /// caller rescales the tracker on [`Step::Changed`]. Allocates
+    /// nothing.
+    pub fn refine(&mut self, tracker: &mut Tracker, nominal: &Model) -> Step {
+        let Some(s) = self.scale else {
+            return Step::Gathering;
+        };
+        if !self.settled || !tracker.result.tracked {
+            return Step::Kept(s);
+        }
+        let mut o = [0.0; 3];
+        tracker.objective_at_scales(nominal, &[s * (1.0 - PROBE), s, s * (1.0 + PROBE)], &mut o);
+        let curvature = o[0] - 2.0 * o[1] + o[2];
+        if curvature.is_nan() || curvature <= 0.0 {
+            return Step::Kept(s);
+        }
+        // The vertex, within the probes' reach.
+        let step = (PROBE * (o[0] - o[2]) / (2.0 * curvature)).clamp(-2.0 * PROBE, 2.0 * PROBE);
+        self.ratios.push(1.0 + step);
+        if self.ratios.len() < REFINE_EVERY {
+            return Step::Kept(s);
+        }
+        let factor = self.median();
+        self.ratios.clear();
+        if (factor - 1.0).abs() < DEADBAND {
+            return Step::Kept(s);
+        }
+        let next = (s * (1.0 + GAIN * (factor - 1.0))).clamp(RANGE.0, RANGE.1);
+        self.scale = Some(next);
+        Step::Changed(next)
     }
 }

@@ -600,6 +600,31 @@ impl Tracker {
         self.scale = s;
     }
 
+    /// The last fit's objective (the weighted sum of its targets' squared
+    /// errors: ends, bends, curves, outline, as last associated) at its
+    /// pose with the model at `s` of `nominal`'s size, for each `s` of
+    /// `scales`, into `out`; the model is left at its own scale. With the
+    /// pose held, how the fit would like the model's size to move
+    /// ([`crate::calibrate`]'s refinement). Allocates nothing.
+    pub fn objective_at_scales(&mut self, nominal: &Model, scales: &[f64], out: &mut [f64]) {
+        for (s, o) in scales.iter().zip(out.iter_mut()) {
+            self.solver.rescale(nominal, *s);
+            let model = self.solver.model();
+            forward(model, &self.result.params, &mut self.frames);
+            *o = self
+                .targets
+                .iter()
+                .filter(|t| t.weight > 0.0)
+                .map(|t| {
+                    t.weight
+                        * t.error(point(model, &self.frames, t.point).0)
+                            .length_squared()
+                })
+                .sum();
+        }
+        self.solver.rescale(nominal, self.scale);
+    }
+
     /// Runs the recovery search of the frames not reported tracked on
     /// `search`'s thread too ([`crate::search_thread`]); the next frame
     /// after it has found the figure starts from its pose.

@@ -221,7 +221,6 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     let mut times: [Vec<f64>; 5] = Default::default();
-    let mut last_tracked = false;
     let (mut sq, mut count, mut tracked, mut eff_err) = (0.0, 0usize, 0usize, Vec::new());
     let mut per_joint = vec![0.0; n];
     // Per contact kind (the two limbs of the drawn figure that touch, or
@@ -230,6 +229,7 @@ pub fn run(args: Args) -> Result<()> {
     // Paced: frames that could not start at their slot (the previous one
     // ran past it), so that a rate too high for the machine shows.
     let (start, mut late) = (Instant::now(), 0usize);
+    let mut refined = None;
     for t in 0..args.frames {
         if let Some(fps) = args.fps {
             let slot = start + Duration::from_secs_f64(t as f64 / fps);
@@ -272,8 +272,11 @@ pub fn run(args: Args) -> Result<()> {
             &mut sk,
         )?;
         let t3 = Instant::now();
-        let previous = last_tracked.then_some(&tracker.result.params[..]);
-        let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
+        // The last frame's refinement, then this frame's estimate.
+        if let Some(s) = refined.take() {
+            tracker.rescale(&model, s);
+        }
+        let step = calibrator.as_mut().map(|c| c.observe(&graph));
         if let Some(Step::Changed(s)) = step {
             tracker.rescale(&model, s);
         }
@@ -288,8 +291,13 @@ pub fn run(args: Args) -> Result<()> {
                 skelstream_tracker::silhouette::Map::new(&dist, w, h).as_ref(),
             );
         }
+        // The fit refines the scale, for the next frame (this one's pose
+        // is scored at the scale it was fitted at).
+        if let Some(Step::Changed(s)) = calibrator.as_mut().map(|c| c.refine(&mut tracker, &model))
+        {
+            refined = Some(s);
+        }
         let res = &tracker.result;
-        last_tracked = res.tracked;
         let t4 = Instant::now();
         for (k, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t1, t4)]
             .into_iter()

@@ -50,7 +50,6 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         let radius = skelstream_source::synthetic::Style::default().radius;
         Calibrator::with_figure(&model, Figure::new(&model, radius, &stage.config.skeleton))
     });
-    let mut last_tracked = false;
     let nominal = model.clone();
     let mut tracker = Tracker::new(Solver::new(model, Config::default()), stage.config.tracker);
     // With a budget, the recovery search after a gap, whole, on the CPU
@@ -113,18 +112,16 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
                 .ok()
                 .and_then(|()| Map::new(s.payload(), h.width as usize, h.height as usize))
         });
-        let previous = last_tracked.then_some(&tracker.result.params[..]);
         let gathering = calibrator.as_ref().is_some_and(|c| !c.settled());
-        let step = calibrator.as_mut().map(|c| c.observe(&graph, previous));
+        let step = calibrator.as_mut().map(|c| c.observe(&graph));
         if let Some(Step::Changed(s)) = step {
             tracker.rescale(&nominal, s);
             writer.rescale(&nominal, s);
         }
-        // Logged when the first estimate is made, and at each refinement.
+        // Logged when the first estimate is made (and at each refinement,
+        // below).
         let settled = calibrator.as_ref().is_some_and(|c| c.settled());
-        if let (Some(Step::Changed(s) | Step::Kept(s)), true) = (step, settled)
-            && (gathering || matches!(step, Some(Step::Changed(_))))
-        {
+        if let (Some(Step::Changed(s) | Step::Kept(s)), true, true) = (step, settled, gathering) {
             tracing::info!(
                 scale = s,
                 frame = head.seq,
@@ -148,7 +145,6 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         } else {
             tracker.track_with_map(&graph, map.as_ref())
         };
-        last_tracked = r.tracked;
         if r.cut {
             stage.stats.simplified();
         }
@@ -161,6 +157,19 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         };
         writer.write(r, head, sample.payload_mut());
         let cut = r.cut;
+        // The fit refines the scale, for the next frames.
+        if let Some(Step::Changed(s)) = calibrator
+            .as_mut()
+            .map(|c| c.refine(&mut tracker, &nominal))
+        {
+            tracker.rescale(&nominal, s);
+            writer.rescale(&nominal, s);
+            tracing::info!(
+                scale = s,
+                frame = head.seq,
+                "calibrated: the model at {s:.3} of its size"
+            );
+        }
         if let Err(e) = output.send_counted(sample, head, received_ns, &mut stage.stats) {
             stage.refuse(format_args!("{e}"));
         }

@@ -40,6 +40,18 @@ enum Size {
 }
 
 fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrated {
+    calibrated_from(name, scale, size, frames, None)
+}
+
+/// As [`calibrated_run`]; with `start`, calibrated from that scale as a
+/// first estimate ([`Calibrator::starting_at`]): the refinement alone.
+fn calibrated_from(
+    name: &str,
+    scale: f64,
+    size: Size,
+    frames: usize,
+    start: Option<f64>,
+) -> Calibrated {
     let mut m = Model::preset(name).unwrap();
     m.base_position = glam::DVec2::new(W as f64 / 2.0, H as f64 / 2.0);
     let drawn = m.scaled(scale);
@@ -49,15 +61,20 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         Solver::new(m.clone(), Config::default()),
         TrackConfig::default(),
     );
-    let mut calibrator =
-        Calibrator::with_figure(&m, Figure::new(&m, style.radius, &Params::default()));
+    let mut calibrator = match start {
+        Some(s) => {
+            tracker.rescale(&m, s);
+            Calibrator::starting_at(&m, s)
+        }
+        None => Calibrator::with_figure(&m, Figure::new(&m, style.radius, &Params::default())),
+    };
     if size == Size::Known {
         tracker.rescale(&m, scale);
     }
     let n = m.dof();
     let mut rendered = Rendered::new(W, H);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
-    let (mut first, mut last_tracked) = (None, false);
+    let mut first = None;
     let (mut sq, mut count, mut tracked, mut scored) = (0.0, 0, 0, 0);
     let (mut early_sq, mut early_count, mut early_tracked) = (0.0, 0, 0);
     for t in 0..frames {
@@ -67,7 +84,7 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         let (graph, map) = rendered.frame(&drawn, &truth, &r);
         let gathering = !calibrator.settled();
         let step = if size == Size::Calibrated {
-            calibrator.observe(graph, last_tracked.then_some(&tracker.result.params[..]))
+            calibrator.observe(graph)
         } else {
             Step::Kept(1.0)
         };
@@ -79,28 +96,27 @@ fn calibrated_run(name: &str, scale: f64, size: Size, frames: usize) -> Calibrat
         }
         if step == Step::Gathering {
             assert!(t < FIRST_FRAMES, "frame {t}: still gathering");
-            last_tracked = false;
             continue;
         }
         let res = tracker.track_with_map(graph, Some(&map));
-        last_tracked = res.tracked;
-        if t < 30 {
+        let (sq, count) = if t < 30 {
             early_tracked += res.tracked as usize;
-            for (j, (a, b)) in m.joints.iter().zip(res.params.iter().zip(&truth)) {
-                if j.kind == JointKind::Revolute {
-                    early_sq += (a - b).powi(2);
-                    early_count += 1;
-                }
-            }
-            continue;
-        }
-        scored += 1;
-        tracked += res.tracked as usize;
+            (&mut early_sq, &mut early_count)
+        } else {
+            scored += 1;
+            tracked += res.tracked as usize;
+            (&mut sq, &mut count)
+        };
         for (j, (a, b)) in m.joints.iter().zip(res.params.iter().zip(&truth)) {
             if j.kind == JointKind::Revolute {
-                sq += (a - b).powi(2);
-                count += 1;
+                *sq += (a - b).powi(2);
+                *count += 1;
             }
+        }
+        if size == Size::Calibrated
+            && let Step::Changed(s) = calibrator.refine(&mut tracker, &m)
+        {
+            tracker.rescale(&m, s);
         }
     }
     Calibrated {
@@ -138,13 +154,12 @@ fn the_scale_of_a_subject_is_estimated_from_its_first_skeletons() {
 
 /// A body is not a chain: the stick figure's skeleton is 5 % shorter
 /// than its links (the shoulders inside the torso, the junctions). Against
-/// its own figure's skeleton (at the initial pose first, then at each pose
-/// tracked, on the frames that show every limb apart) the estimate is
-/// within 1 % at 0.7 to 1.3, and a calibrated figure of the nominal size
-/// tracks within 1.2× (and 0.2°) of one of known size. Seen failing with
-/// the link lengths as the reference (first estimate 0.681 at 0.7), and
-/// with the initial pose's figure as the reference of every refinement
-/// (moving limbs shortcut more: 2.06° against 1.34° with the size known).
+/// its own figure's skeleton (at the initial pose, on the frames that
+/// show every limb apart) the first estimate is within 1 % at 0.7 to 1.3,
+/// and so is the fit's refinement after it; a calibrated figure of the
+/// nominal size tracks within 1.2× (and 0.2°) of one of known size. Seen
+/// failing with the link lengths as the reference (first estimate 0.681
+/// at 0.7).
 #[test]
 fn a_body_is_calibrated_against_its_own_figure() {
     for scale in [0.7, 1.0, 1.3] {
@@ -225,6 +240,34 @@ fn the_first_frames_are_tracked_at_a_provisional_scale() {
                 c.early_rmse_deg <= 1.5 * known.early_rmse_deg + 0.3,
                 "{what}"
             );
+        }
+    }
+}
+
+/// The fit refines the scale: from a first estimate 3 % off either way
+/// (what a ragged silhouette's skeleton gives: 2 % long over a
+/// photograph), the estimate is within 0.5 % of the drawn size after 90
+/// frames, and the frames from 30 on are tracked within 1.3× (and 0.1°)
+/// of the same frames with the size known. Seen failing with the
+/// parabola's step turned (`o[2] - o[0]`: arm2 from 0.97 to 0.931, 3 %
+/// tracked), and without the refinement (arm2 stays at 0.97: 2.08°
+/// against 0.15°).
+#[test]
+fn the_fit_refines_a_first_estimate_that_is_off() {
+    for name in ["arm2", "arm3", "stick-figure"] {
+        let known = calibrated_run(name, 1.0, Size::Known, 90);
+        for start in [0.97, 1.03] {
+            let c = calibrated_from(name, 1.0, Size::Calibrated, 90, Some(start));
+            let what = format!(
+                "{name} from {start}: estimate {:.4}, {:.2}° ({:.1} % tracked); size known {:.2}°",
+                c.last,
+                c.rmse_deg,
+                100.0 * c.tracked,
+                known.rmse_deg
+            );
+            assert!((c.last - 1.0).abs() < 0.005, "{what}");
+            assert!(c.rmse_deg <= 1.3 * known.rmse_deg + 0.1, "{what}");
+            assert!(c.tracked >= 0.98, "{what}");
         }
     }
 }
