@@ -118,8 +118,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             tracker.rescale(&nominal, s);
             writer.rescale(&nominal, s);
         }
-        // Logged when the first estimate is made (and at each refinement,
-        // below).
+        // Logged when the first estimate is made.
         let settled = calibrator.as_ref().is_some_and(|c| c.settled());
         if let (Some(Step::Changed(s) | Step::Kept(s)), true, true) = (step, settled, gathering) {
             tracing::info!(
@@ -157,19 +156,6 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         };
         writer.write(r, head, sample.payload_mut());
         let cut = r.cut;
-        // The fit refines the scale, for the next frames.
-        if let Some(Step::Changed(s)) = calibrator
-            .as_mut()
-            .map(|c| c.refine(&mut tracker, &nominal))
-        {
-            tracker.rescale(&nominal, s);
-            writer.rescale(&nominal, s);
-            tracing::info!(
-                scale = s,
-                frame = head.seq,
-                "calibrated: the model at {s:.3} of its size"
-            );
-        }
         if let Err(e) = output.send_counted(sample, head, received_ns, &mut stage.stats) {
             stage.refuse(format_args!("{e}"));
         }
@@ -179,6 +165,21 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
             margin_ns = (margin_ns + over / 4)
                 .max(MIN_MARGIN_NS)
                 .min(budget_ns as i64 / 2);
+        }
+        // The fit refines the scale, for the next frames (after the pose
+        // is sent: no latency added). Every 10 tracked frames at most: a
+        // debug line, the first estimate's is the info one.
+        if let Some(Step::Changed(s)) = calibrator
+            .as_mut()
+            .map(|c| c.refine(&mut tracker, &nominal))
+        {
+            tracker.rescale(&nominal, s);
+            writer.rescale(&nominal, s);
+            tracing::debug!(
+                scale = s,
+                frame = head.seq,
+                "calibration refined: the model at {s:.4} of its size"
+            );
         }
     });
     if let Some(s) = tracker.search() {
