@@ -361,7 +361,7 @@ impl Cleaner {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use proptest::prelude::*;
 
@@ -387,7 +387,7 @@ mod tests {
     /// The slow reference labelling: a flood fill from every pixel equal
     /// to `value`; labels (0: other pixels), areas and whether each
     /// component touches the frame's border, by label.
-    fn label_ref(
+    pub(crate) fn label_ref(
         mask: &[u8],
         w: usize,
         h: usize,

@@ -99,44 +99,10 @@ impl Segmenter {
 mod tests {
     use super::*;
     use crate::appearance::Scene;
+    use crate::cleanup::tests::label_ref;
     use crate::synthetic::{Trajectory, radii, render};
     use skelstream_model::Model;
     use skelstream_model::kinematics::Frame;
-
-    /// The enclosed background regions of `mask` (4-connected, not
-    /// reaching the border), as lists of pixel indices.
-    fn holes(mask: &[u8], w: usize, h: usize) -> Vec<Vec<usize>> {
-        let mut seen = vec![false; w * h];
-        let mut out = Vec::new();
-        for start in 0..w * h {
-            if mask[start] != 0 || seen[start] {
-                continue;
-            }
-            let (mut region, mut stack, mut border) = (Vec::new(), vec![start], false);
-            seen[start] = true;
-            while let Some(i) = stack.pop() {
-                region.push(i);
-                let (x, y) = (i % w, i / w);
-                border |= x == 0 || y == 0 || x == w - 1 || y == h - 1;
-                let near = [
-                    (x > 0).then(|| i - 1),
-                    (x + 1 < w).then(|| i + 1),
-                    (y > 0).then(|| i - w),
-                    (y + 1 < h).then(|| i + w),
-                ];
-                for j in near.into_iter().flatten() {
-                    if mask[j] == 0 && !seen[j] {
-                        seen[j] = true;
-                        stack.push(j);
-                    }
-                }
-            }
-            if !border {
-                out.push(region);
-            }
-        }
-        out
-    }
 
     /// The background method's clean-up keeps the figure's own gaps: the
     /// triangle between a forearm across the torso and its upper arm is
@@ -178,25 +144,22 @@ mod tests {
             // Holes wider than the closing fills (radius 2): their core,
             // the pixels with a 5×5 square of background about them, at
             // least 10 px. Kept: most of the core still background.
-            for hole in holes(&fig, w, h) {
-                let core: Vec<usize> = hole
-                    .into_iter()
-                    .filter(|&i| {
-                        let (x, y) = ((i % w) as isize, (i / w) as isize);
-                        let inside = x >= 2 && y >= 2 && x + 2 < w as isize && y + 2 < h as isize;
-                        inside
-                            && (-2..=2).all(|dy| {
-                                (-2..=2)
-                                    .all(|dx| fig[((y + dy) as usize) * w + (x + dx) as usize] == 0)
-                            })
-                    })
-                    .collect();
-                if core.len() < 10 {
-                    continue;
+            let (labels, areas, border) = label_ref(&fig, w, h, 0, false);
+            let (mut core, mut open) = (vec![0usize; areas.len()], vec![0usize; areas.len()]);
+            for (i, &l) in labels.iter().enumerate() {
+                let (x, y) = (i % w, i / w);
+                let inside = l != 0 && !border[l] && x >= 2 && y >= 2 && x + 2 < w && y + 2 < h;
+                if inside
+                    && (y - 2..=y + 2)
+                        .all(|yy| fig[yy * w + x - 2..=yy * w + x + 2].iter().all(|&v| v == 0))
+                {
+                    core[l] += 1;
+                    open[l] += (mask[i] == 0) as usize;
                 }
+            }
+            for (&c, &o) in core.iter().zip(&open).filter(|(c, _)| **c >= 10) {
                 checked += 1;
-                let open = core.iter().filter(|&&i| mask[i] == 0).count();
-                kept += (2 * open >= core.len()) as usize;
+                kept += (2 * o >= c) as usize;
             }
         }
         assert!(checked >= 20, "the sequence has holes to check: {checked}");

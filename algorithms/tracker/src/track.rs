@@ -603,9 +603,9 @@ impl Tracker {
     /// The last fit's objective (the weighted sum of its targets' squared
     /// errors: ends, bends, curves, outline, as last associated) at its
     /// pose with the model at `s` of `nominal`'s size, for each `s` of
-    /// `scales`, into `out`; the model is left at its own scale. With the
-    /// pose held, how the fit would like the model's size to move
-    /// ([`crate::calibrate`]'s refinement). Allocates nothing.
+    /// `scales`, into `out`; the model and its frames are left at its own
+    /// scale. With the pose held, how the fit would like the model's size
+    /// to move ([`crate::calibrate`]'s refinement). Allocates nothing.
     pub fn objective_at_scales(&mut self, nominal: &Model, scales: &[f64], out: &mut [f64]) {
         for (s, o) in scales.iter().zip(out.iter_mut()) {
             self.solver.rescale(nominal, *s);
@@ -623,6 +623,7 @@ impl Tracker {
                 .sum();
         }
         self.solver.rescale(nominal, self.scale);
+        forward(self.solver.model(), &self.result.params, &mut self.frames);
     }
 
     /// Runs the recovery search of the frames not reported tracked on
