@@ -61,6 +61,7 @@ use crate::assign::Hungarian;
 use crate::curves::CurveIndex;
 use crate::search_thread::SearchThread;
 use crate::silhouette::{self, Map, Outline, Widths};
+use crate::walk::ChainWalk;
 use crate::{Solution, Solver, Status, Target};
 use skelstream_model::JointKind;
 use skelstream_model::Model;
@@ -480,6 +481,8 @@ pub struct Tracker {
     /// distance map) and the capsules' radii measured on the maps.
     outline: Outline,
     widths: Widths,
+    /// The widths while a walk's pose reads them anew.
+    widths_kept: Widths,
     /// The model's ambiguities, tried from a pose the silhouette does not
     /// cover, and the moved pose.
     moves: Vec<Move>,
@@ -494,6 +497,9 @@ pub struct Tracker {
     recovering: usize,
     /// The recovery search on a second thread, if given.
     search: Option<SearchThread>,
+    /// A serial chain's walk along its skeleton, tried first after a loss
+    /// and in the search (`None`: the model is not a chain on its base).
+    walk: Option<ChainWalk>,
     /// The model's scale ([`Tracker::rescale`]).
     scale: f64,
     pub result: TrackResult,
@@ -559,12 +565,14 @@ impl Tracker {
             from_feature: Vec::with_capacity(most),
             outline: Outline::new(config.silhouette_samples),
             widths: Widths::new(&model),
+            widths_kept: Widths::new(&model),
             moves: ambiguity::moves(&model),
             moved: model.initial(),
             next_candidate: 0,
             resume: false,
             recovering: 0,
             search: None,
+            walk: ChainWalk::walks(&model).then(ChainWalk::new),
             scale: 1.0,
             best_fit: Snapshot::with_capacity(n, most, model.effectors.len()),
             solution: Solution {
@@ -1101,9 +1109,15 @@ impl Tracker {
         let mut best = std::mem::take(&mut self.best_fit);
         best.save(self, fit);
         self.best_fit = best;
-        let gate = self.config.gate_px;
         let candidates = self.moves.len() + 2 * TURNS_DEG.len();
         let (mut cost, mut deficit) = (cost, deficit);
+        // A chain laid along this frame's skeleton first
+        // ([`crate::walk`]): a pose from this frame alone, where a fit
+        // from a pose long gone (after a gap) and the moves from it need
+        // many candidates.
+        if let Some(walked) = self.walk_fit(features, curves, map) {
+            return walked;
+        }
         for _ in 0..AMBIGUITY_ROUNDS {
             if deficit <= AMBIGUOUS_PX || self.solver.past_deadline() {
                 break;
@@ -1123,35 +1137,9 @@ impl Tracker {
                 if !self.candidate(k, worst) {
                     continue;
                 }
-                let moved = std::mem::take(&mut self.moved);
-                self.associate(features, curves, &moved, gate, outline);
-                let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
-                let iterations =
-                    std::mem::replace(&mut self.solver.config.max_iterations, SCREEN_ITERATIONS);
-                self.solver.solve(&self.targets, &moved, &mut self.solution);
-                self.solver.config.restarts = restarts;
-                self.solver.config.max_iterations = iterations;
-                self.moved = moved;
-                let screened = std::mem::take(&mut self.solution.params);
-                let c = self.silhouette_cost(&screened, map);
-                self.solution.params = screened;
-                if !c.is_some_and(|(c, _)| c < SCREEN_SLACK * cost) || self.solver.past_deadline() {
-                    continue;
-                }
-                self.seed.copy_from_slice(&self.solution.params);
-                let again = self.fit_without_restarts(features, curves);
-                let params = std::mem::take(&mut self.solution.params);
-                let c = self.silhouette_cost(&params, map);
-                self.solution.params = params;
-                if let Some((c, d)) = c
-                    && again.1 >= fit.1
-                    && c < cost
+                if let Some(found) = self.try_candidate(features, curves, map, outline, fit.1, cost)
                 {
-                    (cost, deficit, better) = (c, d, true);
-                    let residual = self.feature_residual().unwrap_or(again.0);
-                    let mut best = std::mem::take(&mut self.best_fit);
-                    best.save(self, (residual, again.1, again.2, again.3));
-                    self.best_fit = best;
+                    (cost, deficit, better) = (found.0, found.1, true);
                 }
             }
             if !better {
@@ -1163,6 +1151,49 @@ impl Tracker {
         let fit = best.restore(self);
         self.best_fit = best;
         fit
+    }
+
+    /// Screens the pose in `self.moved` (one association from it and a
+    /// short solve) and, when the silhouette then explains it nearly as
+    /// well as `cost`, fits it in full: kept as the best fit (and its
+    /// silhouette cost and deficit returned) when it matches at least
+    /// `effectors` effectors and the silhouette explains it better than
+    /// `cost`.
+    fn try_candidate(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        map: &Map,
+        outline: bool,
+        effectors: usize,
+        cost: f64,
+    ) -> Option<(f64, f64)> {
+        let moved = std::mem::take(&mut self.moved);
+        self.associate(features, curves, &moved, self.config.gate_px, outline);
+        let restarts = std::mem::replace(&mut self.solver.config.restarts, 0);
+        let iterations =
+            std::mem::replace(&mut self.solver.config.max_iterations, SCREEN_ITERATIONS);
+        self.solver.solve(&self.targets, &moved, &mut self.solution);
+        self.solver.config.restarts = restarts;
+        self.solver.config.max_iterations = iterations;
+        self.moved = moved;
+        let screened = std::mem::take(&mut self.solution.params);
+        let c = self.silhouette_cost(&screened, map);
+        self.solution.params = screened;
+        if !c.is_some_and(|(c, _)| c < SCREEN_SLACK * cost) || self.solver.past_deadline() {
+            return None;
+        }
+        self.seed.copy_from_slice(&self.solution.params);
+        let again = self.fit_without_restarts(features, curves);
+        let params = std::mem::take(&mut self.solution.params);
+        let c = self.silhouette_cost(&params, map);
+        self.solution.params = params;
+        let (c, d) = c.filter(|&(c, _)| again.1 >= effectors && c < cost)?;
+        let residual = self.feature_residual().unwrap_or(again.0);
+        let mut best = std::mem::take(&mut self.best_fit);
+        best.save(self, (residual, again.1, again.2, again.3));
+        self.best_fit = best;
+        Some((c, d))
     }
 
     /// Whether the fit in `self.solution` tracks: half the slots matched,
@@ -1201,6 +1232,14 @@ impl Tracker {
             RECOVERY_FRAMES
         };
         let searching = self.recovering < patience;
+        // A chain laid along this frame's skeleton first: one fit, inside
+        // a budget, where the search from the last pose needs many.
+        if let Some(map) = map
+            && let Some(fit) = self.walk_fit(features, curves, map)
+        {
+            self.resume = false;
+            return fit;
+        }
         if let Some(map) = map.filter(|_| {
             searching
                 && self.config.ambiguity_search
@@ -1255,6 +1294,50 @@ impl Tracker {
             self.recovering = 0;
         }
         fit
+    }
+
+    /// The fit from a serial chain laid along `curves`
+    /// ([`crate::walk`]), if it tracks and its axes are on the silhouette
+    /// (within [`AMBIGUOUS_PX`]) with the limbs' widths read again at it.
+    fn walk_fit(
+        &mut self,
+        features: &[Feature],
+        curves: Option<&Graph>,
+        map: &Map,
+    ) -> Option<(f64, usize, usize, Status)> {
+        let (walk, graph) = (self.walk.as_mut()?, curves?);
+        self.seed.copy_from_slice(&self.previous);
+        if !walk.seed(
+            self.solver.model(),
+            graph,
+            self.config.gate_px,
+            &mut self.seed,
+        ) {
+            return None;
+        }
+        let fit = self.fit_without_restarts(features, curves);
+        let residual = self.feature_residual().unwrap_or(fit.0);
+        if !self.fits(residual, fit.1, fit.2) {
+            return None;
+        }
+        // The limbs' widths read again at this pose: after a gap they are
+        // the widths of a frame long gone (arm6's, breathing, 9.1 px kept
+        // against 6.8 drawn: the axes of a pose within 2° read 1.6 px
+        // shallower than them), and the deficit would refuse it.
+        self.widths_kept.copy_from(&self.widths);
+        let fitted = std::mem::take(&mut self.solution.params);
+        let model = self.solver.model();
+        forward(model, &fitted, &mut self.frames);
+        self.widths.reset();
+        self.widths.update(model, &self.frames, map);
+        let deficit = self.axis_deficits(&fitted, map);
+        self.solution.params = fitted;
+        if deficit.is_some_and(|(d, _)| d <= AMBIGUOUS_PX) {
+            Some((residual, fit.1, fit.2, fit.3))
+        } else {
+            self.widths.copy_from(&self.widths_kept);
+            None
+        }
     }
 
     /// Re-initialisation seed k: the last pose, the initial pose, then

@@ -2,7 +2,7 @@
 //! distance map, skeleton and graph: accuracy against the ground truth and
 //! the tracker's compute time per frame, with and without its time budget.
 //!
-//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE] [--runs N] [--fps F]` prints one
+//! `tracking [--frames N] [--budget-us B] [--only SEQUENCE] [--model NAME] [--runs N] [--fps F]` prints one
 //! markdown table (`--only gaps`: the sequences whose name has it): per
 //! model, sequence and budget (none, and B, 3000 by default), the
 //! joint-angle RMSE over the revolute joints, the worst joint, the share
@@ -236,6 +236,7 @@ fn spread(mut values: Vec<f64>, fmt: impl Fn(f64) -> String) -> String {
 fn main() -> Result<()> {
     let (mut frames, mut budget_us, mut only, mut runs) = (600usize, 3000u64, None::<String>, 1);
     let mut fps = 60u64;
+    let mut model_only = None::<String>;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |what: &str| -> Result<u64> {
@@ -248,10 +249,11 @@ fn main() -> Result<()> {
             "--frames" => frames = value("--frames")? as usize,
             "--budget-us" => budget_us = value("--budget-us")?,
             "--only" => only = Some(args.next().context("--only needs a value")?),
+            "--model" => model_only = Some(args.next().context("--model needs a value")?),
             "--runs" => runs = value("--runs")? as usize,
             "--fps" => fps = value("--fps")?,
             _ => bail!(
-                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE, --runs N, --fps F)"
+                "unknown argument `{a}` (expected --frames N, --budget-us B, --only SEQUENCE, --model NAME, --runs N, --fps F)"
             ),
         }
     }
@@ -280,6 +282,9 @@ fn main() -> Result<()> {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for name in Model::PRESET_NAMES {
+        if model_only.as_ref().is_some_and(|m| m != name) {
+            continue;
+        }
         let model = Model::preset(name)?;
         for seq in sequences {
             if only

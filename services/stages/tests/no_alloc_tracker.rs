@@ -87,40 +87,49 @@ fn tracking_with_the_silhouette_allocates_nothing() {
     use skelstream_source::synthetic::{Style, Trajectory, radii};
     use skelstream_tracker::rendered::Rendered;
     use skelstream_tracker::track::{TrackConfig, Tracker};
-    let m = Model::preset("stick-figure").unwrap();
-    let n = m.dof();
-    let style = Style::default();
-    let tr = Trajectory::new(&m, &style, 42);
-    let mut tracker = Tracker::new(
-        Solver::new(m.clone(), Config::default()),
-        TrackConfig::default(),
-    );
-    let mut rendered = Rendered::new(640, 480);
-    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
-    let mut frames_in = |t: usize, tracker: &mut Tracker| -> usize {
-        tr.params(t, &mut truth);
-        radii(&m, &style, 42, t, &mut r);
-        let (graph, map) = rendered.frame(&m, &truth, &r);
-        let before = thread_allocations() as usize;
-        let res = tracker.track_with_map(graph, Some(&map));
-        assert!(res.tracked, "frame {t}");
-        thread_allocations() as usize - before
-    };
-    // Warm-up: 360 frames; the buffers grow to the largest frame's needs
-    // (the most features, curves and targets), as they do in a stage.
-    for t in 0..360 {
-        frames_in(t, &mut tracker);
+    // arm6 also lays its chain along the skeleton (`walk`) after the gaps.
+    for name in ["stick-figure", "arm6"] {
+        let m = Model::preset(name).unwrap();
+        let n = m.dof();
+        let style = Style::default();
+        let tr = Trajectory::new(&m, &style, 42);
+        let mut tracker = Tracker::new(
+            Solver::new(m.clone(), Config::default()),
+            TrackConfig::default(),
+        );
+        let mut rendered = Rendered::new(640, 480);
+        let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+        let mut frames_in = |t: usize, tracker: &mut Tracker| -> usize {
+            tr.params(t, &mut truth);
+            radii(&m, &style, 42, t, &mut r);
+            let (graph, map) = rendered.frame(&m, &truth, &r);
+            let before = thread_allocations() as usize;
+            let res = tracker.track_with_map(graph, Some(&map));
+            assert!(res.tracked, "{name}: frame {t}");
+            thread_allocations() as usize - before
+        };
+        // Warm-up: the 450 frames the gaps below show; the buffers grow to the largest frame's needs
+        // (the most features, curves and targets), as they do in a stage.
+        for t in 0..450 {
+            frames_in(t, &mut tracker);
+        }
+        // The same frames backwards (a continuous motion, each frame's needs
+        // met before): nothing is allocated.
+        let counted: usize = (0..450).rev().map(|t| frames_in(t, &mut tracker)).sum();
+        assert_eq!(
+            counted, 0,
+            "{name}: {counted} allocations in 450 tracked frames"
+        );
+        // Gaps of 25 frames after every 20: the fits from before a gap go
+        // through the ambiguity search (flips, swaps, turns) and the
+        // re-initialisations, in the same buffers.
+        let shown = |k: usize| k + 25 * (k / 20);
+        let counted: usize = (0..200).map(|k| frames_in(shown(k), &mut tracker)).sum();
+        assert_eq!(
+            counted, 0,
+            "{name}: {counted} allocations in 200 frames with gaps"
+        );
     }
-    // The same frames backwards (a continuous motion, each frame's needs
-    // met before): nothing is allocated.
-    let counted: usize = (0..360).rev().map(|t| frames_in(t, &mut tracker)).sum();
-    assert_eq!(counted, 0, "{counted} allocations in 360 tracked frames");
-    // Gaps of 25 frames after every 20: the fits from before a gap go
-    // through the ambiguity search (flips, swaps, turns) and the
-    // re-initialisations, in the same buffers.
-    let shown = |k: usize| k + 25 * (k / 20);
-    let counted: usize = (0..200).map(|k| frames_in(shown(k), &mut tracker)).sum();
-    assert_eq!(counted, 0, "{counted} allocations in 200 frames with gaps");
 }
 
 /// A tracker on a budget (50 solver iterations a frame) with its recovery

@@ -291,7 +291,8 @@ fn a_pose_that_does_not_explain_its_outline_is_lost() {
 /// pose can bend a limb the wrong way or send a shin to the other's foot,
 /// and still fit the skeleton's ends and bends (without it, the stick
 /// figure is at 6.45° over those frames, and its worst gap at 27.7°).
-/// arm6 holds it (0.96°, worst gap 1.88°) since the skeleton keeps a
+/// arm6 holds it (0.89°, worst gap 1.42°; 0.96° and 1.88° before it was
+/// laid along its skeleton after a loss) since the skeleton keeps a
 /// diagonal last link (3.36° and 11.4° with the ridge-end rule off).
 #[test]
 fn recovers_within_five_frames_of_every_gap() {
@@ -657,18 +658,26 @@ fn gaps_on_a_budget(name: &str, budget: usize, search_delay: Option<usize>) -> f
 /// a search thread whose answer comes three frames after each hand-off
 /// (a search of about 50 ms at 60 fps: the unbudgeted search's p99 on the
 /// stick figure is 25-40 ms here), it is back within 1° of the truth from
-/// the fifth frame after every gap. (arm6 is not: 15.7° with the search,
-/// 50.6° without; its search after a gap needs frames of its own.) Seen
-/// failing with the search's pose never taken (`take` returning false)
-/// and with it taken but the loss state kept (`lost` left true).
+/// the fifth frame after every gap. Seen failing with the search's pose
+/// never taken (`take` returning false) and with it taken but the loss
+/// state kept (`lost` left true).
+///
+/// arm6, a chain on its base, is laid along its skeleton after the loss
+/// ([`skelstream_tracker::walk`]): one fit, inside the budget, with or
+/// without the thread (0.91°). Seen failing without the walk (15.7° with
+/// the thread, 49° without: its search after a gap needs frames of its
+/// own) and with the walk but the limbs' widths from before the gap kept
+/// (6.5° with the thread: the axes of the right pose read 1.6 px
+/// shallower than them, and the walk's fit was mostly refused).
 #[test]
 fn a_search_thread_brings_a_budgeted_tracker_back_within_five_frames_of_every_gap() {
     let budget = 50;
     let alone = gaps_on_a_budget("stick-figure", budget, None);
     assert!(alone > 2.0, "the budget alone recovers: {alone:.2}°");
-    for name in ["arm2", "arm3", "stick-figure"] {
+    for name in ["arm2", "arm3", "arm6", "stick-figure"] {
         let with = gaps_on_a_budget(name, budget, Some(3));
         assert!(with <= 1.0, "{name}: {with:.2}° with the search thread");
     }
-    gaps_on_a_budget("arm6", budget, Some(3));
+    let walked = gaps_on_a_budget("arm6", budget, None);
+    assert!(walked <= 1.0, "arm6: {walked:.2}° on the budget alone");
 }
