@@ -13,7 +13,8 @@
 //! as before. When the thread has found a pose that tracks, the next frame
 //! starts from it (its motion since is the frame-to-frame fit's to follow,
 //! as at three times the speed). A frame reported tracked meanwhile ends
-//! the episode, and an answer from it is dropped.
+//! the episode; the answer to a frame of it already handed over is still
+//! taken (the search without a deadline over a budgeted one cut short).
 //!
 //! The thread is started once and waits on a condition variable between
 //! episodes (an idle tracker uses no CPU); a hand-off copies into buffers
@@ -198,6 +199,11 @@ pub struct SearchThread {
     /// The episode open (frames not reported tracked since), if any.
     episode: u64,
     open: bool,
+    /// A frame of the open episode was handed over.
+    handed_open: bool,
+    /// The last episode ended (a frame reported tracked) while a frame of
+    /// it was still searched: its answer is still taken.
+    awaiting: bool,
     /// The pose last reported tracked.
     last_tracked: Vec<f64>,
     /// Hand-offs made, and poses taken from the search.
@@ -267,14 +273,22 @@ impl SearchThread {
             mode,
             episode: 0,
             open: false,
+            handed_open: false,
+            awaiting: false,
             last_tracked: Vec::with_capacity(n),
             handed: 0,
             taken: 0,
         }
     }
 
-    /// A frame reported tracked: the episode, if one was open, ends.
+    /// A frame reported tracked: the episode, if one was open, ends; if a
+    /// frame of it was handed over, the search's answer is still awaited
+    /// and taken. (A budgeted search, cut at its deadline, can settle on
+    /// a wrong pose that explains the silhouette: the stick figure's knees
+    /// bent the wrong way while its thighs overlap, reported tracked to
+    /// the next gap; the search without a deadline finds the right one.)
     pub(crate) fn tracked(&mut self, params: &[f64]) {
+        self.awaiting |= self.open && self.handed_open;
         self.open = false;
         self.last_tracked.clear();
         self.last_tracked.extend_from_slice(params);
@@ -290,6 +304,8 @@ impl SearchThread {
         if !self.open {
             self.open = true;
             self.episode += 1;
+            self.handed_open = false;
+            self.awaiting = false;
         }
         let episode = self.episode;
         let pose = &self.last_tracked;
@@ -324,13 +340,14 @@ impl SearchThread {
             }
         }
         self.handed += 1;
+        self.handed_open = true;
     }
 
     /// At a frame's start: the pose the search found for the open
     /// episode, if it has one, into `params` and `widths`.
     pub(crate) fn take(&mut self, params: &mut [f64], widths: &mut Widths) -> bool {
         let episode = self.episode;
-        let open = self.open;
+        let wanted = self.open || self.awaiting;
         let taken = match &mut self.mode {
             Mode::Thread { shared, .. } => {
                 let mut s = shared.lock();
@@ -338,7 +355,11 @@ impl SearchThread {
                     drop(s);
                     panic!("the tracker's search thread panicked");
                 }
-                take_found(&mut s.found, open, episode, params, widths)
+                let idle = !s.busy && !s.full;
+                let taken = take_found(&mut s.found, wanted, episode, params, widths);
+                // The awaited search is over, found or not.
+                self.awaiting &= !(taken || idle);
+                taken
             }
             Mode::Inline(inline) => {
                 let Inline {
@@ -350,7 +371,8 @@ impl SearchThread {
                         return false;
                     }
                 }
-                take_found(found, open, episode, params, widths)
+                self.awaiting = false;
+                take_found(found, wanted, episode, params, widths)
             }
         };
         self.taken += taken as u64;
@@ -360,7 +382,7 @@ impl SearchThread {
 
 fn take_found(
     found: &mut Found,
-    open: bool,
+    wanted: bool,
     episode: u64,
     params: &mut [f64],
     widths: &mut Widths,
@@ -369,7 +391,7 @@ fn take_found(
         return false;
     }
     found.valid = false;
-    if !open || found.episode != episode {
+    if !wanted || found.episode != episode {
         return false;
     }
     params.copy_from_slice(&found.params);
@@ -490,5 +512,74 @@ impl Drop for SearchThread {
 impl std::fmt::Debug for SearchThread {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("SearchThread")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rendered::Rendered;
+    use crate::track::TrackConfig;
+    use crate::{Config, Solver};
+    use skelstream_model::JointKind;
+    use skelstream_source::synthetic::{Style, Trajectory, radii};
+
+    /// The answer to a frame handed over is taken even when a later frame
+    /// was reported tracked before it came (a budgeted tracker's own
+    /// search, cut at its deadline, can settle on a wrong pose that
+    /// explains the silhouette); an answer for an episode a newer one has
+    /// replaced is not. Seen failing with the answer dropped once a frame
+    /// is reported tracked (as before: the stick figure with the budget
+    /// and the thread, from the fifth frame after a gap, 1.55° against
+    /// 0.65° in three runs each of `tracking --only gaps`).
+    #[test]
+    fn an_answer_awaited_past_a_tracked_frame_is_taken() {
+        let m = Model::preset("arm2").unwrap();
+        let tracker = Tracker::new(
+            Solver::new(m.clone(), Config::default()),
+            TrackConfig::default(),
+        );
+        let mut search = SearchThread::inline(tracker, 2);
+        let style = Style::default();
+        let tr = Trajectory::new(&m, &style, 42);
+        let (mut q, mut r) = (vec![0.0; m.dof()], vec![0.0; m.dof()]);
+        tr.params(40, &mut q);
+        radii(&m, &style, 42, 40, &mut r);
+        let mut rendered = Rendered::new(640, 480);
+        let (graph, map) = rendered.frame(&m, &q, &r);
+        let widths = Widths::new(&m);
+        let (mut params, mut taken_widths) = (vec![0.0; m.dof()], Widths::new(&m));
+        // Tracked once (at the initial pose), then a frame not tracked:
+        // handed over, its answer due two frames later.
+        search.tracked(&m.initial());
+        search.offer(graph, Some(&map), &widths, 1.0);
+        assert_eq!(search.handed, 1);
+        // The next frame is reported tracked: the episode ends, and its
+        // answer is still awaited.
+        search.tracked(&m.initial());
+        assert!(!search.take(&mut params, &mut taken_widths), "not yet due");
+        assert!(
+            search.take(&mut params, &mut taken_widths),
+            "the awaited answer is taken"
+        );
+        let worst = params
+            .iter()
+            .zip(&q)
+            .zip(&m.joints)
+            .filter(|(_, j)| j.kind == JointKind::Revolute)
+            .map(|((a, b), _)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 2.0, "the search's pose, {worst:.2}° off");
+        // A frame handed over, its episode ended by a tracked frame, then
+        // a new episode: the old answer is not taken.
+        search.offer(graph, Some(&map), &widths, 1.0);
+        search.tracked(&m.initial());
+        search.offer(graph, Some(&map), &widths, 1.0);
+        assert_eq!(search.handed, 2, "busy: the new episode's frame waits");
+        assert!(!search.take(&mut params, &mut taken_widths));
+        assert!(
+            !search.take(&mut params, &mut taken_widths),
+            "an answer for a replaced episode"
+        );
     }
 }
