@@ -40,7 +40,119 @@ pub struct Trajectory {
     terms: Vec<[(f64, f64); 2]>,
     centre: Vec<f64>,
     range: Vec<f64>,
+    /// A choreography instead of the sines, if any ([`Trajectory::crossing`]).
+    keys: Vec<(f64, Vec<f64>)>,
 }
+
+/// A key of a choreography: its frame, what it shows, and the joints
+/// (by name) away from the initial pose.
+type Key = (f64, &'static str, &'static [(&'static str, f64)]);
+
+/// The stick figure's choreography of limbs crossing on purpose
+/// ([`Trajectory::crossing`]): (frame, what it is, joints away from the
+/// initial pose), each key reached from the last by a cosine ease.
+const CROSSING: &[Key] = &[
+    (0.0, "rest", &[]),
+    // Crossed arms: each upper arm down its side, its forearm folded back
+    // across the torso and over the other forearm.
+    (
+        60.0,
+        "arms crossed",
+        &[
+            ("left_shoulder", -60.0),
+            ("left_elbow", -140.0),
+            ("right_shoulder", 60.0),
+            ("right_elbow", 140.0),
+            ("root_x", 12.0),
+        ],
+    ),
+    (
+        95.0,
+        "arms crossed",
+        &[
+            ("left_shoulder", -55.0),
+            ("left_elbow", -145.0),
+            ("right_shoulder", 55.0),
+            ("right_elbow", 145.0),
+            ("root_x", 12.0),
+        ],
+    ),
+    (150.0, "rest", &[]),
+    // A clap above the head: the hands meet, part a little, meet again.
+    (
+        200.0,
+        "clap",
+        &[
+            ("left_shoulder", 70.0),
+            ("left_elbow", 55.0),
+            ("right_shoulder", -70.0),
+            ("right_elbow", -55.0),
+        ],
+    ),
+    (
+        222.0,
+        "clap apart",
+        &[
+            ("left_shoulder", 60.0),
+            ("left_elbow", 25.0),
+            ("right_shoulder", -60.0),
+            ("right_elbow", -25.0),
+        ],
+    ),
+    (
+        244.0,
+        "clap",
+        &[
+            ("left_shoulder", 70.0),
+            ("left_elbow", 55.0),
+            ("right_shoulder", -70.0),
+            ("right_elbow", -55.0),
+        ],
+    ),
+    (300.0, "rest", &[("root_x", -10.0)]),
+    // A step across: the thighs together, the shins crossed below the
+    // knees.
+    (
+        360.0,
+        "step across",
+        &[
+            ("left_hip", 5.0),
+            ("left_knee", -35.0),
+            ("right_hip", -5.0),
+            ("right_knee", 35.0),
+            ("root_x", -10.0),
+        ],
+    ),
+    (
+        400.0,
+        "step across",
+        &[
+            ("left_hip", 3.0),
+            ("left_knee", -40.0),
+            ("right_hip", -3.0),
+            ("right_knee", 40.0),
+            ("root_x", 5.0),
+        ],
+    ),
+    (460.0, "rest", &[]),
+    // Arms crossed and legs together at once, the body leaning.
+    (
+        520.0,
+        "arms crossed, legs together",
+        &[
+            ("left_shoulder", -60.0),
+            ("left_elbow", -140.0),
+            ("right_shoulder", 60.0),
+            ("right_elbow", 140.0),
+            ("left_hip", 2.0),
+            ("left_knee", 0.0),
+            ("right_hip", -2.0),
+            ("right_knee", 0.0),
+            ("hip", 12.0),
+        ],
+    ),
+    (600.0, "rest", &[]),
+];
 
 fn mix(seed: u64, i: u64) -> f64 {
     let mut x = seed ^ i.wrapping_mul(0x9e3779b97f4a7c15);
@@ -80,11 +192,74 @@ impl Trajectory {
             terms,
             centre,
             range,
+            keys: Vec::new(),
         }
+    }
+
+    /// The stick figure's limbs crossing on purpose, repeated every 600
+    /// frames: arms crossed over the torso, a clap above the head (the
+    /// hands meet twice), a step across (the thighs together, the shins
+    /// crossed), then arms crossed and legs together at once, each pose
+    /// reached from the last by a cosine ease and held a little
+    /// (`CROSSING`). An error naming the joint for a model without the
+    /// stick figure's joints.
+    pub fn crossing(model: &Model) -> Result<Trajectory, String> {
+        let mut keys = Vec::with_capacity(CROSSING.len());
+        for &(t, _, moved) in CROSSING {
+            let mut pose = model.initial();
+            for &(name, v) in moved {
+                let i = model
+                    .joints
+                    .iter()
+                    .position(|j| j.name == name)
+                    .ok_or_else(|| {
+                        format!(
+                            "motion \"crossing\" is the stick figure's: model {} has no joint {name}",
+                            model.name
+                        )
+                    })?;
+                pose[i] = v;
+            }
+            model.clamp(&mut pose);
+            keys.push((t, pose));
+        }
+        Ok(Trajectory {
+            terms: Vec::new(),
+            centre: Vec::new(),
+            range: Vec::new(),
+            keys,
+        })
+    }
+
+    /// What the choreography shows at frame `t` (the key nearest in
+    /// time); `None` for the sines.
+    pub fn phase(&self, t: usize) -> Option<&'static str> {
+        if self.keys.is_empty() {
+            return None;
+        }
+        let period = self.keys.last().expect("keys").0;
+        let t = t as f64 % period;
+        CROSSING
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .map(|k| k.1)
     }
 
     /// The parameters at frame `t` (frame 0 is the initial pose).
     pub fn params(&self, t: usize, out: &mut [f64]) {
+        if !self.keys.is_empty() {
+            // Between two keys, a cosine ease (still at each key).
+            let period = self.keys.last().expect("keys").0;
+            let t = t as f64 % period;
+            let k = self.keys.iter().rposition(|k| k.0 <= t).unwrap_or(0);
+            let (t0, a) = (&self.keys[k].0, &self.keys[k].1);
+            let (t1, b) = (&self.keys[k + 1].0, &self.keys[k + 1].1);
+            let u = 0.5 - 0.5 * (std::f64::consts::PI * (t - t0) / (t1 - t0)).cos();
+            for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
+                *o = a + u * (b - a);
+            }
+            return;
+        }
         let t = t as f64;
         for (i, o) in out.iter_mut().enumerate() {
             let [(w1, a1), (w2, a2)] = self.terms[i];
@@ -280,6 +455,65 @@ fn capsule(mask: &mut [u8], w: usize, h: usize, a: DVec2, b: DVec2, r: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The choreography is at each key's pose on its frame, moves
+    /// smoothly between keys (no step over 4° a frame), and its poses
+    /// cross the limbs they say: the two forearms over each other with
+    /// the arms crossed, the hands at the clap, the shins at the step
+    /// across (each pair's capsules overlapping). Another model is refused
+    /// with the joint it lacks. Seen failing with the ease's phase
+    /// reversed (not at the key's pose on its frame) and with the right
+    /// forearm not folded back at the arms crossed (40° and 45° for 140°
+    /// and 145°: the forearms 5.5 px apart).
+    #[test]
+    fn the_crossing_choreography_crosses_the_limbs_it_names() {
+        let m = Model::preset("stick-figure").unwrap();
+        let tr = Trajectory::crossing(&m).unwrap();
+        let n = m.dof();
+        let joint = |name: &str| m.joints.iter().position(|j| j.name == name).unwrap();
+        let (mut q, mut prev) = (vec![0.0; n], vec![0.0; n]);
+        tr.params(0, &mut prev);
+        assert_eq!(prev, m.initial());
+        for t in 1..1200 {
+            tr.params(t, &mut q);
+            let step = q
+                .iter()
+                .zip(&prev)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(step <= 4.0, "frame {t}: a step of {step:.1}");
+            prev.copy_from_slice(&q);
+        }
+        // The gap between joints a's and b's capsules (radius 8).
+        let mut frames = vec![Frame::default(); n];
+        let mut gap = |q: &[f64], a: usize, b: usize| {
+            forward(&m, q, &mut frames);
+            let ends = |i: usize| {
+                let f = &frames[i];
+                let start =
+                    f.origin - skelstream_model::kinematics::rotate(m.joints[i].link, f.angle);
+                (start, f.origin)
+            };
+            let ((a0, a1), (b0, b1)) = (ends(a), ends(b));
+            segment_distance(a0, a1, b0, b1) - 16.0
+        };
+        for (t, a, b) in [
+            (60, "left_elbow", "right_elbow"),
+            (200, "left_elbow", "right_elbow"),
+            (360, "left_knee", "right_knee"),
+        ] {
+            tr.params(t, &mut q);
+            let g = gap(&q, joint(a), joint(b));
+            assert!(g < 0.0, "frame {t}: {a} and {b} {g:.1} px apart");
+        }
+        // At rest the forearms are apart.
+        tr.params(0, &mut q);
+        assert!(gap(&q, joint("left_elbow"), joint("right_elbow")) > 0.0);
+        let err = Trajectory::crossing(&Model::preset("arm3").unwrap())
+            .err()
+            .unwrap();
+        assert!(err.contains("left_shoulder"), "{err}");
+    }
 
     #[test]
     fn trajectory_starts_at_the_initial_pose_and_stays_in_the_limits() {

@@ -6,6 +6,7 @@
 //! | [`solver`] | `pinv` with limits, `dls`, `transpose`, `ccd`, `analytic` |
 //! | [`track`] | features of a skeleton graph, association (Hungarian), tracking from frame to frame |
 //! | [`assign`] | optimal assignment |
+//! | [`budget`] | the margin kept from a per-frame budget after a fit cut at its deadline, learned from the frames cut |
 //! | [`silhouette`] | the silhouette term: the model's capsules fitted to the outline read from the distance map |
 //! | [`search_thread`] | the recovery search after a gap, whole, on a second thread beside a budgeted tracker |
 //! | [`walk`] | a serial chain laid along its skeleton from its base: a pose from the frame alone, tried first after a loss and in the search |
@@ -15,6 +16,7 @@
 
 pub mod ambiguity;
 pub mod assign;
+pub mod budget;
 pub mod calibrate;
 pub mod chains;
 pub mod curves;

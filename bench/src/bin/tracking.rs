@@ -10,7 +10,7 @@
 //! confident wrong poses), the RMSE from the fifth frame after each gap (the
 //! recovery), and the tracker's compute p50 / p99 / max. With a budget the
 //! fit stops at the deadline as the tracker stage sets it (the budget less
-//! the stage's first margin, 200 µs). With `--runs N`, each budgeted row
+//! a margin learned from the frames cut: `skelstream_tracker::budget`). With `--runs N`, each budgeted row
 //! is run N times (timing decides where a search is cut, so they differ)
 //! and shows the median and the range of each figure, the worst joint of
 //! the worst run, and the compute percentiles over every run's frames;
@@ -28,14 +28,11 @@ use anyhow::{Context, Result, bail};
 use skelstream_model::{JointKind, Model};
 use skelstream_runtime::process;
 use skelstream_source::synthetic::{Style, Trajectory, radii};
+use skelstream_tracker::budget::Margin;
 use skelstream_tracker::rendered::Rendered;
 use skelstream_tracker::search_thread::SearchThread;
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
-
-/// The stage's first margin for writing and sending the pose
-/// (services/stages/src/tracker.rs).
-const MARGIN: Duration = Duration::from_micros(200);
 
 /// A frame reported tracked further than this from the truth (joint RMS,
 /// degrees) is a confident wrong pose.
@@ -45,8 +42,16 @@ const WRONG_DEG: f64 = 5.0;
 enum Sequence {
     AsDrawn,
     Fast,
-    Gaps { every: usize, skip: usize },
-    Dropped { p: f64 },
+    Gaps {
+        every: usize,
+        skip: usize,
+    },
+    Dropped {
+        p: f64,
+    },
+    /// The stick figure's limbs crossing on purpose
+    /// (`Trajectory::crossing`: arms crossed, a clap, a step across).
+    Crossing,
 }
 
 impl Sequence {
@@ -56,13 +61,14 @@ impl Sequence {
             Sequence::Fast => "3× speed".into(),
             Sequence::Gaps { every, skip } => format!("gaps {every}:{skip}"),
             Sequence::Dropped { p } => format!("{:.0} % dropped", p * 100.0),
+            Sequence::Crossing => "crossing".into(),
         }
     }
 
     /// The trajectory's steps shown, `frames` of them.
     fn steps(self, frames: usize) -> Vec<usize> {
         match self {
-            Sequence::AsDrawn | Sequence::Fast => (0..frames).collect(),
+            Sequence::AsDrawn | Sequence::Fast | Sequence::Crossing => (0..frames).collect(),
             Sequence::Gaps { every, skip } => (0..frames).map(|k| k + skip * (k / every)).collect(),
             Sequence::Dropped { p } => {
                 // A fixed LCG: the same frames dropped on every run.
@@ -123,7 +129,10 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
         },
         _ => Style::default(),
     };
-    let tr = Trajectory::new(model, &style, 42);
+    let tr = match seq {
+        Sequence::Crossing => Trajectory::crossing(model).expect("the stick figure's joints"),
+        _ => Trajectory::new(model, &style, 42),
+    };
     let new_tracker = || {
         Tracker::new(
             Solver::new(model.clone(), Config::default()),
@@ -147,6 +156,9 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
         }
     };
     let t0 = Instant::now();
+    // The deadline as the tracker stage sets it: the budget less a margin
+    // learned from the frames cut.
+    let mut margin = budget.map(|b| Margin::new(b.as_nanos() as u64));
     let mut rendered = Rendered::new(640, 480);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let mut sq = vec![0.0; n];
@@ -169,9 +181,15 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
             std::thread::sleep(due.saturating_duration_since(Instant::now()));
         }
         let start = Instant::now();
-        tracker.set_deadline(budget.map(|b| start + b.saturating_sub(MARGIN)));
+        tracker.set_deadline(margin.map(|m| start + Duration::from_nanos(m.left_ns(0))));
         let res = tracker.track_with_map(graph, Some(&map));
-        times_us.push(start.elapsed().as_micros() as u64);
+        let took = start.elapsed();
+        times_us.push(took.as_micros() as u64);
+        if let (Some(m), Some(b)) = (margin.as_mut(), budget)
+            && res.cut
+        {
+            m.cut(took.as_nanos() as i64 - b.as_nanos() as i64);
+        }
         tracked += res.tracked as usize;
         cut += res.cut as usize;
         let mut frame_sq = 0.0;
@@ -273,6 +291,7 @@ fn main() -> Result<()> {
             skip: 25,
         },
         Sequence::Dropped { p: 0.05 },
+        Sequence::Crossing,
     ];
     println!(
         "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"
@@ -287,6 +306,10 @@ fn main() -> Result<()> {
         }
         let model = Model::preset(name)?;
         for seq in sequences {
+            // The choreography is the stick figure's.
+            if matches!(seq, Sequence::Crossing) && Trajectory::crossing(&model).is_err() {
+                continue;
+            }
             if only
                 .as_ref()
                 .is_some_and(|o| !seq.name().contains(o.as_str()))

@@ -85,9 +85,20 @@ pub struct Args {
     /// (seeded by --seed): frames dropped at random.
     #[arg(long, default_value_t = 0.0)]
     drop: f64,
+    /// How the figure moves: random smooth sines per joint, or (the stick
+    /// figure) a choreography of limbs crossing on purpose: arms crossed,
+    /// a clap, a step across.
+    #[arg(long, value_enum, default_value = "sines")]
+    motion: Motion,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Motion {
+    Sines,
+    Crossing,
 }
 
 fn parse_gaps(s: &str) -> Result<(usize, usize), String> {
@@ -181,7 +192,10 @@ pub fn run(args: Args) -> Result<()> {
             Figure::new(&model, style.radius, &Params::default()),
         )
     });
-    let tr = Trajectory::new(&model, &style, args.seed);
+    let tr = match args.motion {
+        Motion::Sines => Trajectory::new(&model, &style, args.seed),
+        Motion::Crossing => Trajectory::crossing(&model).map_err(anyhow::Error::msg)?,
+    };
     let mut tracker = Tracker::new(
         Solver::new(model.clone(), Config::default()),
         TrackConfig::default(),
@@ -363,6 +377,7 @@ pub fn run(args: Args) -> Result<()> {
         "speed": args.speed,
         "gaps": args.gaps.map(|(every, skip)| serde_json::json!({"every": every, "skip": skip})),
         "drop": args.drop,
+        "motion": format!("{:?}", args.motion).to_lowercase(),
         "sequence_steps": sequence.step + 1,
         "latency_us": {
             "source": percentiles(&mut times[0]),

@@ -21,18 +21,12 @@ use skelstream_runtime::port::{Companion, Distmaps, Input, Output, Poses, Skelet
 use skelstream_runtime::pose_message::PoseWriter;
 use skelstream_runtime::skeleton_message::read_skeleton;
 use skelstream_skeleton::Graph;
+use skelstream_tracker::budget::Margin;
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::search_thread::SearchThread;
 use skelstream_tracker::silhouette::Map;
 use skelstream_tracker::track::Tracker;
 use skelstream_tracker::{Config, Solver};
-
-/// Time kept from the tracker's budget for what follows a fit stopped
-/// at its deadline (the fit's last step, writing and sending the pose):
-/// learned from the frames cut, a quarter of the way to each one's
-/// overshoot, within these bounds.
-const MIN_MARGIN_NS: i64 = 50_000;
-const FIRST_MARGIN_NS: i64 = 200_000;
 
 /// The process: `skelstream-tracker`'s `main` (its binary in `clients/cli`
 /// declares the counting allocator and calls this).
@@ -80,7 +74,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     let mut graph = Graph::default();
     let mut failure = None;
     let budget_ns = stage.config.tracker.budget_us * 1000;
-    let mut margin_ns = FIRST_MARGIN_NS.min(budget_ns as i64 / 2);
+    // Time kept from the budget for what follows a fit stopped at its
+    // deadline (writing and sending the pose), learned from the frames cut.
+    let mut margin = Margin::new(budget_ns);
     stage.serve(&input, |stage| {
         let Some(msg) = stage.newest(&input) else {
             return;
@@ -131,7 +127,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         // a margin for writing and sending the pose.
         tracker.set_deadline((budget_ns > 0).then(|| {
             let spent = skelstream_runtime::process::now_ns().saturating_sub(received_ns);
-            let left = budget_ns.saturating_sub(spent + margin_ns as u64);
+            let left = margin.left_ns(spent);
             std::time::Instant::now() + std::time::Duration::from_nanos(left)
         }));
         // Until the first estimate is made, poses are fitted at the
@@ -162,9 +158,7 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         if cut {
             let end = skelstream_runtime::process::now_ns() as i64;
             let over = end - (received_ns + budget_ns) as i64;
-            margin_ns = (margin_ns + over / 4)
-                .max(MIN_MARGIN_NS)
-                .min(budget_ns as i64 / 2);
+            margin.cut(over);
         }
         // The fit refines the scale, for the next frames (after the pose
         // is sent: no latency added). Every 10 tracked frames at most: a

@@ -681,3 +681,84 @@ fn a_search_thread_brings_a_budgeted_tracker_back_within_five_frames_of_every_ga
     let walked = gaps_on_a_budget("arm6", budget, None);
     assert!(walked <= 1.0, "arm6: {walked:.2}° on the budget alone");
 }
+
+/// The stick figure's limbs crossed on purpose
+/// (`Trajectory::crossing`, 600 frames: arms crossed over the torso, a
+/// clap above the head, a step across with the shins crossed, then arms
+/// crossed and legs together at once), through the real distance map,
+/// skeleton and graph: the joint-angle RMSE over each phase of the
+/// choreography, and over all frames.
+fn crossing_run() -> (f64, f64, Vec<(&'static str, usize, f64)>, f64) {
+    let m = Model::preset("stick-figure").unwrap();
+    let n = m.dof();
+    let style = Style::default();
+    let tr = Trajectory::crossing(&m).unwrap();
+    let mut tracker = Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    );
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let revolute: Vec<usize> = (0..n)
+        .filter(|&i| m.joints[i].kind == JointKind::Revolute)
+        .collect();
+    let mut per_joint = vec![0.0; n];
+    let mut phases: Vec<(&'static str, usize, f64)> = Vec::new();
+    let (mut sq, mut count, mut tracked) = (0.0, 0usize, 0usize);
+    let frames = 600;
+    for t in 0..frames {
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        let (graph, map) = rendered.frame(&m, &truth, &r);
+        let res = tracker.track_with_map(graph, Some(&map));
+        tracked += res.tracked as usize;
+        let frame_sq: f64 = revolute
+            .iter()
+            .map(|&i| (res.params[i] - truth[i]).powi(2))
+            .sum();
+        for &i in &revolute {
+            per_joint[i] += (res.params[i] - truth[i]).powi(2);
+        }
+        sq += frame_sq;
+        count += revolute.len();
+        let phase = tr.phase(t).unwrap();
+        match phases.iter_mut().find(|p| p.0 == phase) {
+            Some(p) => {
+                p.1 += 1;
+                p.2 += frame_sq;
+            }
+            None => phases.push((phase, 1, frame_sq)),
+        }
+    }
+    for p in &mut phases {
+        p.2 = (p.2 / (p.1 * revolute.len()) as f64).sqrt();
+    }
+    let worst = revolute
+        .iter()
+        .map(|&i| (per_joint[i] / frames as f64).sqrt())
+        .fold(0.0, f64::max);
+    let rmse = (sq / count as f64).sqrt();
+    println!(
+        "crossing: {rmse:.2}° over all frames, worst joint {worst:.2}°, {tracked} of {frames} tracked; per phase: {phases:?}"
+    );
+    (rmse, worst, phases, tracked as f64 / frames as f64)
+}
+
+/// Limbs crossed on purpose: the step across (the thighs together and
+/// the shins crossed) is tracked within 1.5° over its frames. The clap
+/// and the arms crossed are not asserted (28° and 66° over their frames:
+/// README, "Tracking harder sequences"): the raised arms flip to their
+/// mirror image, bent the other way, which the silhouette explains as
+/// well or better; with both forearms folded over the torso, fewer than
+/// half the model's slots match, the fit is lost and searched into a
+/// wrong pose. Seen failing without the silhouette term
+/// (`silhouette_weight = 0`: the step across at 26.5°).
+#[test]
+fn the_stick_figure_is_tracked_through_a_step_across() {
+    let (_, _, phases, _) = crossing_run();
+    let (_, frames, e) = phases
+        .iter()
+        .find(|p| p.0 == "step across")
+        .expect("the choreography has a step across");
+    assert!(*e <= 1.5, "step across ({frames} frames): {e:.2}°");
+}
