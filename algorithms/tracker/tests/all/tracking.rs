@@ -14,6 +14,21 @@ use skelstream_tracker::{Config, Solver};
 /// as touching: the silhouette may not show them apart.
 const APART_PX: f64 = 2.0;
 
+/// A tracker of `m` with the default solver and tracking settings.
+fn default_tracker(m: &Model) -> Tracker {
+    Tracker::new(
+        Solver::new(m.clone(), Config::default()),
+        TrackConfig::default(),
+    )
+}
+
+/// The indices of `m`'s revolute joints.
+fn revolute_joints(m: &Model) -> Vec<usize> {
+    (0..m.dof())
+        .filter(|&i| m.joints[i].kind == JointKind::Revolute)
+        .collect()
+}
+
 struct Run {
     /// Over the revolute joints: the joint-angle RMSE.
     rmse_deg: f64,
@@ -548,15 +563,10 @@ fn a_search_cut_at_its_deadline_reports_searching_not_a_wrong_pose() {
     let n = m.dof();
     let style = Style::default();
     let tr = Trajectory::new(&m, &style, 42);
-    let mut tracker = Tracker::new(
-        Solver::new(m.clone(), Config::default()),
-        TrackConfig::default(),
-    );
+    let mut tracker = default_tracker(&m);
     let mut rendered = Rendered::new(640, 480);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
-    let revolute: Vec<usize> = (0..n)
-        .filter(|&i| m.joints[i].kind == JointKind::Revolute)
-        .collect();
+    let revolute = revolute_joints(&m);
     let (mut wrong, mut searching) = (Vec::new(), 0);
     let mut t = 0;
     for gap in 0..10 {
@@ -688,20 +698,15 @@ fn a_search_thread_brings_a_budgeted_tracker_back_within_five_frames_of_every_ga
 /// crossed and legs together at once), through the real distance map,
 /// skeleton and graph: the joint-angle RMSE over each phase of the
 /// choreography, and over all frames.
-fn crossing_run() -> (f64, f64, Vec<(&'static str, usize, f64)>, f64) {
+fn crossing_run() -> Vec<(&'static str, usize, f64)> {
     let m = Model::preset("stick-figure").unwrap();
     let n = m.dof();
     let style = Style::default();
     let tr = Trajectory::crossing(&m).unwrap();
-    let mut tracker = Tracker::new(
-        Solver::new(m.clone(), Config::default()),
-        TrackConfig::default(),
-    );
+    let mut tracker = default_tracker(&m);
     let mut rendered = Rendered::new(640, 480);
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
-    let revolute: Vec<usize> = (0..n)
-        .filter(|&i| m.joints[i].kind == JointKind::Revolute)
-        .collect();
+    let revolute = revolute_joints(&m);
     let mut per_joint = vec![0.0; n];
     let mut phases: Vec<(&'static str, usize, f64)> = Vec::new();
     let (mut sq, mut count, mut tracked) = (0.0, 0usize, 0usize);
@@ -741,7 +746,7 @@ fn crossing_run() -> (f64, f64, Vec<(&'static str, usize, f64)>, f64) {
     println!(
         "crossing: {rmse:.2}° over all frames, worst joint {worst:.2}°, {tracked} of {frames} tracked; per phase: {phases:?}"
     );
-    (rmse, worst, phases, tracked as f64 / frames as f64)
+    phases
 }
 
 /// Limbs crossed on purpose: the step across (the thighs together and
@@ -755,7 +760,7 @@ fn crossing_run() -> (f64, f64, Vec<(&'static str, usize, f64)>, f64) {
 /// (`silhouette_weight = 0`: the step across at 26.5°).
 #[test]
 fn the_stick_figure_is_tracked_through_a_step_across() {
-    let (_, _, phases, _) = crossing_run();
+    let phases = crossing_run();
     let (_, frames, e) = phases
         .iter()
         .find(|p| p.0 == "step across")
