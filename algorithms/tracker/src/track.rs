@@ -498,8 +498,10 @@ pub struct Tracker {
     /// The recovery search on a second thread, if given.
     search: Option<SearchThread>,
     /// A serial chain's walk along its skeleton, tried first after a loss
-    /// and in the search (`None`: the model is not a chain on its base).
+    /// and in the search (`None`: the model is not a chain on its base),
+    /// and whether this frame has tried it.
     walk: Option<ChainWalk>,
+    walked: bool,
     /// The model's scale ([`Tracker::rescale`]).
     scale: f64,
     pub result: TrackResult,
@@ -573,6 +575,7 @@ impl Tracker {
             recovering: 0,
             search: None,
             walk: ChainWalk::walks(&model).then(ChainWalk::new),
+            walked: false,
             scale: 1.0,
             best_fit: Snapshot::with_capacity(n, most, model.effectors.len()),
             solution: Solution {
@@ -1305,6 +1308,11 @@ impl Tracker {
         curves: Option<&Graph>,
         map: &Map,
     ) -> Option<(f64, usize, usize, Status)> {
+        // Once a frame: after a loss the recovery tries it first and the
+        // searches after it would try it again from the same pose.
+        if std::mem::replace(&mut self.walked, true) {
+            return None;
+        }
         let (walk, graph) = (self.walk.as_mut()?, curves?);
         self.seed.copy_from_slice(&self.previous);
         if !walk.seed(
@@ -1496,6 +1504,7 @@ impl Tracker {
         curves: Option<&Graph>,
         map: Option<&Map>,
     ) -> &TrackResult {
+        self.walked = false;
         if let Some(g) = curves {
             self.curves.build(g);
         }

@@ -109,6 +109,7 @@ impl ChainWalk {
         self.path.clear();
         self.seen.clear();
         self.seen.resize(graph.nodes.len(), false);
+        self.adjacency(graph);
         let (mut at, mut left) = (first, length);
         loop {
             self.distances(graph, at);
@@ -143,7 +144,7 @@ impl ChainWalk {
                 .iter()
                 .enumerate()
                 .filter(|&(n, _)| !self.seen[n])
-                .map(|(n, node)| (n, DVec2::new(node.x as f64, node.y as f64).distance(from)))
+                .map(|(n, node)| (n, position(node).distance(from)))
                 .filter(|&(_, d)| d <= left)
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             let Some((next, jump)) = next else {
@@ -165,14 +166,14 @@ impl ChainWalk {
             .nodes
             .iter()
             .enumerate()
-            .map(|(n, node)| (n, DVec2::new(node.x as f64, node.y as f64).distance(base)))
+            .map(|(n, node)| (n, position(node).distance(base)))
             .filter(|&(_, d)| d <= reach)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(n, _)| n as u32)
     }
 
-    /// Dijkstra from `first` over the graph's edges (their pixel lengths).
-    fn distances(&mut self, graph: &Graph, first: u32) {
+    /// Per node, the edges at it (CSR), for [`Self::distances`].
+    fn adjacency(&mut self, graph: &Graph) {
         let n = graph.nodes.len();
         self.start.clear();
         self.start.resize(n + 1, 0);
@@ -197,6 +198,12 @@ impl ChainWalk {
             self.start[i] = self.start[i - 1];
         }
         self.start[0] = 0;
+    }
+
+    /// Dijkstra from `first` over the graph's edges (their pixel lengths),
+    /// on the adjacency [`Self::adjacency`] built.
+    fn distances(&mut self, graph: &Graph, first: u32) {
+        let n = graph.nodes.len();
         self.dist.clear();
         self.dist.resize(n, f32::INFINITY);
         self.via.clear();
@@ -236,10 +243,7 @@ impl ChainWalk {
             let e = &graph.edges[k as usize];
             v = if e.a == v { e.b } else { e.a };
         }
-        let node = |n: u32| {
-            let p = &graph.nodes[n as usize];
-            DVec2::new(p.x as f64, p.y as f64)
-        };
+        let node = |n: u32| position(&graph.nodes[n as usize]);
         self.path.push(node(first));
         let mut at = first;
         for &k in self.path_edges.iter().rev() {
@@ -328,6 +332,11 @@ fn offset(model: &Model, params: &[f64], i: usize) -> DVec2 {
         o += e.offset;
     }
     o
+}
+
+/// A node's pixel centre.
+fn position(node: &skelstream_skeleton::Node) -> DVec2 {
+    DVec2::new(node.x as f64, node.y as f64)
 }
 
 /// Degrees in (-180, 180].
