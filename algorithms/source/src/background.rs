@@ -11,7 +11,9 @@
 //! more than k·σ (its noise). Only
 //! pixels classed as background (not shadows, not foreground) are
 //! learned, at `learning_rate`: a subject that stands still is never
-//! absorbed. σ never falls below `min_sigma` (the sensor's noise floor).
+//! absorbed. The variance learns from those within 2σ alone, their
+//! squares scaled to undo the truncation (see `VAR_GATE_SIGMAS`).
+//! σ never falls below `min_sigma` (the sensor's noise floor).
 
 /// The model's parameters (`[source.background]`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -130,6 +132,42 @@ pub struct Background {
     /// Per-pixel median scratch.
     values: Vec<u8>,
     ratios: Box<[u32; RATIO_BINS]>,
+    /// The variance's learning gate, (c², 1 / E[z² | |z| ≤ c]) for a
+    /// standard normal z: see [`var_gate`].
+    var_gate: (f32, f32),
+}
+
+/// The variance learns from pixels within this many σ of the mean (or
+/// the foreground threshold, if lower). Learning from every pixel the
+/// threshold lets through inflates it: a soft shadow's edge or a
+/// subject's texture close to the background's, a little inside k·σ
+/// for many frames, pulls the variance towards k²σ², which widens the
+/// band, which lets more in. Measured on the stick figure over a
+/// photograph (noise σ 8, 500 frames): misses 2.8 % of the figure in
+/// the first 100 frames, 7.9 % after frame 300, the variance under the
+/// figure's path 3.4× its bootstrap value; with the gate, 2.2 % and
+/// 2.0 %, 1.3×.
+const VAR_GATE_SIGMAS: f64 = 2.0;
+
+/// (c², 1 / E[z² | |z| ≤ c]), z standard normal, c the gate in σ: the
+/// variance of a normal truncated at ±c is σ²·(1 − 2cφ(c)/(2Φ(c) − 1)),
+/// so a truncated sample's square, scaled by the second value, learns
+/// σ² itself.
+fn var_gate(threshold_sigmas: f64) -> (f32, f32) {
+    let c = VAR_GATE_SIGMAS.min(threshold_sigmas);
+    let pdf = (-0.5 * c * c).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let mass = erf(c / std::f64::consts::SQRT_2);
+    ((c * c) as f32, (1.0 / (1.0 - 2.0 * c * pdf / mass)) as f32)
+}
+
+/// The error function, |error| < 1.5e-7 (Abramowitz and Stegun 7.1.26).
+fn erf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    (1.0 - poly * (-x * x).exp()).copysign(x)
 }
 
 /// Gain histogram: x/μ in [0.25, 4) on a log scale.
@@ -161,6 +199,7 @@ impl Background {
             learned: 0,
             values: vec![0; params.bootstrap_frames as usize * BLOCK],
             ratios: Box::new([0; RATIO_BINS]),
+            var_gate: var_gate(params.threshold_sigmas),
         }
     }
 
@@ -213,6 +252,7 @@ impl Background {
         let shadow = p.shadow_ratio as f32;
         // Learned in the model's own scale: x / gain.
         let (a, inv_gain) = (p.learning_rate as f32, 1.0 / gain);
+        let (gate2, unbias) = self.var_gate;
         let mut foreground = 0usize;
         for y in 0..h {
             let row = &gray[y * stride..][..w];
@@ -231,10 +271,16 @@ impl Background {
                 let fg = outside & !is_shadow;
                 *m = fg as u8;
                 count += fg as u32;
-                // Learn background pixels only (not shadows).
+                // Learn background pixels only (not shadows); the
+                // variance from those within the gate alone, unbiased.
                 let l = if outside { 0.0 } else { a };
                 *mu += l * d;
-                let n = *s2 + l * (d * d - *s2);
+                let lv = if outside | (d * d > gate2 * *s2) {
+                    0.0
+                } else {
+                    a
+                };
+                let n = *s2 + lv * (unbias * d * d - *s2);
                 *s2 = if n < min_var { min_var } else { n };
             }
             foreground += count as usize;
@@ -441,6 +487,76 @@ mod tests {
         };
         assert!(count(0, 20) <= 4, "shadow: {}", count(0, 20));
         assert_eq!(count(30, 40), 100, "dark subject");
+    }
+
+    /// Gray frames of a flat scene at 120 with Gaussian noise of σ 10
+    /// (xorshift, Box-Muller), a fraction `near` of them darkened by
+    /// 2.7σ: inside the 3.5σ threshold, as a soft shadow's edge or a
+    /// subject's texture close to the background's.
+    fn noisy(
+        w: usize,
+        h: usize,
+        frames: usize,
+        near: f64,
+        seed: u64,
+    ) -> impl Iterator<Item = Vec<u8>> {
+        let mut s = 0x2545_f491_4f6c_dd1d_u64 ^ seed;
+        let mut uniform = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        (0..frames).map(move |_| {
+            let offset = if uniform() < near { -27.0 } else { 0.0 };
+            (0..w * h)
+                .map(|_| {
+                    let z = (-2.0 * uniform().ln()).sqrt()
+                        * (2.0 * std::f64::consts::PI * uniform()).cos();
+                    (120.0 + offset + 10.0 * z).round() as u8
+                })
+                .collect()
+        })
+    }
+
+    /// The model's σ² over `frames` frames (after its bootstrap), as a
+    /// ratio to the noise's, averaged over the pixels.
+    fn learned_variance(frames: usize, near: f64) -> f64 {
+        let (w, h) = (16, 16);
+        let p = BackgroundParams {
+            bootstrap_frames: 9,
+            learning_rate: 0.02,
+            illumination: false,
+            ..BackgroundParams::default()
+        };
+        let mut bg = Background::new(&p, w, h);
+        let mut mask = vec![0u8; w * h];
+        // A bootstrap of the noise alone; the near frames after it.
+        for g in noisy(w, h, 9, 0.0, 1).chain(noisy(w, h, frames, near, 2)) {
+            bg.segment(&g, w, &mut mask);
+        }
+        bg.var.iter().map(|&v| v as f64).sum::<f64>() / (w * h) as f64 / 100.0
+    }
+
+    /// Sensor noise alone: the variance learned is the noise's. Seen
+    /// failing without the truncation's correction (0.52: a
+    /// variance too small narrows its own gate).
+    #[test]
+    fn the_variance_learned_is_the_noise_s() {
+        let r = learned_variance(1500, 0.0);
+        assert!(
+            (0.9..1.1).contains(&r),
+            "σ² learned / σ² of the noise: {r:.3}"
+        );
+    }
+
+    /// One frame in ten a little darker, inside the threshold: the
+    /// variance does not grow towards it. Seen failing with every
+    /// pixel inside the threshold learned, as before the gate (1.50).
+    #[test]
+    fn values_near_the_threshold_do_not_inflate_the_variance() {
+        let r = learned_variance(1500, 0.1);
+        assert!(r < 1.35, "σ² learned / σ² of the noise: {r:.3}");
     }
 
     #[test]

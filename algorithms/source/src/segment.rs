@@ -104,6 +104,64 @@ mod tests {
     use skelstream_model::Model;
     use skelstream_model::kinematics::Frame;
 
+    /// Over a long sequence the model does not drift into the subject:
+    /// the figure's misses in its last 100 frames stay as few as in its
+    /// first 100. Seen failing with the variance learned from every
+    /// pixel inside the threshold: 3.0 % of the figure missed in the
+    /// first 100 frames, 10.6 % in the last (2.3 % and 1.8 % now); in
+    /// `skelstream demo` over the same photograph the track was lost at
+    /// frame 410 and the stick figure at 8.6° joint RMSE (1.0° now).
+    #[test]
+    fn the_silhouette_does_not_wear_away_over_a_long_sequence() {
+        let model = Model::load("stick-figure").unwrap();
+        let (w, h) = (640, 480);
+        let photo = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../bench/corpus/cameraman.png"
+        );
+        let params = Params {
+            silhouette: Silhouette::Background,
+            noise_sigma: 8.0,
+            backdrop: photo.to_string(),
+            ..Params::default()
+        };
+        let style = params.style();
+        let mut scene = Scene::from_params(&params, w, h).unwrap();
+        let mut seg = Segmenter::new(&params, w, h).unwrap();
+        let traj = Trajectory::new(&model, &style, params.seed);
+        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
+        let mut frames = vec![Frame::default(); model.dof()];
+        let (mut fig, mut gray, mut mask) = (vec![0u8; w * h], vec![0u8; w * h], vec![0u8; w * h]);
+        let empty = params.background.bootstrap_frames as usize;
+        for t in 0..empty {
+            scene.draw(None, t, &mut gray);
+            seg.segment(&gray, w, &mut mask);
+        }
+        let frames_shown = 500;
+        let mut missed = vec![0.0; frames_shown];
+        for (t, missed) in missed.iter_mut().enumerate() {
+            traj.params(t, &mut q);
+            radii(&model, &style, params.seed, t, &mut r);
+            render(&model, &q, &r, &mut frames, &mut fig, w, h);
+            scene.draw(Some(&fig), t + empty, &mut gray);
+            seg.segment(&gray, w, &mut mask);
+            let figure = fig.iter().filter(|&&v| v != 0).count();
+            let lost = fig
+                .iter()
+                .zip(&mask)
+                .filter(|&(&f, &m)| f != 0 && m == 0)
+                .count();
+            *missed = lost as f64 / figure as f64;
+        }
+        let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+        let (first, last) = (mean(&missed[..100]), mean(&missed[400..]));
+        assert!(first < 0.03, "missed in the first 100 frames: {first:.4}");
+        assert!(
+            last < 1.25 * first,
+            "missed: first 100 frames {first:.4}, last 100 {last:.4}"
+        );
+    }
+
     /// The background method's clean-up keeps the figure's own gaps: the
     /// triangle between a forearm across the torso and its upper arm is
     /// a hole of the figure, not of the segmentation, and the skeleton
