@@ -26,4 +26,4 @@ pub mod silhouette;
 pub mod synthetic;
 pub mod y4m;
 
-pub use params::{Appearance, CleanupParams, Params, Silhouette, SourceKind, Threshold};
+pub use params::{Appearance, CleanupParams, Motion, Params, Silhouette, SourceKind, Threshold};

@@ -49,6 +49,21 @@ pub enum Appearance {
     Gray,
 }
 
+/// How the synthetic figure moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Motion {
+    /// Each joint a sum of two sines drawn from the seed, inside its
+    /// limits.
+    #[default]
+    Sines,
+    /// The stick figure's limbs crossing on purpose: arms crossed, a clap
+    /// above the head, a step across, arms crossed with the legs together
+    /// ([`crate::synthetic::Trajectory::crossing`]).
+    Crossing,
+}
+
 /// The fixed threshold: a gray level. (A string is read only to refuse
 /// the older `threshold = "otsu"` with a pointer to `silhouette`.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -126,6 +141,9 @@ pub struct Params {
     pub cleanup: CleanupParams,
     /// Synthetic: the silhouette itself, or a camera's gray view of it.
     pub appearance: Appearance,
+    /// Synthetic: the sines of the seed, or the stick figure's limbs
+    /// crossing on purpose (a model without its joints is refused).
+    pub motion: Motion,
     /// Synthetic gray: the background image (empty: a texture drawn from
     /// the seed), resized to the frame.
     pub backdrop: String,
@@ -180,6 +198,7 @@ impl Default for Params {
             background: BackgroundParams::default(),
             cleanup: CleanupParams::default(),
             appearance: Appearance::Mask,
+            motion: Motion::Sines,
             backdrop: String::new(),
             noise_sigma: 4.0,
             illumination_drift: 0.1,

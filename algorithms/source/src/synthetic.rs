@@ -231,6 +231,20 @@ impl Trajectory {
         })
     }
 
+    /// The trajectory `motion` names, for `model` (the sines drawn from
+    /// `seed` in `style`'s amplitude and period).
+    pub fn of(
+        motion: crate::params::Motion,
+        model: &Model,
+        style: &Style,
+        seed: u64,
+    ) -> Result<Trajectory, String> {
+        match motion {
+            crate::params::Motion::Sines => Ok(Trajectory::new(model, style, seed)),
+            crate::params::Motion::Crossing => Trajectory::crossing(model),
+        }
+    }
+
     /// What the choreography shows at frame `t` (the key nearest in
     /// time); `None` for the sines.
     pub fn phase(&self, t: usize) -> Option<&'static str> {

@@ -15,7 +15,7 @@ use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{Style, Trajectory, closest_limbs, radii, render};
-use skelstream_source::{Appearance, Silhouette};
+use skelstream_source::{Appearance, Motion, Silhouette};
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
@@ -93,12 +93,6 @@ pub struct Args {
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum Motion {
-    Sines,
-    Crossing,
 }
 
 fn parse_gaps(s: &str) -> Result<(usize, usize), String> {
@@ -192,10 +186,7 @@ pub fn run(args: Args) -> Result<()> {
             Figure::new(&model, style.radius, &Params::default()),
         )
     });
-    let tr = match args.motion {
-        Motion::Sines => Trajectory::new(&model, &style, args.seed),
-        Motion::Crossing => Trajectory::crossing(&model).map_err(anyhow::Error::msg)?,
-    };
+    let tr = Trajectory::of(args.motion, &model, &style, args.seed).map_err(anyhow::Error::msg)?;
     let mut tracker = Tracker::new(
         Solver::new(model.clone(), Config::default()),
         TrackConfig::default(),

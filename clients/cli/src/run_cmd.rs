@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use skelstream_launcher::input::Sized;
 use skelstream_runtime::config::PipelineConfig;
-use skelstream_source::{Appearance, Silhouette, SourceKind};
+use skelstream_source::{Appearance, Motion, Silhouette, SourceKind};
 
 #[derive(clap::Args, Default)]
 pub struct Args {
@@ -32,6 +32,11 @@ pub struct Args {
     /// background, segmented by --silhouette.
     #[arg(long, value_enum)]
     appearance: Option<Appearance>,
+    /// How the synthetic figure moves (`source.motion`): the seed's sines,
+    /// or (the stick figure) its limbs crossing on purpose: arms crossed,
+    /// a clap, a step across.
+    #[arg(long, value_enum)]
+    motion: Option<Motion>,
     /// Publish each gray frame on the `camera` topic beside its silhouette
     /// (`source.publish_gray`), so that `record` and `viewer` draw over
     /// the real image.
@@ -134,6 +139,9 @@ pub fn resolve(args: &Args) -> Result<PipelineConfig> {
     }
     if let Some(v) = args.appearance {
         c.source.appearance = v;
+    }
+    if let Some(v) = args.motion {
+        c.source.motion = v;
     }
     if let Some(v) = args.seed {
         c.source.seed = v;

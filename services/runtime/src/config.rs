@@ -448,10 +448,19 @@ impl PipelineConfig {
                 format!("{} is more than 16", p.consumers),
             ));
         }
-        Model::load(&p.model).map_err(|e| bad("pipeline.model", e.to_string()))?;
+        let model = Model::load(&p.model).map_err(|e| bad("pipeline.model", e.to_string()))?;
         self.source
             .validate()
             .map_err(|e| bad(format!("source.{}", e.field), e.why))?;
+        if self.source.kind == skelstream_source::SourceKind::Synthetic {
+            skelstream_source::synthetic::Trajectory::of(
+                self.source.motion,
+                &model,
+                &self.source.style(),
+                self.source.seed,
+            )
+            .map_err(|e| bad("source.motion", e))?;
+        }
         self.distmap
             .validate()
             .map_err(|e| bad(format!("distmap.{}", e.field), e.why))?;
@@ -718,6 +727,24 @@ mod tests {
         assert!(err("[pipeline]\nmodel = \"arm9\"").contains("pipeline.model"));
         assert!(err("[launcher.stage.tracker]\ncpu = 4096").contains("launcher.stage.tracker.cpu"));
         assert!(err("[launcher.stage.tracer]\ncpu = 0").contains("launcher.stage.tracer"));
+        assert!(err("[source]\nmotion = \"dance\"").contains("dance"));
+        // The choreography moves the stick figure's joints: refused for a
+        // model without them, before any stage starts.
+        let arm3 = err("[source]\nmotion = \"crossing\"");
+        assert!(
+            arm3.contains("source.motion") && arm3.contains("arm3"),
+            "{arm3}"
+        );
+        let mut stick = PipelineConfig::from_toml(
+            "[pipeline]\nmodel = \"stick-figure\"\n[source]\nmotion = \"crossing\"",
+        )
+        .unwrap();
+        stick.validate().unwrap();
+        // A camera draws no figure: its motion is not the source's to check.
+        PipelineConfig::from_toml("[source]\nkind = \"y4m\"\nmotion = \"crossing\"")
+            .unwrap()
+            .validate()
+            .unwrap();
     }
 
     /// Above 1280×720 the distance map goes to the first CPU, every other

@@ -277,7 +277,8 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     );
     let style = cfg.source.style();
     let seed = cfg.source.seed;
-    let trajectory = Trajectory::new(&model, &style, seed);
+    let trajectory =
+        Trajectory::of(cfg.source.motion, &model, &style, seed).map_err(anyhow::Error::msg)?;
     let truth_service = stage.ipc.truth()?;
     let truth = stage.ipc.publisher(&truth_service)?;
     let truth_notifier = stage.ipc.notifier(Topic::Truth)?;

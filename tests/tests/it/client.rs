@@ -51,6 +51,55 @@ fn poses_and_skeletons_of_a_spawned_pipeline() {
     assert!(report["frames"]["published"].as_u64().unwrap() >= 50);
 }
 
+/// `--motion crossing`: the pipeline's source plays the stick figure's
+/// choreography of limbs crossing on purpose, and its ground truth is
+/// that choreography's, frame by frame (seen failing with the source
+/// drawing the sines whatever the key: frame 1 off by 2.0).
+#[test]
+fn the_pipeline_source_plays_the_crossing_choreography() {
+    use skelstream_source::synthetic::Trajectory;
+    let p = PipelineBuilder::new(skelstream_tests::bin("skelstream"))
+        .args([
+            "--fps",
+            "100",
+            "--model",
+            "stick-figure",
+            "--motion",
+            "crossing",
+        ])
+        .spawn()
+        .unwrap();
+    p.wait_ready(T).unwrap();
+    let client = p.client().unwrap();
+    let mut truths = client.truths().unwrap();
+    let model = skelstream_model::Model::load("stick-figure").unwrap();
+    let tr = Trajectory::crossing(&model).unwrap();
+    let mut want = vec![0.0; model.dof()];
+    let (mut checked, mut phases) = (0, std::collections::BTreeSet::new());
+    let deadline = std::time::Instant::now() + T;
+    while checked < 120 && std::time::Instant::now() < deadline {
+        let Some(t) = truths.next(Duration::from_millis(100)).unwrap() else {
+            continue;
+        };
+        tr.params(t.seq as usize, &mut want);
+        let worst = want
+            .iter()
+            .zip(&t.params[..model.dof()])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-9,
+            "frame {}: {worst} from the choreography",
+            t.seq
+        );
+        phases.insert(tr.phase(t.seq as usize).unwrap());
+        checked += 1;
+    }
+    p.stop().unwrap();
+    assert!(checked >= 120, "{checked} ground truths");
+    assert!(phases.contains("arms crossed"), "{phases:?}");
+}
+
 #[test]
 fn injected_frames_are_tracked() {
     let p = PipelineBuilder::new(skelstream_tests::bin("skelstream"))
