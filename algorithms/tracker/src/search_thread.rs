@@ -155,6 +155,9 @@ impl Worker {
             self.tracker.widths_mut().copy_from(&job.widths);
         }
         self.tracker.set_deadline(None);
+        // The frames it is handed are not each other's next: no motion
+        // keeps a limb's identity between them.
+        self.tracker.elapsed(u32::MAX);
         let map = job
             .has_map
             .then(|| Map::new(&job.map, job.width, job.height))

@@ -435,6 +435,15 @@ const RECOVERY_FRAMES_BUDGETED: usize = 30;
 /// below this share of the best's.
 const SCREEN_ITERATIONS: usize = 20;
 const SCREEN_SLACK: f64 = 1.2;
+/// In a continuous motion (this frame follows the last one, tracked), a
+/// candidate that jumps from the last pose (a joint by more than
+/// `jump_deg`) is kept only when the silhouette explains it this much
+/// better than the fit from the motion: two limbs that meet and part
+/// (the raised arms of a clap, whose shoulders are one point) explain it
+/// alike swapped or mirrored, and the motion says which is which. After
+/// a gap or a loss the motion says nothing, and any better candidate is
+/// kept.
+const JUMP_SHARE: f64 = 0.5;
 /// Rounds of ambiguities tried, at most.
 const AMBIGUITY_ROUNDS: usize = 3;
 
@@ -502,6 +511,9 @@ pub struct Tracker {
     /// and whether this frame has tried it.
     walk: Option<ChainWalk>,
     walked: bool,
+    /// Frames from the last frame given to this one
+    /// ([`Tracker::elapsed`]; 1: the next).
+    elapsed: u32,
     /// The model's scale ([`Tracker::rescale`]).
     scale: f64,
     pub result: TrackResult,
@@ -576,6 +588,7 @@ impl Tracker {
             search: None,
             walk: ChainWalk::walks(&model).then(ChainWalk::new),
             walked: false,
+            elapsed: 1,
             scale: 1.0,
             best_fit: Snapshot::with_capacity(n, most, model.effectors.len()),
             solution: Solution {
@@ -1191,7 +1204,16 @@ impl Tracker {
         let params = std::mem::take(&mut self.solution.params);
         let c = self.silhouette_cost(&params, map);
         self.solution.params = params;
-        let (c, d) = c.filter(|&(c, _)| again.1 >= effectors && c < cost)?;
+        let model = self.solver.model();
+        let jumps = self.elapsed <= 1
+            && !self.lost
+            && (self.solution.params.iter().zip(&self.previous))
+                .zip(&model.joints)
+                .any(|((a, b), j)| {
+                    j.kind == JointKind::Revolute && (a - b).abs() > self.config.jump_deg
+                });
+        let bar = if jumps { JUMP_SHARE * cost } else { cost };
+        let (c, d) = c.filter(|&(c, _)| again.1 >= effectors && c < bar)?;
         let residual = self.feature_residual().unwrap_or(again.0);
         let mut best = std::mem::take(&mut self.best_fit);
         best.save(self, (residual, again.1, again.2, again.3));
@@ -1437,6 +1459,15 @@ impl Tracker {
     /// Tracks one frame's skeleton graph; the result is in `self.result`.
     pub fn track(&mut self, graph: &Graph) -> &TrackResult {
         self.track_with_map(graph, None)
+    }
+
+    /// How many frames the next one comes after the last (1: the next
+    /// frame; more after frames dropped or a camera's stall, from their
+    /// capture times): a continuous motion keeps each limb's identity
+    /// through a contact, a gap does not ([`JUMP_SHARE`]). Holds until
+    /// set again.
+    pub fn elapsed(&mut self, frames: u32) {
+        self.elapsed = frames.max(1);
     }
 
     /// Tracks one frame's skeleton graph and, when given, the distance map

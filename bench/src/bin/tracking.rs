@@ -171,7 +171,10 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
         .map(|j| j.kind == JointKind::Revolute)
         .collect();
     let revolute_n = revolute.iter().filter(|&&r| r).count();
-    for (k, &t) in seq.steps(frames).iter().enumerate() {
+    let steps = seq.steps(frames);
+    for (k, &t) in steps.iter().enumerate() {
+        // Frames skipped or dropped before this one: no motion across them.
+        tracker.elapsed(k.checked_sub(1).map_or(1, |j| (t - steps[j]) as u32));
         tr.params(t, &mut truth);
         radii(model, &style, 42, t, &mut r);
         let (graph, map) = rendered.frame(model, &truth, &r);

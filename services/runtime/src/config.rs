@@ -345,18 +345,7 @@ impl PipelineConfig {
         if self.pipeline.budgets == Budgets::None || self.source.kind == SourceKind::Synthetic {
             return Vec::new();
         }
-        let stream_fps = match self.source.kind {
-            SourceKind::Y4m if !self.source.pace => {
-                skelstream_source::y4m::parse_header(self.source.stream_header.as_bytes())
-                    .ok()
-                    .and_then(|h| h.fps)
-            }
-            _ => None,
-        };
-        let fps = stream_fps
-            .filter(|f| f.is_finite() && *f > 0.0)
-            .unwrap_or(self.pipeline.fps);
-        let period_us = 1e6 / fps;
+        let period_us = 1e6 / self.frame_rate();
         let mut set = Vec::new();
         let budgets = [&mut self.skeleton.budget_us, &mut self.tracker.budget_us];
         for ((s, share), b) in AUTO_SHARES.into_iter().zip(budgets) {
@@ -366,6 +355,23 @@ impl PipelineConfig {
             }
         }
         set
+    }
+
+    /// The frames' rate: a y4m stream's own (its header's, unless held to
+    /// `pipeline.fps` by `pace`), else `pipeline.fps`.
+    pub fn frame_rate(&self) -> f64 {
+        use skelstream_source::SourceKind;
+        let stream_fps = match self.source.kind {
+            SourceKind::Y4m if !self.source.pace => {
+                skelstream_source::y4m::parse_header(self.source.stream_header.as_bytes())
+                    .ok()
+                    .and_then(|h| h.fps)
+            }
+            _ => None,
+        };
+        stream_fps
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .unwrap_or(self.pipeline.fps)
     }
 
     /// Stage `s`'s time budget per frame, µs (`[<stage>] budget_us`; 0:

@@ -77,6 +77,11 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     // Time kept from the budget for what follows a fit stopped at its
     // deadline (writing and sending the pose), learned from the frames cut.
     let mut margin = Margin::new(budget_ns);
+    // The frames' period, to tell from their capture times how many
+    // frames each comes after the last (dropped on the way, or a camera
+    // that stalled): no motion carries a limb's identity across them.
+    let period_ns = 1e9 / stage.config.frame_rate();
+    let mut last_capture_ns = None;
     stage.serve(&input, |stage| {
         let Some(msg) = stage.newest(&input) else {
             return;
@@ -87,6 +92,9 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
         }
         let received_ns = msg.received_ns;
         drop(msg);
+        let capture_ns = head.trace.capture_ns;
+        tracker.elapsed(frames_between(last_capture_ns, capture_ns, period_ns));
+        last_capture_ns = Some(capture_ns);
         // The frame's distance map, checked as the skeleton stage checks
         // it; without it, the skeleton alone (counted).
         let map_sample = match maps.as_mut().map(|m| stage.paired(m, &head)) {
@@ -188,5 +196,33 @@ fn run(stage: &mut Stage) -> anyhow::Result<()> {
     match failure {
         Some(f) => anyhow::bail!(f),
         None => Ok(()),
+    }
+}
+
+/// How many frame periods `capture_ns` comes after `last_ns` (1 for the
+/// first frame, or a clock that went back).
+fn frames_between(last_ns: Option<u64>, capture_ns: u64, period_ns: f64) -> u32 {
+    last_ns.map_or(1, |l| {
+        let periods = capture_ns.saturating_sub(l) as f64 / period_ns;
+        periods.round().clamp(1.0, u32::MAX as f64) as u32
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::frames_between;
+
+    /// Capture times to frames: the next frame is 1 (a camera's jitter of
+    /// up to half a period included), a stall or frames dropped on the
+    /// way are as many periods as passed, a clock gone back is 1.
+    #[test]
+    fn capture_times_count_the_frames_between() {
+        let p = 16_666_667.0;
+        assert_eq!(frames_between(None, 5, p), 1);
+        assert_eq!(frames_between(Some(0), 16_666_667, p), 1);
+        assert_eq!(frames_between(Some(0), 23_000_000, p), 1, "jitter");
+        assert_eq!(frames_between(Some(0), 43_000_000, p), 3, "two dropped");
+        assert_eq!(frames_between(Some(0), 26 * 16_666_667, p), 26, "a stall");
+        assert_eq!(frames_between(Some(9), 3, p), 1, "a clock gone back");
     }
 }

@@ -105,6 +105,11 @@ fn run_configured(
                 .collect();
             tracker.reset(&wrong);
         }
+        let skipped = gaps.map_or(
+            0,
+            |(every, skip)| if k > 0 && k % every == 0 { skip } else { 0 },
+        );
+        tracker.elapsed(skipped as u32 + 1);
         let res = tracker.track_with_map(graph, Some(&map)).clone();
         let within = |p: &[f64]| p.iter().zip(&truth).all(|(a, b)| (a - b).abs() < 2.0);
         if let Some(l) = lose_at
@@ -300,7 +305,10 @@ fn a_pose_that_does_not_explain_its_outline_is_lost() {
 
 /// Runs of 25 frames skipped after every 20 shown: from the fifth frame
 /// after each gap on, the joint-angle RMSE over those frames is within 1°,
-/// and no gap leaves a wrong pose (its frames from the fifth on within 2°).
+/// and no gap leaves a wrong pose (its frames from the fifth on within 2°,
+/// its first frame within 6°: seen failing with a jump from the last pose
+/// held to `JUMP_SHARE` across a gap, as in a continuous motion: the
+/// stick figure's first frames after three gaps 17–34° off).
 /// The stick figure's recovery is the ambiguity search's
 /// ([`skelstream_tracker::ambiguity`]): after a gap, the fit from the last
 /// pose can bend a limb the wrong way or send a shin to the other's foot,
@@ -337,6 +345,18 @@ fn recovers_within_five_frames_of_every_gap() {
         );
         assert!(rmse <= 1.0, "{name}: {rmse:.2}°");
         assert!(worst_gap <= 2.0, "{name}: a gap at {worst_gap:.2}°");
+        // The first frame after a gap comes after no continuous motion:
+        // the search's best candidate is kept, however far it jumps.
+        let first_worst = r
+            .per_frame_deg
+            .chunks(every)
+            .skip(1)
+            .map(|g| g[0])
+            .fold(0.0, f64::max);
+        assert!(
+            first_worst <= 6.0,
+            "{name}: a first frame after a gap {first_worst:.1}° off"
+        );
     }
 }
 
@@ -576,6 +596,7 @@ fn a_search_cut_at_its_deadline_reports_searching_not_a_wrong_pose() {
                 t += 25;
                 tracker.set_deadline(Some(std::time::Instant::now()));
             }
+            tracker.elapsed(if k == 20 { 26 } else { 1 });
             tr.params(t, &mut truth);
             radii(&m, &style, 42, t, &mut r);
             let (graph, map) = rendered.frame(&m, &truth, &r);
@@ -639,6 +660,11 @@ fn gaps_on_a_budget(name: &str, budget: usize, search_delay: Option<usize>) -> f
         radii(&m, &style, 42, t, &mut r);
         let (graph, map) = rendered.frame(&m, &truth, &r);
         tracker.set_iteration_budget((k >= every).then_some(budget));
+        tracker.elapsed(if k > 0 && k % every == 0 {
+            skip as u32 + 1
+        } else {
+            1
+        });
         let res = tracker.track_with_map(graph, Some(&map));
         if k >= every && k % every >= 5 {
             for (a, b) in res
@@ -749,21 +775,26 @@ fn crossing_run() -> Vec<(&'static str, usize, f64)> {
     phases
 }
 
-/// Limbs crossed on purpose: the step across (the thighs together and
-/// the shins crossed) is tracked within 1.5° over its frames. The clap
-/// and the arms crossed are not asserted (28° and 66° over their frames:
-/// README, "Tracking harder sequences"): the raised arms flip to their
-/// mirror image, bent the other way, which the silhouette explains as
-/// well or better; with both forearms folded over the torso, fewer than
-/// half the model's slots match, the fit is lost and searched into a
-/// wrong pose. Seen failing without the silhouette term
-/// (`silhouette_weight = 0`: the step across at 26.5°).
+/// Limbs crossed on purpose: the clap (the raised hands meeting above
+/// the head, twice), the clap's arms apart and the step across (the
+/// thighs together and the shins crossed) are tracked within 1.5° over
+/// their frames. The arms crossed are not asserted (74° and 50° over
+/// their frames: README, "Tracking harder sequences"): with both
+/// forearms folded over the torso, fewer than half the model's slots
+/// match, the fit is lost and searched into a wrong pose. Seen failing
+/// without the silhouette term (`silhouette_weight = 0`: the step across
+/// at 26.5°) and with a jump from the motion kept as soon as the
+/// silhouette explains it better (`JUMP_SHARE` 1: the clap at 28°, its
+/// arms apart 23°: the raised arms swapped, which the silhouette
+/// explains as well).
 #[test]
-fn the_stick_figure_is_tracked_through_a_step_across() {
+fn the_stick_figure_is_tracked_through_a_clap_and_a_step_across() {
     let phases = crossing_run();
-    let (_, frames, e) = phases
-        .iter()
-        .find(|p| p.0 == "step across")
-        .expect("the choreography has a step across");
-    assert!(*e <= 1.5, "step across ({frames} frames): {e:.2}°");
+    for phase in ["clap", "clap apart", "step across"] {
+        let (_, frames, e) = phases
+            .iter()
+            .find(|p| p.0 == phase)
+            .unwrap_or_else(|| panic!("the choreography has a {phase}"));
+        assert!(*e <= 1.5, "{phase} ({frames} frames): {e:.2}°");
+    }
 }
