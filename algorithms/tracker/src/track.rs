@@ -1626,7 +1626,27 @@ impl Tracker {
             }
             _ => false,
         };
-        let tracked = self.fits(residual, eff, piv);
+        let mut tracked = self.fits(residual, eff, piv);
+        // Limbs the skeleton stops showing in a continuous motion (both
+        // forearms folded over the torso and across each other: no end,
+        // no bend, fewer than half the slots matched) are held by the
+        // silhouette: the fit tracks when its outline is explained and
+        // its axes lie on it, however few slots it matches. (Lost, the
+        // recovery's search from the frame alone settled on a wrong pose,
+        // 70–110° off.) After a gap the slots decide, as before.
+        if !tracked
+            && let Some(map) = map
+            && self.elapsed <= 1
+            && !self.lost
+            && residual <= self.config.lost_px
+        {
+            let fitted = std::mem::take(&mut self.solution.params);
+            let outline = self.outline_residual(&fitted);
+            let deficit = self.axis_deficits(&fitted, map);
+            self.solution.params = fitted;
+            tracked = outline.is_some_and(|o| o <= self.config.lost_outline_px)
+                && deficit.is_some_and(|(d, _)| d <= UNRESOLVED_PX);
+        }
         let reported = tracked && !unresolved;
         let jump = self
             .solution

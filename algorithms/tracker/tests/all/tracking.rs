@@ -724,7 +724,7 @@ fn a_search_thread_brings_a_budgeted_tracker_back_within_five_frames_of_every_ga
 /// crossed and legs together at once), through the real distance map,
 /// skeleton and graph: the joint-angle RMSE over each phase of the
 /// choreography, and over all frames.
-fn crossing_run() -> Vec<(&'static str, usize, f64)> {
+fn crossing_run() -> (Vec<(&'static str, usize, f64)>, usize) {
     let m = Model::preset("stick-figure").unwrap();
     let n = m.dof();
     let style = Style::default();
@@ -772,29 +772,38 @@ fn crossing_run() -> Vec<(&'static str, usize, f64)> {
     println!(
         "crossing: {rmse:.2}° over all frames, worst joint {worst:.2}°, {tracked} of {frames} tracked; per phase: {phases:?}"
     );
-    phases
+    (phases, tracked)
 }
 
 /// Limbs crossed on purpose: the clap (the raised hands meeting above
 /// the head, twice), the clap's arms apart and the step across (the
 /// thighs together and the shins crossed) are tracked within 1.5° over
-/// their frames. The arms crossed are not asserted (74° and 50° over
-/// their frames: README, "Tracking harder sequences"): with both
-/// forearms folded over the torso, fewer than half the model's slots
-/// match, the fit is lost and searched into a wrong pose. Seen failing
-/// without the silhouette term (`silhouette_weight = 0`: the step across
-/// at 26.5°) and with a jump from the motion kept as soon as the
-/// silhouette explains it better (`JUMP_SHARE` 1: the clap at 28°, its
-/// arms apart 23°: the raised arms swapped, which the silhouette
-/// explains as well).
+/// their frames, the arms crossed over the torso (alone, and with the
+/// legs together) within 4°, every frame tracked. Seen failing without
+/// the silhouette term (`silhouette_weight = 0`: the step across at
+/// 26.5°), with a jump from the motion kept as soon as the silhouette
+/// explains it better (`JUMP_SHARE` 1: the clap at 28°, its arms apart
+/// 23°: the raised arms swapped, which the silhouette explains as well),
+/// and without the silhouette holding the limbs the skeleton stops
+/// showing (the arms crossed 74° and 50°: with both forearms folded over
+/// the torso fewer than half the slots match, the fit was lost and the
+/// recovery's search settled on a wrong pose).
 #[test]
 fn the_stick_figure_is_tracked_through_a_clap_and_a_step_across() {
-    let phases = crossing_run();
-    for phase in ["clap", "clap apart", "step across"] {
+    let (phases, tracked) = crossing_run();
+    for (phase, bound) in [
+        ("clap", 1.5),
+        ("clap apart", 1.5),
+        ("step across", 1.5),
+        ("arms crossed", 4.0),
+        ("arms crossed, legs together", 4.0),
+        ("rest", 1.0),
+    ] {
         let (_, frames, e) = phases
             .iter()
             .find(|p| p.0 == phase)
             .unwrap_or_else(|| panic!("the choreography has a {phase}"));
-        assert!(*e <= 1.5, "{phase} ({frames} frames): {e:.2}°");
+        assert!(*e <= bound, "{phase} ({frames} frames): {e:.2}°");
     }
+    assert_eq!(tracked, 600, "frames tracked of 600");
 }
