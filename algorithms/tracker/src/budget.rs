@@ -1,12 +1,22 @@
 //! The time kept from a per-frame budget for what follows a fit stopped
 //! at its deadline (the fit's last step, writing and sending the pose):
-//! [`Margin`], learned from the frames cut: widened by a quarter of each
-//! one's overshoot past the budget, narrowed by a sixteenth of how far
-//! inside it one ended. The asymmetry keeps the frames cut inside the
-//! budget about 80 % of the time, not half of it: what a p99 over all
-//! frames needs when a twentieth of them are cut (a gap's search). The
-//! tracker stage and the tracking bench set their deadlines with it, so
-//! that the bench's compute times are the stage's.
+//! [`Margin`], learned from the frames cut: widened by each one's
+//! overshoot past the budget, narrowed by a 64th of how far inside it one
+//! ended. The asymmetry keeps the frames cut inside the budget nearly
+//! always, not half the time: what a p99 over all frames needs when a
+//! fifth of them are cut (the stick figure's searches after its gaps,
+//! with the budget alone). A quarter and a sixteenth kept about 80 % of
+//! them inside: the p99 at 3.01–3.10 ms over a 3 ms budget; a half and a
+//! 32nd 3.01 ms; with these 2.96 ms (three runs each, `tracking --only
+//! gaps`, and 2.96 ms on the crossing sequence). The tracker stage and
+//! the tracking bench set their deadlines with it, so that the bench's
+//! compute times are the stage's.
+
+/// A frame cut past its budget widens the margin by its overshoot over
+/// this; one inside it narrows the margin by how far inside over
+/// [`NARROW`].
+const WIDEN: i64 = 1;
+const NARROW: i64 = 64;
 
 /// The margin, in nanoseconds, for a budget.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,9 +54,9 @@ impl Margin {
     /// (negative: that much inside it).
     pub fn cut(&mut self, over_ns: i64) {
         let step = if over_ns > 0 {
-            over_ns / 4
+            over_ns / WIDEN
         } else {
-            over_ns / 16
+            over_ns / NARROW
         };
         self.ns = (self.ns + step).max(Self::MIN_NS).min(self.budget_ns / 2);
     }
@@ -58,10 +68,10 @@ mod tests {
 
     /// Frames cut that overshoot their budget widen the margin until the
     /// overshoot is gone; frames that end well inside narrow it again, to
-    /// its floor, at a quarter of the pace; it never exceeds half the
+    /// its floor, at a 64th of the pace; it never exceeds half the
     /// budget. Seen failing with the overshoot taken away instead of added
     /// (the margin shrank to its floor while every frame ran 450 µs over)
-    /// and with both steps a quarter.
+    /// and with both steps a 64th (40 frames later still 160 µs over).
     #[test]
     fn the_margin_follows_the_overshoot_of_the_frames_cut() {
         let budget = 3_000_000;
@@ -82,8 +92,8 @@ mod tests {
         // more slowly than it widened.
         let mut shrink = m;
         shrink.cut(-100_000);
-        assert_eq!(shrink.ns(), m.ns() - 6_250);
-        for _ in 0..150 {
+        assert_eq!(shrink.ns(), m.ns() - 1_562);
+        for _ in 0..400 {
             let end = m.left_ns(0) as i64 + 100_000;
             m.cut(end - budget as i64);
         }
