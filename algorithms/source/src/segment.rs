@@ -104,6 +104,39 @@ mod tests {
     use skelstream_model::Model;
     use skelstream_model::kinematics::Frame;
 
+    const W: usize = 640;
+    const H: usize = 480;
+
+    /// The stick figure over `params`' gray scene, segmented by its
+    /// method after the empty scene's bootstrap: `each(t, figure, mask)`
+    /// for its first `frames` frames (figure and mask `W × H`).
+    fn segmented(params: &Params, frames: usize, mut each: impl FnMut(usize, &[u8], &[u8])) {
+        let model = Model::load("stick-figure").unwrap();
+        let style = params.style();
+        let mut scene = Scene::from_params(params, W, H).unwrap();
+        let mut seg = Segmenter::new(params, W, H).unwrap();
+        let traj = Trajectory::new(&model, &style, params.seed);
+        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
+        let mut kin = vec![Frame::default(); model.dof()];
+        let (mut fig, mut gray, mut mask) = (vec![0u8; W * H], vec![0u8; W * H], vec![0u8; W * H]);
+        let empty = params.background.bootstrap_frames as usize;
+        for t in 0..empty {
+            scene.draw(None, t, &mut gray);
+            seg.segment(&gray, W, &mut mask);
+        }
+        for t in 0..frames {
+            traj.params(t, &mut q);
+            radii(&model, &style, params.seed, t, &mut r);
+            render(&model, &q, &r, &mut kin, &mut fig, W, H);
+            scene.draw(Some(&fig), t + empty, &mut gray);
+            assert!(matches!(
+                seg.segment(&gray, W, &mut mask),
+                Segmented::Mask(_)
+            ));
+            each(t, &fig, &mask);
+        }
+    }
+
     /// Over a long sequence the model does not drift into the subject:
     /// the figure's misses in its last 100 frames stay as few as in its
     /// first 100. Seen failing with the variance learned from every
@@ -113,8 +146,6 @@ mod tests {
     /// frame 410 and the stick figure at 8.6° joint RMSE (1.0° now).
     #[test]
     fn the_silhouette_does_not_wear_away_over_a_long_sequence() {
-        let model = Model::load("stick-figure").unwrap();
-        let (w, h) = (640, 480);
         let photo = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../../bench/corpus/cameraman.png"
@@ -125,34 +156,16 @@ mod tests {
             backdrop: photo.to_string(),
             ..Params::default()
         };
-        let style = params.style();
-        let mut scene = Scene::from_params(&params, w, h).unwrap();
-        let mut seg = Segmenter::new(&params, w, h).unwrap();
-        let traj = Trajectory::new(&model, &style, params.seed);
-        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
-        let mut frames = vec![Frame::default(); model.dof()];
-        let (mut fig, mut gray, mut mask) = (vec![0u8; w * h], vec![0u8; w * h], vec![0u8; w * h]);
-        let empty = params.background.bootstrap_frames as usize;
-        for t in 0..empty {
-            scene.draw(None, t, &mut gray);
-            seg.segment(&gray, w, &mut mask);
-        }
-        let frames_shown = 500;
-        let mut missed = vec![0.0; frames_shown];
-        for (t, missed) in missed.iter_mut().enumerate() {
-            traj.params(t, &mut q);
-            radii(&model, &style, params.seed, t, &mut r);
-            render(&model, &q, &r, &mut frames, &mut fig, w, h);
-            scene.draw(Some(&fig), t + empty, &mut gray);
-            seg.segment(&gray, w, &mut mask);
+        let mut missed = vec![0.0; 500];
+        segmented(&params, missed.len(), |t, fig, mask| {
             let figure = fig.iter().filter(|&&v| v != 0).count();
             let lost = fig
                 .iter()
-                .zip(&mask)
+                .zip(mask)
                 .filter(|&(&f, &m)| f != 0 && m == 0)
                 .count();
-            *missed = lost as f64 / figure as f64;
-        }
+            missed[t] = lost as f64 / figure as f64;
+        });
         let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
         let (first, last) = (mean(&missed[..100]), mean(&missed[400..]));
         assert!(first < 0.03, "missed in the first 100 frames: {first:.4}");
@@ -170,39 +183,18 @@ mod tests {
     /// those frames, 3.8° joint RMSE against 1.0°).
     #[test]
     fn the_figures_own_holes_are_kept() {
-        let model = Model::load("stick-figure").unwrap();
-        let (w, h) = (640, 480);
+        let (w, h) = (W, H);
         let params = Params {
             silhouette: Silhouette::Background,
             noise_sigma: 8.0,
             ..Params::default()
         };
-        let style = params.style();
-        let mut scene = Scene::from_params(&params, w, h).unwrap();
-        let mut seg = Segmenter::new(&params, w, h).unwrap();
-        let traj = Trajectory::new(&model, &style, params.seed);
-        let (mut q, mut r) = (vec![0.0; model.dof()], vec![0.0; model.dof()]);
-        let mut frames = vec![Frame::default(); model.dof()];
-        let (mut fig, mut gray, mut mask) = (vec![0u8; w * h], vec![0u8; w * h], vec![0u8; w * h]);
-        let empty = params.background.bootstrap_frames as usize;
-        for t in 0..empty {
-            scene.draw(None, t, &mut gray);
-            seg.segment(&gray, w, &mut mask);
-        }
         let (mut checked, mut kept) = (0, 0);
-        for t in 0..240 {
-            traj.params(t, &mut q);
-            radii(&model, &style, params.seed, t, &mut r);
-            render(&model, &q, &r, &mut frames, &mut fig, w, h);
-            scene.draw(Some(&fig), t + empty, &mut gray);
-            assert!(matches!(
-                seg.segment(&gray, w, &mut mask),
-                Segmented::Mask(_)
-            ));
+        segmented(&params, 240, |_, fig, mask| {
             // Holes wider than the closing fills (radius 2): their core,
             // the pixels with a 5×5 square of background about them, at
             // least 10 px. Kept: most of the core still background.
-            let (labels, areas, border) = label_ref(&fig, w, h, 0, false);
+            let (labels, areas, border) = label_ref(fig, w, h, 0, false);
             let (mut core, mut open) = (vec![0usize; areas.len()], vec![0usize; areas.len()]);
             for (i, &l) in labels.iter().enumerate() {
                 let (x, y) = (i % w, i / w);
@@ -219,7 +211,7 @@ mod tests {
                 checked += 1;
                 kept += (2 * o >= c) as usize;
             }
-        }
+        });
         assert!(checked >= 20, "the sequence has holes to check: {checked}");
         assert_eq!(kept, checked, "holes of the figure filled by the clean-up");
     }
