@@ -1205,8 +1205,7 @@ impl Tracker {
         let c = self.silhouette_cost(&params, map);
         self.solution.params = params;
         let model = self.solver.model();
-        let jumps = self.elapsed <= 1
-            && !self.lost
+        let jumps = self.continuous()
             && (self.solution.params.iter().zip(&self.previous))
                 .zip(&model.joints)
                 .any(|((a, b), j)| {
@@ -1470,6 +1469,13 @@ impl Tracker {
         self.elapsed = frames.max(1);
     }
 
+    /// Whether this frame follows the last one, and that one tracked: a
+    /// continuous motion, which keeps each limb's identity and holds the
+    /// limbs the skeleton stops showing.
+    fn continuous(&self) -> bool {
+        self.elapsed <= 1 && !self.lost
+    }
+
     /// Tracks one frame's skeleton graph and, when given, the distance map
     /// it came from: the silhouette term then holds the model's capsules
     /// on the silhouette's outline ([`crate::silhouette`]).
@@ -1636,8 +1642,7 @@ impl Tracker {
         // 70–110° off.) After a gap the slots decide, as before.
         if !tracked
             && let Some(map) = map
-            && self.elapsed <= 1
-            && !self.lost
+            && self.continuous()
             && residual <= self.config.lost_px
         {
             let fitted = std::mem::take(&mut self.solution.params);
