@@ -275,11 +275,8 @@ impl Background {
                 // variance from those within the gate alone, unbiased.
                 let l = if outside { 0.0 } else { a };
                 *mu += l * d;
-                let lv = if outside | (d * d > gate2 * *s2) {
-                    0.0
-                } else {
-                    a
-                };
+                // (The gate is within the threshold: outside, it is shut.)
+                let lv = if d * d > gate2 * *s2 { 0.0 } else { a };
                 let n = *s2 + lv * (unbias * d * d - *s2);
                 *s2 = if n < min_var { min_var } else { n };
             }

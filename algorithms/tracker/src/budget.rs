@@ -12,10 +12,8 @@
 //! the tracking bench set their deadlines with it, so that the bench's
 //! compute times are the stage's.
 
-/// A frame cut past its budget widens the margin by its overshoot over
-/// this; one inside it narrows the margin by how far inside over
-/// [`NARROW`].
-const WIDEN: i64 = 1;
+/// A frame cut past its budget widens the margin by its whole overshoot;
+/// one inside it narrows the margin by how far inside over this.
 const NARROW: i64 = 64;
 
 /// The margin, in nanoseconds, for a budget.
@@ -54,7 +52,7 @@ impl Margin {
     /// (negative: that much inside it).
     pub fn cut(&mut self, over_ns: i64) {
         let step = if over_ns > 0 {
-            over_ns / WIDEN
+            over_ns
         } else {
             over_ns / NARROW
         };

@@ -27,6 +27,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use skelstream_model::{JointKind, Model};
 use skelstream_runtime::process;
+use skelstream_source::Motion;
 use skelstream_source::synthetic::{Style, Trajectory, radii};
 use skelstream_tracker::budget::Margin;
 use skelstream_tracker::rendered::Rendered;
@@ -62,6 +63,14 @@ impl Sequence {
             Sequence::Gaps { every, skip } => format!("gaps {every}:{skip}"),
             Sequence::Dropped { p } => format!("{:.0} % dropped", p * 100.0),
             Sequence::Crossing => "crossing".into(),
+        }
+    }
+
+    /// How the figure moves.
+    fn motion(self) -> Motion {
+        match self {
+            Sequence::Crossing => Motion::Crossing,
+            _ => Motion::Sines,
         }
     }
 
@@ -129,10 +138,7 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
         },
         _ => Style::default(),
     };
-    let tr = match seq {
-        Sequence::Crossing => Trajectory::crossing(model).expect("the stick figure's joints"),
-        _ => Trajectory::new(model, &style, 42),
-    };
+    let tr = Trajectory::of(seq.motion(), model, &style, 42).expect("a motion of the model");
     let new_tracker = || {
         Tracker::new(
             Solver::new(model.clone(), Config::default()),
@@ -310,7 +316,7 @@ fn main() -> Result<()> {
         let model = Model::preset(name)?;
         for seq in sequences {
             // The choreography is the stick figure's.
-            if matches!(seq, Sequence::Crossing) && Trajectory::crossing(&model).is_err() {
+            if Trajectory::of(seq.motion(), &model, &Style::default(), 42).is_err() {
                 continue;
             }
             if only

@@ -249,11 +249,8 @@ pub fn run(args: Args) -> Result<()> {
         let step = sequence.at(t);
         // The camera's frames since the last one shown (gaps, drops): no
         // motion carries a limb's identity across them.
-        tracker.elapsed(if t == 0 {
-            1
-        } else {
-            ((step - last) / sequence.speed) as u32
-        });
+        // (0 for the first frame: `elapsed` counts it as the next.)
+        tracker.elapsed(((step - last) / sequence.speed) as u32);
         tr.params(step, &mut truth);
         radii(&model, &style, args.seed, step, &mut r);
         r.iter_mut().for_each(|r| *r *= args.scale);
