@@ -686,6 +686,21 @@ impl Tracker {
         self.solver.set_iteration_budget(iterations);
     }
 
+    /// Tracks on from `pose` as from a tracked frame, without its motion:
+    /// a start from a pose known otherwise (another sensor, a person
+    /// asked to stand in a known pose), or the search thread's find.
+    pub fn start(&mut self, pose: &[f64]) {
+        self.previous.copy_from_slice(pose);
+        self.carry_on();
+    }
+
+    fn carry_on(&mut self) {
+        self.velocity.iter_mut().for_each(|v| *v = 0.0);
+        self.lost = false;
+        self.resume = false;
+        self.recovering = 0;
+    }
+
     /// Forgets the pose (as after a loss): the next frame re-initialises.
     pub fn reset(&mut self, pose: &[f64]) {
         self.previous.copy_from_slice(pose);
@@ -1485,10 +1500,7 @@ impl Tracker {
         {
             // The search thread found the figure in an earlier frame: on
             // from its pose, as from a tracked frame (no motion carried).
-            self.velocity.iter_mut().for_each(|v| *v = 0.0);
-            self.lost = false;
-            self.resume = false;
-            self.recovering = 0;
+            self.carry_on();
         }
         let mut feats = std::mem::take(&mut self.features);
         features(graph, self.config.bend_deg, &mut feats);

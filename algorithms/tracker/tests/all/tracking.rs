@@ -6,6 +6,7 @@ use skelstream_model::JointKind;
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_source::synthetic::{Style, Trajectory, clearance, radii};
+use skelstream_tracker::ambiguity;
 use skelstream_tracker::rendered::Rendered;
 use skelstream_tracker::track::{Feature, FeatureKind, TrackConfig, Tracker};
 use skelstream_tracker::{Config, Solver};
@@ -806,4 +807,67 @@ fn the_stick_figure_is_tracked_through_a_clap_and_a_step_across() {
         assert!(*e <= bound, "{phase} ({frames} frames): {e:.2}°");
     }
     assert_eq!(tracked, 600, "frames tracked of 600");
+}
+
+/// A wrong identity taken over a contact is given back when the limbs
+/// part. Carried on from the raised arms swapped at the clap
+/// (`Tracker::start` at frame 240, the hands 13 px apart, as if it had
+/// guessed wrong there), the tracker follows the swapped arms while the
+/// silhouette explains them as well (more than 20° off over the hands'
+/// meeting, frames 241–250), and is back within 1.5° of the truth at
+/// every frame once the arms come down (from frame 262, the hands 97 px
+/// apart, to the rest at frame 300). Seen failing without the ambiguity
+/// search (`ambiguity_search = false`: 36–43° off until frame 269, back
+/// at 270 by the suspect fit's refit from the initial pose) and with
+/// `JUMP_SHARE` a quarter (the truth must then explain the silhouette
+/// four times better than the swapped arms: 36–38° off until frame 265).
+/// The silhouette first prefers the truth at frame 257 (the swapped
+/// arms' cost 2.05 against 1.48), and the search takes it at 261, when
+/// the swapped arms cost more than twice as much (3.79 against 1.74).
+#[test]
+fn a_wrong_identity_taken_over_a_contact_is_given_back_when_the_limbs_part() {
+    let m = Model::preset("stick-figure").unwrap();
+    let n = m.dof();
+    let style = Style::default();
+    let tr = Trajectory::crossing(&m).unwrap();
+    let swap = ambiguity::Move::Swap {
+        a: vec![4, 5],
+        b: vec![6, 7],
+    };
+    assert!(ambiguity::moves(&m).contains(&swap), "the arms' swap");
+    let mut tracker = default_tracker(&m);
+    let mut rendered = Rendered::new(640, 480);
+    let (mut truth, mut r, mut wrong) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut frames = vec![Frame::default(); n];
+    let revolute = revolute_joints(&m);
+    let mut errors = Vec::new();
+    for t in 0..=300 {
+        tr.params(t, &mut truth);
+        radii(&m, &style, 42, t, &mut r);
+        if t == 240 {
+            assert!(ambiguity::apply(&m, &swap, &truth, &mut frames, &mut wrong));
+            tracker.start(&wrong);
+        }
+        let (graph, map) = rendered.frame(&m, &truth, &r);
+        let res = tracker.track_with_map(graph, Some(&map));
+        let sq: f64 = revolute
+            .iter()
+            .map(|&i| (res.params[i] - truth[i]).powi(2))
+            .sum();
+        errors.push((sq / revolute.len() as f64).sqrt());
+    }
+    println!("wrong identity from frame 240: {:.1?}", &errors[240..300]);
+    let least_wrong = errors[241..=250]
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        least_wrong > 20.0,
+        "the swapped arms were taken: {least_wrong:.1}° at least"
+    );
+    let worst_back = errors[262..=300].iter().copied().fold(0.0, f64::max);
+    assert!(
+        worst_back <= 1.5,
+        "back on the truth once the arms come down: {worst_back:.2}° at worst"
+    );
 }
