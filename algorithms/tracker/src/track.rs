@@ -688,12 +688,15 @@ impl Tracker {
 
     /// Tracks on from `pose` as from a tracked frame, without its motion:
     /// a start from a pose known otherwise (another sensor, a person
-    /// asked to stand in a known pose), or the search thread's find.
+    /// asked to stand in a known pose). The search thread's find is taken
+    /// the same way.
     pub fn start(&mut self, pose: &[f64]) {
         self.previous.copy_from_slice(pose);
         self.carry_on();
     }
 
+    /// On from `self.previous` as from a tracked frame: no motion carried,
+    /// no recovery under way.
     fn carry_on(&mut self) {
         self.velocity.iter_mut().for_each(|v| *v = 0.0);
         self.lost = false;
