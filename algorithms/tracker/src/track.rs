@@ -706,11 +706,8 @@ impl Tracker {
 
     /// Forgets the pose (as after a loss): the next frame re-initialises.
     pub fn reset(&mut self, pose: &[f64]) {
-        self.previous.copy_from_slice(pose);
-        self.velocity.iter_mut().for_each(|v| *v = 0.0);
+        self.start(pose);
         self.lost = true;
-        self.resume = false;
-        self.recovering = 0;
     }
 
     /// Associates `features` with the slots predicted from `pose`, into

@@ -30,6 +30,15 @@ fn revolute_joints(m: &Model) -> Vec<usize> {
         .collect()
 }
 
+/// One frame's RMSE of the joints `revolute` (degrees).
+fn revolute_rmse(params: &[f64], truth: &[f64], revolute: &[usize]) -> f64 {
+    let sq: f64 = revolute
+        .iter()
+        .map(|&i| (params[i] - truth[i]).powi(2))
+        .sum();
+    (sq / revolute.len() as f64).sqrt()
+}
+
 struct Run {
     /// Over the revolute joints: the joint-angle RMSE.
     rmse_deg: f64,
@@ -602,12 +611,7 @@ fn a_search_cut_at_its_deadline_reports_searching_not_a_wrong_pose() {
             radii(&m, &style, 42, t, &mut r);
             let (graph, map) = rendered.frame(&m, &truth, &r);
             let res = tracker.track_with_map(graph, Some(&map));
-            let err = (revolute
-                .iter()
-                .map(|&i| (res.params[i] - truth[i]).powi(2))
-                .sum::<f64>()
-                / revolute.len() as f64)
-                .sqrt();
+            let err = revolute_rmse(&res.params, &truth, &revolute);
             if k == 20 && err > 5.0 {
                 if res.searching {
                     assert!(!res.tracked && res.confidence == 0.0, "{res:?}");
@@ -850,11 +854,7 @@ fn a_wrong_identity_taken_over_a_contact_is_given_back_when_the_limbs_part() {
         }
         let (graph, map) = rendered.frame(&m, &truth, &r);
         let res = tracker.track_with_map(graph, Some(&map));
-        let sq: f64 = revolute
-            .iter()
-            .map(|&i| (res.params[i] - truth[i]).powi(2))
-            .sum();
-        errors.push((sq / revolute.len() as f64).sqrt());
+        errors.push(revolute_rmse(&res.params, &truth, &revolute));
     }
     println!("wrong identity from frame 240: {:.1?}", &errors[240..300]);
     let least_wrong = errors[241..=250]
