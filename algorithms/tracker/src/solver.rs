@@ -994,9 +994,10 @@ fn error_at(model: &Model, frames: &mut [Frame], targets: &[Target], params: &[f
 /// halvings (down to λ/4096) spent 6.1 error evaluations an iteration
 /// on the stick figure, most of them to prove that no step lowers it
 /// (12 for the method's step and 12 for the gradient's at the end of every
-/// fit); three spend 2.1, and the tracker's time per frame went down by 40–58 %
-/// (`skelstream demo`, the stick figure 778 → 470 µs p50, arm6 581 → 275,
-/// arm2 262 → 111), and every accuracy figure of the demo and of the
+/// fit); three spend 2.1. The tracker's compute p50 on the tracking
+/// bench, every model and sequence without a budget: 9 % (the stick
+/// figure as drawn, 849 → 776 µs) to 62 % lower (arm3 with 5 % dropped,
+/// 387 → 146 µs); every accuracy figure of the bench, the demo and the
 /// tracking tests is the same to the printed digit.
 const HALVINGS: usize = 3;
 
