@@ -14,7 +14,9 @@ use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
 use skelstream_source::segment::{Segmented, Segmenter};
-use skelstream_source::synthetic::{Style, Trajectory, closest_limbs, radii, render};
+use skelstream_source::synthetic::{
+    Style, Trajectory, boundary_noise, closest_limbs, radii, render,
+};
 use skelstream_source::{Appearance, Motion, Silhouette};
 use skelstream_tracker::calibrate::{Calibrator, Figure, Step};
 use skelstream_tracker::track::{TrackConfig, Tracker};
@@ -90,6 +92,11 @@ pub struct Args {
     /// a clap, a step across.
     #[arg(long, value_enum, default_value = "sines")]
     motion: Motion,
+    /// Each pixel on the drawn figure's outline flips with this
+    /// probability (seeded by --seed and the frame), as
+    /// `[source] boundary_noise`: a ragged silhouette.
+    #[arg(long, default_value_t = 0.0)]
+    boundary_noise: f64,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -165,6 +172,12 @@ pub fn run(args: Args) -> Result<()> {
     if !(0.0..=0.5).contains(&args.drop) {
         bail!("--drop {}: expected a probability in 0..=0.5", args.drop);
     }
+    if !(0.0..=1.0).contains(&args.boundary_noise) {
+        bail!(
+            "--boundary-noise {}: expected a probability in 0..=1",
+            args.boundary_noise
+        );
+    }
     let mut sequence = Sequence {
         speed: args.speed as usize,
         gaps: args.gaps,
@@ -179,7 +192,10 @@ pub fn run(args: Args) -> Result<()> {
     // What the source draws: the subject at its own size.
     let drawn = model.scaled(args.scale);
     let (w, h, n) = (args.width, args.height, model.dof());
-    let style = Style::default();
+    let style = Style {
+        boundary_noise: args.boundary_noise,
+        ..Style::default()
+    };
     let mut calibrator = args.calibrate.then(|| {
         Calibrator::with_figure(
             &model,
@@ -192,7 +208,7 @@ pub fn run(args: Args) -> Result<()> {
         TrackConfig::default(),
     );
     let (mut mask, mut dist, mut skel) = (vec![0u8; w * h], vec![0f32; w * h], vec![0u8; w * h]);
-    let mut recovered = vec![0u8; w * h];
+    let (mut recovered, mut noise_scratch) = (vec![0u8; w * h], Vec::with_capacity(w * h));
     let (mut graph, mut sk, mut ds) = (Graph::default(), Scratch::new(), DistScratch::new());
     let (mut truth, mut r, mut fr, mut fr2) = (
         vec![0.0; n],
@@ -254,10 +270,17 @@ pub fn run(args: Args) -> Result<()> {
         tr.params(step, &mut truth);
         radii(&model, &style, args.seed, step, &mut r);
         r.iter_mut().for_each(|r| *r *= args.scale);
+        // The figure as the pipeline's synthetic source draws it
+        // (`services/stages/src/source.rs`): the noise seeded by the frame.
+        let mut draw = |figure: &mut [u8]| {
+            render(&drawn, &truth, &r, &mut fr, figure, w, h);
+            let p = style.boundary_noise;
+            boundary_noise(figure, w, h, p, args.seed, t, &mut noise_scratch);
+        };
         match &mut camera {
-            None => render(&drawn, &truth, &r, &mut fr, &mut mask, w, h),
+            None => draw(&mut mask),
             Some((scene, seg, gray, figure, empty)) => {
-                render(&drawn, &truth, &r, &mut fr, figure, w, h);
+                draw(figure);
                 scene.draw(Some(figure), t + *empty, gray);
                 if let Segmented::Relearn { foreground, .. } = seg.segment(gray, w, &mut mask) {
                     bail!(
@@ -373,6 +396,7 @@ pub fn run(args: Args) -> Result<()> {
         "speed": args.speed,
         "gaps": args.gaps.map(|(every, skip)| serde_json::json!({"every": every, "skip": skip})),
         "drop": args.drop,
+        "boundary_noise": args.boundary_noise,
         "motion": format!("{:?}", args.motion).to_lowercase(),
         "sequence_steps": sequence.step + 1,
         "latency_us": {

@@ -63,7 +63,8 @@ fn demo_paces_frames_at_fps() {
 
 /// Harder sequences of the same ground truth: `--speed 3` shows every
 /// third step of the trajectory, `--gaps 20:25` leaves 25 steps out after
-/// every 20 frames, `--drop` leaves steps out at random; the summary says
+/// every 20 frames, `--drop` leaves steps out at random, `--boundary-noise`
+/// flips outline pixels; the summary says
 /// how many steps the frames covered, and gives each joint's RMSE, whose
 /// mean square is the overall one. Seen failing with the speed ignored
 /// (60 steps, not 178); with every joint's error summed into the first,
@@ -113,7 +114,19 @@ fn demo_plays_faster_sequences_with_gaps_and_drops_and_scores_each_joint() {
         fast["accuracy"]["joint_rmse_deg"].as_f64().unwrap(),
     );
     assert!(f >= p, "speed 3: {f}°, speed 1: {p}°");
+    // A ragged outline reaches the tracker (its error differs from the
+    // clean figure's), the same twice for one seed.
+    let ragged = run(&["--boundary-noise", "0.1"]);
+    assert_eq!(ragged["boundary_noise"], 0.1);
+    let r = ragged["accuracy"]["joint_rmse_deg"].as_f64().unwrap();
+    assert!((r - p).abs() > 1e-6, "boundary noise 0.1: {r}°, clean {p}°");
+    assert_eq!(
+        run(&["--boundary-noise", "0.1"])["accuracy"]["joint_rmse_deg"],
+        ragged["accuracy"]["joint_rmse_deg"],
+        "seeded"
+    );
     for bad in [
+        ["--boundary-noise", "1.5"],
         ["--gaps", "0:5"],
         ["--gaps", "20"],
         ["--drop", "0.9"],
