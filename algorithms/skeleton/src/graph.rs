@@ -150,12 +150,17 @@ impl Graph {
 pub struct Prune {
     pub min_length: f32,
     pub relative: f32,
+    /// Ends retracted down their strand out to the outline, so long
+    /// as the old end lies within this many px of the new end's disk (0:
+    /// none); see `retract_ends`.
+    pub end_tolerance: f32,
 }
 
 impl Prune {
     pub const NONE: Prune = Prune {
         min_length: 0.0,
         relative: 0.0,
+        end_tolerance: 0.0,
     };
     fn is_spur(&self, length: f32, junction_radius: f32) -> bool {
         length < self.min_length.max(self.relative * junction_radius)
@@ -164,6 +169,92 @@ impl Prune {
 
 const NO_NODE: u32 = u32::MAX;
 const VISITED: u8 = 8;
+
+/// The rim of a shape: its pixels nearer the background than this (px),
+/// as in thinning's ridge test.
+const RIM: f32 = 1.5;
+
+/// Retracts every end of `graph` (built from `scratch.pad`) along its
+/// edge, over the pixels that are on the rim (`D < 1.5`) or are not ridge
+/// points (the next pixel inward climbs by half a pixel a pixel or more,
+/// thinning's own test), so long as the old end lies within the new end's
+/// disk grown by `tolerance` px. That stretch is a strand thinning left
+/// from a limb's axis out to a bump of the outline: its tip is an end
+/// point, which thinning keeps, and the distance rises along it about a
+/// pixel a pixel. Without this, a ragged outline draws a limb's end out to
+/// a random point of its end cap, and the tracker reads the limb as
+/// turned. A limb's end on a clean outline is the centre of its end cap, a
+/// ridge point off the rim: the medial skeleton of a clean shape keeps
+/// every pixel. The shape the disks rebuild loses only pixels within
+/// `tolerance` and 1.5 px (the old end's disk) of what it still rebuilds.
+/// An edge between two ends keeps at least one pixel, and an end never
+/// goes past the last pixel before a junction. Returns whether any pixel
+/// went.
+fn retract_ends(
+    w: usize,
+    h: usize,
+    dist: &[f32],
+    tolerance: f32,
+    graph: &Graph,
+    scratch: &mut Scratch,
+) -> bool {
+    if tolerance <= 0.0 {
+        return false;
+    }
+    let pw = w + 2;
+    let pos = |i: u32| ((i as usize % w) as f32, (i as usize / w) as f32);
+    let d = |i: u32| radius(dist, w, h, i as usize);
+    let apart = |a: (f32, f32), b: (f32, f32)| (a.0 - b.0).hypot(a.1 - b.1);
+    let mut any = false;
+    for e in &graph.edges {
+        if e.a == e.b {
+            continue;
+        }
+        let pixels = &graph.pixels[e.pixels.start as usize..e.pixels.end as usize];
+        let ends = [e.a, e.b].map(|n| graph.nodes[n as usize].kind == NodeKind::End);
+        for (side, &node) in [e.a, e.b].iter().enumerate() {
+            let n = &graph.nodes[node as usize];
+            let end = n.y as u32 * w as u32 + n.x as u32;
+            if !ends[side] {
+                continue;
+            }
+            // The chain from the end: c0 = the end, then the interior.
+            let at = |k: usize| -> u32 {
+                match (k, side) {
+                    (0, _) => end,
+                    (k, 0) => pixels[k - 1],
+                    (k, _) => pixels[pixels.len() - k],
+                }
+            };
+            // How far the new end may go: every interior pixel before a
+            // junction, half of them between two ends.
+            let most = if ends[1 - side] {
+                pixels.len().div_ceil(2)
+            } else {
+                pixels.len()
+            };
+            // c0..c(keep - 1) go: each on the rim or climbing to the next.
+            let mut keep = 0;
+            for k in 1..=most {
+                let (new, last) = (at(k), at(k - 1));
+                if apart(pos(new), pos(end)) > d(new) + tolerance {
+                    break;
+                }
+                if d(last) < RIM || d(new) - d(last) >= 0.5 * apart(pos(new), pos(last)) {
+                    keep = k;
+                } else {
+                    break;
+                }
+            }
+            for k in 0..keep {
+                let i = at(k) as usize;
+                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !(FG | VISITED);
+                any = true;
+            }
+        }
+    }
+    any
+}
 
 /// Builds the graph of the skeleton held in `scratch.pad` (padded, FG bit).
 pub(crate) fn build(
@@ -551,6 +642,13 @@ pub(crate) fn prune(
     let pw = w + 2;
     let offs = offsets(pw);
     let mut removed = 0;
+    // Once, from the thinned skeleton's ends: retracted again from the new
+    // ends, a cone's axis would go by `end_tolerance` a round.
+    build(w, h, dist, tolerance, graph, scratch);
+    if retract_ends(w, h, dist, rule.end_tolerance, graph, scratch) {
+        let pad = &scratch.pad;
+        scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
+    }
     loop {
         build(w, h, dist, tolerance, graph, scratch);
         if rule.min_length <= 0.0 && rule.relative <= 0.0 {

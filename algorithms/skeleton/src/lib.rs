@@ -108,6 +108,10 @@ pub struct Params {
     /// at their junction are pruned (see [`Prune`]).
     pub prune_min_length: f32,
     pub prune_relative: f32,
+    /// Ends retracted down their strand out to the outline, so
+    /// long as the old end lies within this many px of the new end's disk
+    /// (see [`graph::Prune::end_tolerance`]; 0: none).
+    pub prune_end_tolerance: f32,
     /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels.
     pub tolerance: f32,
     /// The stage's time per frame, µs (received → published): a frame
@@ -117,12 +121,17 @@ pub struct Params {
 
 impl Default for Params {
     /// Medial thinning; spurs shorter than 3 px or than 1.5 × the radius at
-    /// their junction pruned; polylines within 1 px.
+    /// their junction pruned; ends retracted within 2 px; polylines within
+    /// 1 px. (The retraction, `skelstream demo --model stick-figure
+    /// --boundary-noise P`: joint RMSE 1.44° → 0.73° at P = 0.02, 3.02° →
+    /// 1.15° at 0.05, 13.1° → 2.32° at 0.1; the clean figure's 0.64°, every
+    /// other preset's and the gray source's the same to the printed digit.)
     fn default() -> Self {
         Params {
             method: Method::Medial,
             prune_min_length: 3.0,
             prune_relative: 1.5,
+            prune_end_tolerance: 2.0,
             tolerance: 1.0,
             budget_us: 0,
         }
@@ -134,6 +143,7 @@ impl Params {
         Prune {
             min_length: self.prune_min_length,
             relative: self.prune_relative,
+            end_tolerance: self.prune_end_tolerance,
         }
     }
 
@@ -150,6 +160,7 @@ impl Params {
         };
         check("prune_min_length", self.prune_min_length)?;
         check("prune_relative", self.prune_relative)?;
+        check("prune_end_tolerance", self.prune_end_tolerance)?;
         check("tolerance", self.tolerance)
     }
 }

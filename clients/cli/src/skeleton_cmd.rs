@@ -32,6 +32,11 @@ pub struct Args {
     /// off; default 1.5).
     #[arg(long, value_name = "K", allow_negative_numbers = true)]
     prune_relative: Option<f32>,
+    /// Retract each end down a strand out to the outline (a bump of a
+    /// ragged outline), so long as the old end lies within PX pixels of
+    /// the new end's disk (0: off; default 2).
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+    prune_end: Option<f32>,
     /// Ramer–Douglas–Peucker tolerance of the polylines, in pixels
     /// (default 1).
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
@@ -57,6 +62,7 @@ pub fn run(args: Args) -> Result<()> {
         method: args.method,
         prune_min_length: args.prune.unwrap_or(d.prune_min_length),
         prune_relative: args.prune_relative.unwrap_or(d.prune_relative),
+        prune_end_tolerance: args.prune_end.unwrap_or(d.prune_end_tolerance),
         tolerance: args.tolerance.unwrap_or(d.tolerance),
         ..d
     };

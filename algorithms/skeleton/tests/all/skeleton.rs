@@ -1,6 +1,7 @@
 //! Invariants of the skeletons and their graphs on random and hand-made shapes.
 
 use crate::common::{Rng, capsule, disc, edt, random_shape};
+use skelstream_skeleton::thinning::radius;
 use skelstream_skeleton::topology::{SIMPLE, components_and_holes, neighbourhood};
 use skelstream_skeleton::{
     Graph, Mask, Method, NodeKind, Params, Prune, Scratch, skeletonize, skeletonize_distmap,
@@ -14,6 +15,7 @@ fn run(px: &[u8], w: usize, h: usize, method: Method, prune: Prune) -> (Vec<u8>,
         method,
         prune_min_length: prune.min_length,
         prune_relative: prune.relative,
+        prune_end_tolerance: prune.end_tolerance,
         tolerance: 1.0,
         ..Params::default()
     };
@@ -277,51 +279,65 @@ fn hand_made_shapes_have_known_graphs() {
     );
 }
 
+/// The stick figure of [`pruning_removes_noise_spurs_but_keeps_every_limb`]
+/// (200 × 200), its hips jittered, with boundary noise: notches (25 % of
+/// the outline removed) and bumps (10 % of the pixels outside it added),
+/// holes then filled (noise that makes holes changes the shape's topology,
+/// which the skeleton must keep).
+fn ragged_stick_figure(rng: &mut Rng, w: usize, h: usize) -> Vec<u8> {
+    let mut px = stick_figure(rng, w, h);
+    let orig = px.clone();
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            let edge = [i - 1, i + 1, i - w, i + w]
+                .iter()
+                .any(|&k| orig[k] != orig[i]);
+            if edge && rng.below(100) < if orig[i] != 0 { 25 } else { 10 } {
+                px[i] ^= 1;
+            }
+        }
+    }
+    fill_holes(&mut px, w, h);
+    px
+}
+
+/// The stick figure with clean outlines, its hips jittered by `rng`.
+fn stick_figure(rng: &mut Rng, w: usize, h: usize) -> Vec<u8> {
+    let mut px = vec![0u8; w * h];
+    let j = |rng: &mut Rng| (rng.f() - 0.5) * 6.0;
+    let (neck, hip) = ((100.0, 60.0), (100.0 + j(rng), 120.0));
+    capsule(&mut px, w, h, neck, hip, 14.0);
+    capsule(&mut px, w, h, neck, (100.0, 30.0), 9.0);
+    capsule(&mut px, w, h, neck, (65.0, 80.0), 6.0);
+    capsule(&mut px, w, h, (65.0, 80.0), (50.0, 62.0), 5.0);
+    capsule(&mut px, w, h, neck, (130.0, 75.0), 6.0);
+    capsule(&mut px, w, h, (130.0, 75.0), (155.0, 92.0), 5.0);
+    capsule(&mut px, w, h, hip, (85.0, 150.0), 7.0);
+    capsule(&mut px, w, h, (85.0, 150.0), (72.0, 180.0), 6.0);
+    capsule(&mut px, w, h, hip, (120.0, 150.0), 7.0);
+    capsule(&mut px, w, h, (120.0, 150.0), (137.0, 175.0), 6.0);
+    px
+}
+
+/// The centres of the stick figure's end caps (head, hands, feet) and
+/// their radii.
+const TIPS: [(f64, f64, f64); 5] = [
+    (100.0, 30.0, 9.0),
+    (50.0, 62.0, 5.0),
+    (155.0, 92.0, 5.0),
+    (72.0, 180.0, 6.0),
+    (137.0, 175.0, 6.0),
+];
+
 #[test]
 fn pruning_removes_noise_spurs_but_keeps_every_limb() {
     let (w, h) = (200, 200);
     let mut rng = Rng(42);
-    // A stick figure: torso, head, two two-link arms, two two-link legs.
-    // The centres of the end caps of head, hands and feet, and their radii.
-    let tips = [
-        (100.0, 30.0, 9.0),
-        (50.0, 62.0, 5.0),
-        (155.0, 92.0, 5.0),
-        (72.0, 180.0, 6.0),
-        (137.0, 175.0, 6.0),
-    ];
     let (mut left, mut total_raw) = (0, 0);
+    let tips = TIPS;
     for trial in 0..10 {
-        let mut px = vec![0u8; w * h];
-        let j = |rng: &mut Rng| (rng.f() - 0.5) * 6.0;
-        let (neck, hip) = ((100.0, 60.0), (100.0 + j(&mut rng), 120.0));
-        capsule(&mut px, w, h, neck, hip, 14.0);
-        capsule(&mut px, w, h, neck, (100.0, 30.0), 9.0);
-        capsule(&mut px, w, h, neck, (65.0, 80.0), 6.0);
-        capsule(&mut px, w, h, (65.0, 80.0), (50.0, 62.0), 5.0);
-        capsule(&mut px, w, h, neck, (130.0, 75.0), 6.0);
-        capsule(&mut px, w, h, (130.0, 75.0), (155.0, 92.0), 5.0);
-        capsule(&mut px, w, h, hip, (85.0, 150.0), 7.0);
-        capsule(&mut px, w, h, (85.0, 150.0), (72.0, 180.0), 6.0);
-        capsule(&mut px, w, h, hip, (120.0, 150.0), 7.0);
-        capsule(&mut px, w, h, (120.0, 150.0), (137.0, 175.0), 6.0);
-        // Boundary noise: notches (25 % of the outline removed) and bumps
-        // (10 % of the pixels outside it added), holes then filled: noise
-        // that makes holes changes the shape's topology, which the skeleton
-        // must keep.
-        let orig = px.clone();
-        for y in 1..h - 1 {
-            for x in 1..w - 1 {
-                let i = y * w + x;
-                let edge = [i - 1, i + 1, i - w, i + w]
-                    .iter()
-                    .any(|&k| orig[k] != orig[i]);
-                if edge && rng.below(100) < if orig[i] != 0 { 25 } else { 10 } {
-                    px[i] ^= 1;
-                }
-            }
-        }
-        fill_holes(&mut px, w, h);
+        let px = ragged_stick_figure(&mut rng, w, h);
         assert_eq!(components_and_holes(&px, w, h).1, 0);
         for m in Method::ALL {
             let (_, raw) = run(&px, w, h, m, Prune::NONE);
@@ -456,5 +472,138 @@ fn a_ridge_two_pixels_wide_keeps_its_branch() {
     assert!(
         lost.is_empty(),
         "limbs lost (bend, angle, radius): {lost:?}"
+    );
+}
+
+/// The pixels of a `w × h` grid inside the disk of some skeleton pixel
+/// (`|x − q| < D(q)`, as [`rebuild_iou`]).
+fn covered(skel: &[u8], d: &[f32], w: usize, h: usize) -> Vec<bool> {
+    let mut cover = vec![false; w * h];
+    for q in (0..w * h).filter(|&q| skel[q] != 0) {
+        let r = radius(d, w, h, q);
+        let (qy, qx) = ((q / w) as f32, (q % w) as f32);
+        for (i, c) in cover.iter_mut().enumerate() {
+            *c |= ((i % w) as f32 - qx).hypot((i / w) as f32 - qy) < r;
+        }
+    }
+    cover
+}
+
+/// Ends retracted down strands to the outline: the retracted skeleton is
+/// the unretracted one less some pixels, it keeps the invariants, and the
+/// shape its disks rebuild loses only pixels near what it still rebuilds:
+/// every pixel the unretracted disks cover and the retracted ones do not
+/// lies within the tolerance plus 1.5 px (the old end's disk, on the rim)
+/// of a retracted skeleton pixel's disk.
+/// Spur pruning off in both, so that only the retraction differs.
+#[test]
+fn retracted_ends_lose_only_the_rim_of_the_shape() {
+    let mut rng = Rng(0x7e7a_c7ed_0e4d_5eed);
+    let tolerance = Params::default().prune_end_tolerance;
+    let retract = Prune {
+        end_tolerance: tolerance,
+        ..Prune::NONE
+    };
+    let (mut dropped, mut shapes, mut deepest) = (0usize, 0usize, 0f32);
+    for case in 0..300 {
+        let (w, h, px) = random_shape(&mut rng);
+        let d = edt(&px, w, h);
+        for method in Method::ALL {
+            let (full, _) = run(&px, w, h, method, Prune::NONE);
+            let (kept, g) = run(&px, w, h, method, retract);
+            let what = format!("case {case} {method} {w}x{h}");
+            check_invariants(&px, w, h, &kept, &g, &what);
+            let mut lost = 0;
+            for p in 0..w * h {
+                assert!(kept[p] == 0 || full[p] != 0, "{what}: pixel {p} added");
+                lost += (full[p] != 0 && kept[p] == 0) as usize;
+            }
+            if lost == 0 {
+                continue;
+            }
+            (dropped, shapes) = (dropped + lost, shapes + 1);
+            let (before, after) = (covered(&full, &d, w, h), covered(&kept, &d, w, h));
+            let keepers: Vec<usize> = (0..w * h).filter(|&q| kept[q] != 0).collect();
+            for x in (0..w * h).filter(|&x| before[x] && !after[x]) {
+                let (xy, xx) = ((x / w) as f32, (x % w) as f32);
+                let off = keepers
+                    .iter()
+                    .map(|&q| {
+                        ((q % w) as f32 - xx).hypot((q / w) as f32 - xy) - radius(&d, w, h, q)
+                    })
+                    .fold(f32::INFINITY, f32::min);
+                deepest = deepest.max(off);
+                assert!(
+                    off <= tolerance + 1.5,
+                    "{what}: pixel {x} no longer rebuilt, {off} px from what is"
+                );
+            }
+        }
+    }
+    println!(
+        "retraction: {dropped} skeleton pixels dropped over {shapes} skeletons; a pixel lost at most {deepest} px from the rebuilt shape"
+    );
+    assert!(
+        shapes > 20,
+        "the retraction dropped pixels on {shapes} skeletons only"
+    );
+}
+
+/// On a ragged outline, every limb's end of the medial skeleton stays
+/// inside its end cap and
+/// nearer its centre (where the medial axis of the clean cap ends) than
+/// without the retraction, whose strands to the bumps of the rim draw ends
+/// out to the rim; on the clean outline, the medial skeleton's ends are
+/// not on the rim and the retraction changes nothing.
+#[test]
+fn a_ragged_end_cap_keeps_its_end_near_the_cap_centre() {
+    let (w, h) = (200, 200);
+    let mut rng = Rng(43);
+    let retracted = Params::default().prune();
+    let not = Prune {
+        end_tolerance: 0.0,
+        ..retracted
+    };
+    let mut off_sum = [0f64; 2];
+    for trial in 0..10 {
+        let clean = stick_figure(&mut Rng(trial), w, h);
+        let px = ragged_stick_figure(&mut rng, w, h);
+        // The default method (the parallel thinnings' ends reach out to the
+        // rim of a clean cap too).
+        let m = Method::Medial;
+        {
+            assert_eq!(
+                run(&clean, w, h, m, retracted),
+                run(&clean, w, h, m, not),
+                "trial {trial}: the clean figure's skeleton retracted"
+            );
+            for (k, prune) in [retracted, not].into_iter().enumerate() {
+                let (_, g) = run(&px, w, h, m, prune);
+                let e = ends(&g);
+                for t in TIPS {
+                    let off = e
+                        .iter()
+                        .map(|p| (p.0 as f64 - t.0).hypot(p.1 as f64 - t.1))
+                        .fold(f64::INFINITY, f64::min);
+                    assert!(
+                        k == 1 || off <= t.2,
+                        "trial {trial}: the end nearest the cap at {t:?} is {off:.2} px off: {e:?}"
+                    );
+                    off_sum[k] += off;
+                }
+            }
+        }
+    }
+    let n = (10 * TIPS.len()) as f64;
+    let mean = off_sum.map(|s| s / n);
+    println!(
+        "ends off their cap centre, mean: {:.2} px retracted, {:.2} px not",
+        mean[0], mean[1]
+    );
+    assert!(
+        mean[0] <= 0.6 * mean[1],
+        "retracted ends {:.2} px off their cap centre on average, not {:.2}",
+        mean[0],
+        mean[1]
     );
 }
