@@ -37,14 +37,21 @@ pub fn read_ignore_mask(path: &str, width: usize, height: usize) -> Result<Vec<u
     crate::images::read_gray(path, "ignore mask", width, height, false)
 }
 
+/// The clean-up of `[source.cleanup]` for `width × height` silhouettes,
+/// with its ignore mask read; an ignore mask that cannot be read is an
+/// error naming it.
+pub fn cleaner(params: &Params, width: usize, height: usize) -> Result<Cleaner, String> {
+    let ignore = match params.cleanup.ignore.as_str() {
+        "" => None,
+        path => Some(read_ignore_mask(path, width, height)?),
+    };
+    Ok(Cleaner::new(params.cleanup(), width, height, ignore))
+}
+
 impl Segmenter {
     /// The segmentation of `width × height` gray frames by `params`; an
     /// ignore mask that cannot be read is an error naming it.
     pub fn new(params: &Params, width: usize, height: usize) -> Result<Self, String> {
-        let ignore = match params.cleanup.ignore.as_str() {
-            "" => None,
-            path => Some(read_ignore_mask(path, width, height)?),
-        };
         let background = (params.silhouette == Silhouette::Background)
             .then(|| Background::new(&params.background, width, height));
         Ok(Segmenter {
@@ -54,7 +61,7 @@ impl Segmenter {
             width,
             height,
             background,
-            cleaner: Cleaner::new(params.cleanup(), width, height, ignore),
+            cleaner: cleaner(params, width, height)?,
         })
     }
 

@@ -13,6 +13,7 @@ use skelstream_model::JointKind;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
+use skelstream_source::cleanup::Cleaner;
 use skelstream_source::segment::{Segmented, Segmenter};
 use skelstream_source::synthetic::{
     Style, Trajectory, boundary_noise, closest_limbs, radii, render,
@@ -97,6 +98,16 @@ pub struct Args {
     /// `[source] boundary_noise`: a ragged silhouette.
     #[arg(long, default_value_t = 0.0)]
     boundary_noise: f64,
+    /// The silhouette's clean-up (`[source.cleanup] max_hole_area`): holes
+    /// of at most this many pixels filled (default: none for the mask,
+    /// the background method's 100 for gray).
+    #[arg(long)]
+    max_hole_area: Option<u32>,
+    /// The silhouette's clean-up (`[source.cleanup] open_radius`): an
+    /// opening by a (2R+1)² square (default: none for the mask, 2 for
+    /// gray).
+    #[arg(long)]
+    open_radius: Option<u32>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -216,19 +227,29 @@ pub fn run(args: Args) -> Result<()> {
         vec![Frame::default(); n],
         vec![Frame::default(); n],
     );
+    // The source's settings: the clean-up, and for a camera's view its
+    // segmentation by the background model.
+    let mut params = skelstream_source::Params {
+        noise_sigma: args.noise_sigma,
+        backdrop: args.backdrop.clone().unwrap_or_default(),
+        seed: args.seed,
+        radius: style.radius,
+        ..Default::default()
+    };
+    if args.appearance == Appearance::Gray {
+        params.silhouette = Silhouette::Background;
+    }
+    params.cleanup.max_hole_area = args.max_hole_area;
+    params.cleanup.open_radius = args.open_radius;
+    params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The drawn silhouette's clean-up (a segmented one's is the
+    // segmenter's), as the pipeline's source does it.
+    let mut cleaner = (args.appearance == Appearance::Mask && !params.cleanup().is_identity())
+        .then(|| Cleaner::new(params.cleanup(), w, h, None));
     // A camera's view: the scene, its gray frame, the segmentation.
     let mut camera = match args.appearance {
         Appearance::Mask => None,
         Appearance::Gray => {
-            let params = skelstream_source::Params {
-                silhouette: Silhouette::Background,
-                noise_sigma: args.noise_sigma,
-                backdrop: args.backdrop.clone().unwrap_or_default(),
-                seed: args.seed,
-                radius: style.radius,
-                ..Default::default()
-            };
-            params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
             let mut scene = Scene::from_params(&params, w, h).map_err(anyhow::Error::msg)?;
             let mut seg = Segmenter::new(&params, w, h).map_err(anyhow::Error::msg)?;
             let mut gray = vec![0u8; w * h];
@@ -278,7 +299,12 @@ pub fn run(args: Args) -> Result<()> {
             boundary_noise(figure, w, h, p, args.seed, t, &mut noise_scratch);
         };
         match &mut camera {
-            None => draw(&mut mask),
+            None => {
+                draw(&mut mask);
+                if let Some(c) = &mut cleaner {
+                    c.apply(&mut mask);
+                }
+            }
             Some((scene, seg, gray, figure, empty)) => {
                 draw(figure);
                 scene.draw(Some(figure), t + *empty, gray);
@@ -397,6 +423,7 @@ pub fn run(args: Args) -> Result<()> {
         "gaps": args.gaps.map(|(every, skip)| serde_json::json!({"every": every, "skip": skip})),
         "drop": args.drop,
         "boundary_noise": args.boundary_noise,
+        "cleanup": {"max_hole_area": args.max_hole_area, "open_radius": args.open_radius},
         "motion": format!("{:?}", args.motion).to_lowercase(),
         "sequence_steps": sequence.step + 1,
         "latency_us": {

@@ -19,7 +19,7 @@ use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::stop_requested;
 use skelstream_source::appearance::Scene;
 use skelstream_source::cleanup::Cleaned;
-use skelstream_source::segment::{Segmented, Segmenter};
+use skelstream_source::segment::{Segmented, Segmenter, cleaner};
 use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
 use skelstream_source::{Appearance, SourceKind};
 
@@ -294,6 +294,16 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
     scratch.clear();
     // A camera's view: the figure drawn into `figure`, seen in `gray`,
     // segmented into the sample.
+    // The drawn silhouette's clean-up, as a segmented one's (the figure
+    // itself is clean: `[source.cleanup]` is for `boundary_noise`).
+    let mut cleaner = match cfg.source.appearance {
+        Appearance::Mask
+            if !cfg.source.cleanup().is_identity() || !cfg.source.cleanup.ignore.is_empty() =>
+        {
+            Some(cleaner(&cfg.source, w, h).map_err(anyhow::Error::msg)?)
+        }
+        _ => None,
+    };
     let mut camera = match cfg.source.appearance {
         Appearance::Mask => None,
         Appearance::Gray => {
@@ -352,12 +362,13 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             render(&model, &q, &r, frames, mask, w, h);
             boundary_noise(mask, w, h, style.boundary_noise, seed, t as usize, scratch);
         };
-        let (cam, fr, sc) = (camera.as_mut(), &mut frames, &mut scratch);
+        let (cam, fr, sc, cl) = (camera.as_mut(), &mut frames, &mut scratch, cleaner.as_mut());
         out.publish(stage, (w, h), capture_ns, move |mask| match cam {
             None => {
                 send_truth(fr);
                 draw(mask, fr, sc);
-                (Segmented::Mask(Cleaned::default()), None)
+                let cleaned = cl.map_or_else(Cleaned::default, |c| c.apply(mask));
+                (Segmented::Mask(cleaned), None)
             }
             Some((scene, segmenter, figure, gray)) => {
                 if pose.is_some() {

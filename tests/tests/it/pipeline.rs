@@ -639,6 +639,43 @@ fn gray_frames_over_a_photograph_are_segmented_and_tracked() {
     }
 }
 
+/// A ragged synthetic silhouette (`[source] boundary_noise = 0.05`) is
+/// cleaned by `[source.cleanup]` as a segmented one is: with its holes of
+/// up to 4 px filled, arm2 is tracked as the tracking test tracks it
+/// (0.23° there; 6.4° in the pipeline with no clean-up, the noise's
+/// pinholes making loops of the skeleton), the source allocating nothing
+/// more per frame. The same run without `[source.cleanup]` (what the
+/// source did before it cleaned a drawn mask): 6.40°, 99.4 % tracked.
+#[test]
+fn a_ragged_synthetic_silhouette_is_cleaned_as_configured() {
+    let dir = scratch_dir("pipeline-ragged");
+    let (name, prefix) = names("ragged");
+    let config = dir.join("ragged.toml");
+    std::fs::write(
+        &config,
+        "[source]\nboundary_noise = 0.05\n[source.cleanup]\nmax_hole_area = 4\n",
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    let mut args = run_args(&name, &prefix, &report);
+    args.extend(
+        [
+            "--frames", "300", "--fps", "100", "--model", "arm2", "--config",
+        ]
+        .map(String::from),
+    );
+    args.push(config.display().to_string());
+    run_ok(&args);
+    let r = read_report(&report);
+    assert_eq!(r.frames.published, 300, "{r:?}");
+    let a = r.accuracy.expect("the synthetic source gives an accuracy");
+    assert!(a.joint_rmse_deg.unwrap() <= 0.5, "{a:?}");
+    assert!(a.tracked_fraction >= 0.99, "{a:?}");
+    let st = &r.stages["source"].steady_state;
+    assert!(st.allocations_per_frame <= 2.25, "{st:?}");
+    assert!(leftovers(&prefix).is_empty(), "{:?}", leftovers(&prefix));
+}
+
 /// `[<stage>] budget_us`: every output over its stage's budget is counted
 /// in `over_budget`, in the report beside the budget. A budget of 1 µs
 /// no frame meets, one of 10 s every frame meets, none: nothing counted.
