@@ -6,7 +6,8 @@ use skelstream_distmap::{Mask, Method, Scratch as DistScratch, Spacing, distance
 use skelstream_model::Model;
 use skelstream_model::kinematics::Frame;
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize};
-use skelstream_source::synthetic::render;
+use skelstream_source::cleanup::{Cleaner, Cleanup};
+use skelstream_source::synthetic::{boundary_noise, render};
 
 use crate::silhouette::Map;
 
@@ -20,6 +21,13 @@ pub struct Rendered {
     scratch: Scratch,
     dist_scratch: DistScratch,
     frames: Vec<Frame>,
+    /// `[source] boundary_noise`: the probability and seed, the frames
+    /// drawn so far, the noise's scratch.
+    noise: (f64, u64),
+    drawn: usize,
+    noise_scratch: Vec<u8>,
+    /// `[source.cleanup]`, if any.
+    cleaner: Option<Cleaner>,
 }
 
 impl Rendered {
@@ -35,15 +43,44 @@ impl Rendered {
             scratch: Scratch::new(),
             dist_scratch: DistScratch::new(),
             frames: Vec::new(),
+            noise: (0.0, 0),
+            drawn: 0,
+            noise_scratch: Vec::new(),
+            cleaner: None,
         }
     }
 
-    /// `model` drawn at `params` with limb radii `radii`: its skeleton
-    /// graph (default skeleton parameters) and its distance map (EDT).
+    /// Every frame's silhouette cleaned as the synthetic source cleans it
+    /// with `[source.cleanup]` (after the boundary noise).
+    pub fn with_cleanup(mut self, cleanup: Cleanup) -> Self {
+        self.cleaner =
+            (!cleanup.is_identity()).then(|| Cleaner::new(cleanup, self.width, self.height, None));
+        self
+    }
+
+    /// Every frame's outline ragged as the synthetic source draws it with
+    /// `[source] boundary_noise = p`: each outline pixel flipped with
+    /// probability `p`, seeded by `seed` and the number of frames drawn
+    /// before it.
+    pub fn with_boundary_noise(mut self, p: f64, seed: u64) -> Self {
+        self.noise = (p, seed);
+        self.noise_scratch = Vec::with_capacity(if p > 0.0 { self.width * self.height } else { 0 });
+        self
+    }
+
+    /// `model` drawn at `params` with limb radii `radii` (with the boundary
+    /// noise and the clean-up, if any): its skeleton graph (default skeleton parameters) and
+    /// its distance map (EDT).
     pub fn frame(&mut self, model: &Model, params: &[f64], radii: &[f64]) -> (&Graph, Map<'_>) {
         let (w, h) = (self.width, self.height);
         self.frames.resize(model.dof(), Frame::default());
         render(model, params, radii, &mut self.frames, &mut self.mask, w, h);
+        let ((p, seed), t) = (self.noise, self.drawn);
+        boundary_noise(&mut self.mask, w, h, p, seed, t, &mut self.noise_scratch);
+        if let Some(c) = &mut self.cleaner {
+            c.apply(&mut self.mask);
+        }
+        self.drawn += 1;
         let mask = Mask::packed(&self.mask, w, h).expect("a mask of the buffers' size");
         distance_map(
             Method::Edt,

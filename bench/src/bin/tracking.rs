@@ -28,6 +28,7 @@ use anyhow::{Context, Result, bail};
 use skelstream_model::{JointKind, Model};
 use skelstream_runtime::process;
 use skelstream_source::Motion;
+use skelstream_source::cleanup::Cleanup;
 use skelstream_source::synthetic::{Style, Trajectory, radii};
 use skelstream_tracker::budget::Margin;
 use skelstream_tracker::rendered::Rendered;
@@ -53,6 +54,14 @@ enum Sequence {
     /// The stick figure's limbs crossing on purpose
     /// (`Trajectory::crossing`: arms crossed, a clap, a step across).
     Crossing,
+    /// As drawn, each outline pixel flipped with probability `p`
+    /// (`[source] boundary_noise`: a ragged silhouette), and with `holes`
+    /// its holes of up to that many pixels filled (`[source.cleanup]
+    /// max_hole_area`).
+    Ragged {
+        p: f64,
+        holes: u32,
+    },
 }
 
 impl Sequence {
@@ -63,6 +72,13 @@ impl Sequence {
             Sequence::Gaps { every, skip } => format!("gaps {every}:{skip}"),
             Sequence::Dropped { p } => format!("{:.0} % dropped", p * 100.0),
             Sequence::Crossing => "crossing".into(),
+            Sequence::Ragged { p, holes: 0 } => format!("ragged outline {:.0} %", p * 100.0),
+            Sequence::Ragged { p, holes } => {
+                format!(
+                    "ragged outline {:.0} %, holes ≤ {holes} px filled",
+                    p * 100.0
+                )
+            }
         }
     }
 
@@ -77,7 +93,9 @@ impl Sequence {
     /// The trajectory's steps shown, `frames` of them.
     fn steps(self, frames: usize) -> Vec<usize> {
         match self {
-            Sequence::AsDrawn | Sequence::Fast | Sequence::Crossing => (0..frames).collect(),
+            Sequence::AsDrawn | Sequence::Fast | Sequence::Crossing | Sequence::Ragged { .. } => {
+                (0..frames).collect()
+            }
             Sequence::Gaps { every, skip } => (0..frames).map(|k| k + skip * (k / every)).collect(),
             Sequence::Dropped { p } => {
                 // A fixed LCG: the same frames dropped on every run.
@@ -136,6 +154,10 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
             period: Style::default().period / 3.0,
             ..Style::default()
         },
+        Sequence::Ragged { p, .. } => Style {
+            boundary_noise: p,
+            ..Style::default()
+        },
         _ => Style::default(),
     };
     let tr = Trajectory::of(seq.motion(), model, &style, 42).expect("a motion of the model");
@@ -165,7 +187,16 @@ fn run(model: &Model, seq: Sequence, frames: usize, timing: Timing) -> Row {
     // The deadline as the tracker stage sets it: the budget less a margin
     // learned from the frames cut.
     let mut margin = budget.map(|b| Margin::new(b.as_nanos() as u64));
-    let mut rendered = Rendered::new(640, 480);
+    let holes = match seq {
+        Sequence::Ragged { holes, .. } => holes,
+        _ => 0,
+    };
+    let mut rendered = Rendered::new(640, 480)
+        .with_boundary_noise(style.boundary_noise, 42)
+        .with_cleanup(Cleanup {
+            max_hole_area: holes,
+            ..Cleanup::default()
+        });
     let (mut truth, mut r) = (vec![0.0; n], vec![0.0; n]);
     let mut sq = vec![0.0; n];
     let (mut tracked, mut cut, mut wrong) = (0, 0, 0);
@@ -301,6 +332,8 @@ fn main() -> Result<()> {
         },
         Sequence::Dropped { p: 0.05 },
         Sequence::Crossing,
+        Sequence::Ragged { p: 0.05, holes: 0 },
+        Sequence::Ragged { p: 0.05, holes: 4 },
     ];
     println!(
         "{frames} frames per run, 640×480, rendered through the EDT, the skeleton and its graph; compute: the tracker's `track_with_map`, µs\n"

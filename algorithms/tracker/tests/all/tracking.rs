@@ -5,6 +5,7 @@
 use skelstream_model::JointKind;
 use skelstream_model::Model;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
+use skelstream_source::cleanup::Cleanup;
 use skelstream_source::synthetic::{Style, Trajectory, clearance, radii};
 use skelstream_tracker::ambiguity;
 use skelstream_tracker::rendered::Rendered;
@@ -89,12 +90,29 @@ fn run_configured(
     gaps: Option<(usize, usize)>,
     config: TrackConfig,
 ) -> Run {
+    let clean = Cleanup::default();
+    run_cleaned(model_name, frames_n, lose_at, style, gaps, config, clean)
+}
+
+/// [`run_configured`], each silhouette cleaned by `cleanup` (as the source
+/// does with `[source.cleanup]`) after its boundary noise.
+fn run_cleaned(
+    model_name: &str,
+    frames_n: usize,
+    lose_at: Option<usize>,
+    style: Style,
+    gaps: Option<(usize, usize)>,
+    config: TrackConfig,
+    cleanup: Cleanup,
+) -> Run {
     let m = Model::preset(model_name).unwrap();
     let (w, h) = (640, 480);
     let n = m.dof();
     let tr = Trajectory::new(&m, &style, 42);
     let mut tracker = Tracker::new(Solver::new(m.clone(), Config::default()), config);
-    let mut rendered = Rendered::new(w, h);
+    let mut rendered = Rendered::new(w, h)
+        .with_boundary_noise(style.boundary_noise, 42)
+        .with_cleanup(cleanup);
     let (mut truth, mut r, mut fr) = (vec![0.0; n], vec![0.0; n], vec![Frame::default(); n]);
     let (mut sq, mut count, mut tracked) = (vec![0.0; n], 0usize, 0usize);
     let (mut sq_apart, mut count_apart) = (0.0, 0usize);
@@ -540,6 +558,102 @@ fn tracks_the_rendered_stick_figure_within_the_accuracy_bounds() {
         .unwrap();
     assert!(*e <= 4.0, "{}: RMSE {e}", worst.name);
     assert!(r.rmse_px <= 1.0, "root RMSE {}", r.rmse_px);
+}
+
+/// A ragged silhouette, as a threshold or a background model gives with
+/// no clean-up: the stick figure with each outline pixel flipped with
+/// probability 2 % and 5 % (`[source] boundary_noise`), 600 frames, held
+/// to the clean figure's bounds over all frames (RMSE 1.5°, no joint worse
+/// than 4°, 99 % tracked). The noise pulls the skeleton's ends out to
+/// bumps of the end caps; the skeleton's end retraction takes them back
+/// (`prune_end_tolerance`; without it 1.44° and 3.02° in the demo, one
+/// frame 36° off reported tracked). 10 % is printed, not asserted.
+#[test]
+fn tracks_a_ragged_stick_figure() {
+    let m = Model::preset("stick-figure").unwrap();
+    let clean = run("stick-figure", 600, None, Style::default()).rmse_deg;
+    for p in [0.02, 0.05, 0.1] {
+        let r = run(
+            "stick-figure",
+            600,
+            None,
+            Style {
+                boundary_noise: p,
+                ..Style::default()
+            },
+        );
+        let (worst, e) = m
+            .joints
+            .iter()
+            .zip(&r.per_joint)
+            .filter(|(j, _)| j.kind == JointKind::Revolute)
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap();
+        let frames_off = r.per_frame_deg.iter().filter(|&&d| d > 5.0).count();
+        println!(
+            "stick-figure, boundary noise {p}: joint RMSE {:.3}° ({:.3}° where apart), worst {} {e:.3}°, root {:.3} px, tracked {:.1} %, {frames_off} frames more than 5° off",
+            r.rmse_deg,
+            r.rmse_apart_deg,
+            worst.name,
+            r.rmse_px,
+            100.0 * r.tracked
+        );
+        for (j, e) in m.joints.iter().zip(&r.per_joint) {
+            println!("  {:<15} {e:.3}", j.name);
+        }
+        // The noise reaches the frames, and costs accuracy.
+        assert!(
+            r.rmse_deg > clean + 0.05,
+            "noise {p}: {}°, clean {clean}°",
+            r.rmse_deg
+        );
+        if p > 0.05 {
+            continue;
+        }
+        assert!(
+            r.rmse_deg <= 1.5,
+            "noise {p}: RMSE over all frames {}",
+            r.rmse_deg
+        );
+        assert!(*e <= 4.0, "noise {p}: {}: RMSE {e}", worst.name);
+        assert!(r.tracked >= 0.99, "noise {p}: tracked {}", r.tracked);
+    }
+}
+
+/// Every model with a ragged outline (5 % of its outline pixels flipped),
+/// the silhouette's holes of up to 4 px filled (`[source.cleanup]
+/// max_hole_area = 4`): within 1.6× its clean figure's joint RMSE, 99 %
+/// tracked. The noise cuts 1-px holes beside the outline (an outline pixel
+/// and its outer neighbour both flipped), each a loop of the skeleton,
+/// which keeps the topology: an arm whose end holds a loop has no end, and
+/// is lost (arm2 5.15°, arm6 12.3° without the clean-up in the demo).
+#[test]
+fn every_model_is_tracked_through_a_ragged_outline_with_its_pinholes_filled() {
+    let holes = Cleanup {
+        max_hole_area: 4,
+        ..Cleanup::default()
+    };
+    let ragged = Style {
+        boundary_noise: 0.05,
+        ..Style::default()
+    };
+    for name in Model::PRESET_NAMES {
+        let clean = run(name, 600, None, Style::default());
+        let r = run_cleaned(name, 600, None, ragged, None, TrackConfig::default(), holes);
+        println!(
+            "{name}: boundary noise 5 %, holes <= 4 px filled: joint RMSE {:.3}° against {:.3}° clean, tracked {:.1} %",
+            r.rmse_deg,
+            clean.rmse_deg,
+            100.0 * r.tracked
+        );
+        assert!(
+            r.rmse_deg > clean.rmse_deg && r.rmse_deg <= 1.6 * clean.rmse_deg,
+            "{name}: {}° ragged, {}° clean",
+            r.rmse_deg,
+            clean.rmse_deg
+        );
+        assert!(r.tracked >= 0.99, "{name}: tracked {}", r.tracked);
+    }
 }
 
 /// The silhouette term (the outline read from the distance map) against
