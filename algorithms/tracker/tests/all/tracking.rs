@@ -58,6 +58,18 @@ struct Run {
     per_frame_deg: Vec<f64>,
 }
 
+/// The revolute joint of `m` with the largest RMSE in `r`: its name and
+/// RMSE.
+fn worst_revolute<'m>(m: &'m Model, r: &Run) -> (&'m str, f64) {
+    m.joints
+        .iter()
+        .zip(&r.per_joint)
+        .filter(|(j, _)| j.kind == JointKind::Revolute)
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(j, &e)| (j.name.as_str(), e))
+        .unwrap()
+}
+
 fn run(model_name: &str, frames_n: usize, lose_at: Option<usize>, style: Style) -> Run {
     run_with_gaps(model_name, frames_n, lose_at, style, None)
 }
@@ -549,14 +561,8 @@ fn tracks_the_rendered_stick_figure_within_the_accuracy_bounds() {
     assert!(r.median_px <= 1.0, "median {}", r.median_px);
     assert!(r.tracked >= 0.99, "tracked {}", r.tracked);
     assert!(r.rmse_deg <= 1.5, "RMSE over all frames {}", r.rmse_deg);
-    let (worst, e) = m
-        .joints
-        .iter()
-        .zip(&r.per_joint)
-        .filter(|(j, _)| j.kind == JointKind::Revolute)
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .unwrap();
-    assert!(*e <= 4.0, "{}: RMSE {e}", worst.name);
+    let (worst, e) = worst_revolute(&m, &r);
+    assert!(e <= 4.0, "{worst}: RMSE {e}");
     assert!(r.rmse_px <= 1.0, "root RMSE {}", r.rmse_px);
 }
 
@@ -582,19 +588,12 @@ fn tracks_a_ragged_stick_figure() {
                 ..Style::default()
             },
         );
-        let (worst, e) = m
-            .joints
-            .iter()
-            .zip(&r.per_joint)
-            .filter(|(j, _)| j.kind == JointKind::Revolute)
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap();
+        let (worst, e) = worst_revolute(&m, &r);
         let frames_off = r.per_frame_deg.iter().filter(|&&d| d > 5.0).count();
         println!(
-            "stick-figure, boundary noise {p}: joint RMSE {:.3}° ({:.3}° where apart), worst {} {e:.3}°, root {:.3} px, tracked {:.1} %, {frames_off} frames more than 5° off",
+            "stick-figure, boundary noise {p}: joint RMSE {:.3}° ({:.3}° where apart), worst {worst} {e:.3}°, root {:.3} px, tracked {:.1} %, {frames_off} frames more than 5° off",
             r.rmse_deg,
             r.rmse_apart_deg,
-            worst.name,
             r.rmse_px,
             100.0 * r.tracked
         );
@@ -615,7 +614,7 @@ fn tracks_a_ragged_stick_figure() {
             "noise {p}: RMSE over all frames {}",
             r.rmse_deg
         );
-        assert!(*e <= 4.0, "noise {p}: {}: RMSE {e}", worst.name);
+        assert!(e <= 4.0, "noise {p}: {worst}: RMSE {e}");
         assert!(r.tracked >= 0.99, "noise {p}: tracked {}", r.tracked);
     }
 }
