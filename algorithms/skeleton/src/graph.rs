@@ -213,11 +213,11 @@ fn retract_ends(
         let pixels = &graph.pixels[e.pixels.start as usize..e.pixels.end as usize];
         let ends = [e.a, e.b].map(|n| graph.nodes[n as usize].kind == NodeKind::End);
         for (side, &node) in [e.a, e.b].iter().enumerate() {
-            let n = &graph.nodes[node as usize];
-            let end = n.y as u32 * w as u32 + n.x as u32;
             if !ends[side] {
                 continue;
             }
+            let n = &graph.nodes[node as usize];
+            let end = n.y as u32 * w as u32 + n.x as u32;
             // The chain from the end: c0 = the end, then the interior.
             let at = |k: usize| -> u32 {
                 match (k, side) {
@@ -644,13 +644,14 @@ pub(crate) fn prune(
     let mut removed = 0;
     // Once, from the thinned skeleton's ends: retracted again from the new
     // ends, a cone's axis would go by `end_tolerance` a round.
+    // The graph is built again only after pixels went.
     build(w, h, dist, tolerance, graph, scratch);
     if retract_ends(w, h, dist, rule.end_tolerance, graph, scratch) {
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
+        build(w, h, dist, tolerance, graph, scratch);
     }
     loop {
-        build(w, h, dist, tolerance, graph, scratch);
         if rule.min_length <= 0.0 && rule.relative <= 0.0 {
             return removed;
         }
@@ -703,5 +704,6 @@ pub(crate) fn prune(
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
         clean_up(&offs, scratch);
+        build(w, h, dist, tolerance, graph, scratch);
     }
 }

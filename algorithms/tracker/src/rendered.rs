@@ -69,8 +69,8 @@ impl Rendered {
     }
 
     /// `model` drawn at `params` with limb radii `radii` (with the boundary
-    /// noise and the clean-up, if any): its skeleton graph (default skeleton parameters) and
-    /// its distance map (EDT).
+    /// noise and the clean-up, if any): its skeleton graph (default
+    /// skeleton parameters) and its distance map (EDT).
     pub fn frame(&mut self, model: &Model, params: &[f64], radii: &[f64]) -> (&Graph, Map<'_>) {
         let (w, h) = (self.width, self.height);
         self.frames.resize(model.dof(), Frame::default());

@@ -13,8 +13,7 @@ use skelstream_model::JointKind;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
-use skelstream_source::cleanup::Cleaner;
-use skelstream_source::segment::{Segmented, Segmenter};
+use skelstream_source::segment::{Segmented, Segmenter, cleaner};
 use skelstream_source::synthetic::{
     Style, Trajectory, boundary_noise, closest_limbs, radii, render,
 };
@@ -244,8 +243,12 @@ pub fn run(args: Args) -> Result<()> {
     params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     // The drawn silhouette's clean-up (a segmented one's is the
     // segmenter's), as the pipeline's source does it.
-    let mut cleaner = (args.appearance == Appearance::Mask && !params.cleanup().is_identity())
-        .then(|| Cleaner::new(params.cleanup(), w, h, None));
+    let mut mask_cleaner = match args.appearance {
+        Appearance::Mask if !params.cleanup().is_identity() => {
+            Some(cleaner(&params, w, h).map_err(anyhow::Error::msg)?)
+        }
+        _ => None,
+    };
     // A camera's view: the scene, its gray frame, the segmentation.
     let mut camera = match args.appearance {
         Appearance::Mask => None,
@@ -301,7 +304,7 @@ pub fn run(args: Args) -> Result<()> {
         match &mut camera {
             None => {
                 draw(&mut mask);
-                if let Some(c) = &mut cleaner {
+                if let Some(c) = &mut mask_cleaner {
                     c.apply(&mut mask);
                 }
             }

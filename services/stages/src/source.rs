@@ -292,11 +292,9 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
         Vec::with_capacity(w * h)
     };
     scratch.clear();
-    // A camera's view: the figure drawn into `figure`, seen in `gray`,
-    // segmented into the sample.
     // The drawn silhouette's clean-up, as a segmented one's (the figure
     // itself is clean: `[source.cleanup]` is for `boundary_noise`).
-    let mut cleaner = match cfg.source.appearance {
+    let mut mask_cleaner = match cfg.source.appearance {
         Appearance::Mask
             if !cfg.source.cleanup().is_identity() || !cfg.source.cleanup.ignore.is_empty() =>
         {
@@ -304,6 +302,8 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
         }
         _ => None,
     };
+    // A camera's view: the figure drawn into `figure`, seen in `gray`,
+    // segmented into the sample.
     let mut camera = match cfg.source.appearance {
         Appearance::Mask => None,
         Appearance::Gray => {
@@ -362,7 +362,12 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             render(&model, &q, &r, frames, mask, w, h);
             boundary_noise(mask, w, h, style.boundary_noise, seed, t as usize, scratch);
         };
-        let (cam, fr, sc, cl) = (camera.as_mut(), &mut frames, &mut scratch, cleaner.as_mut());
+        let (cam, fr, sc, cl) = (
+            camera.as_mut(),
+            &mut frames,
+            &mut scratch,
+            mask_cleaner.as_mut(),
+        );
         out.publish(stage, (w, h), capture_ns, move |mask| match cam {
             None => {
                 send_truth(fr);
