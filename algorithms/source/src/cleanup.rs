@@ -1,5 +1,5 @@
-//! Binary clean-up of a silhouette: closing then opening by a square,
-//! holes below an area filled, components below an area removed (or all
+//! Binary clean-up of a silhouette: closing then opening by a square, a
+//! median (majority) over a square, holes below an area filled, components below an area removed (or all
 //! but the largest), pixels of an ignore mask cleared. Masks are packed
 //! `width × height`, 1 = foreground. Every buffer is made by
 //! [`Cleaner::new`]; [`Cleaner::apply`] allocates nothing.
@@ -16,6 +16,9 @@ pub enum Keep {
     Largest,
 }
 
+/// The largest median radius: a window's count fits in a byte.
+pub const MAX_MEDIAN_RADIUS: u32 = 7;
+
 /// What to clean, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Cleanup {
@@ -24,6 +27,11 @@ pub struct Cleanup {
     pub open_radius: u32,
     /// Closing (dilation then erosion): bridges gaps narrower than 2r+1.
     pub close_radius: u32,
+    /// Median (a pixel is foreground where most of its (2r+1)² square
+    /// is), after the opening: smooths the outline, its one-pixel ledges
+    /// and notches, without moving a straight edge. At most
+    /// [`MAX_MEDIAN_RADIUS`].
+    pub median_radius: u32,
     /// Background components enclosed by the foreground (4-connected, not
     /// touching the frame's border) of at most this area become foreground.
     pub max_hole_area: u32,
@@ -37,6 +45,7 @@ impl Cleanup {
     pub fn is_identity(&self) -> bool {
         self.open_radius == 0
             && self.close_radius == 0
+            && self.median_radius == 0
             && self.max_hole_area == 0
             && self.min_area <= 1
             && self.keep == Keep::All
@@ -106,6 +115,14 @@ pub struct Cleaner {
     /// Nonzero where pixels are ignored (always background).
     ignore: Option<Vec<u8>>,
     tmp: Vec<u8>,
+    /// One row of window counts, for the median.
+    counts: Vec<u8>,
+    /// By column: the median window's width inside the frame.
+    widths: Vec<u8>,
+    /// By column: half the median window's area inside the frame, for
+    /// windows of `limits_rows` rows (a foreground pixel has more).
+    limits: Vec<u8>,
+    limits_rows: usize,
     runs: Vec<Run>,
     parent: Vec<u32>,
     areas: Vec<u32>,
@@ -120,7 +137,9 @@ impl Cleaner {
         let n = width * height;
         let labelled =
             cleanup.max_hole_area > 0 || cleanup.min_area > 1 || cleanup.keep != Keep::All;
-        let morph = cleanup.open_radius > 0 || cleanup.close_radius > 0;
+        assert!(cleanup.median_radius <= MAX_MEDIAN_RADIUS);
+        let morph =
+            cleanup.open_radius > 0 || cleanup.close_radius > 0 || cleanup.median_radius > 0;
         // At most one run per two pixels of a row, rounded up.
         let runs = if labelled {
             height * width.div_ceil(2)
@@ -144,6 +163,15 @@ impl Cleaner {
             height,
             ignore,
             tmp: vec![1; if morph { n } else { 0 }],
+            counts: vec![1; if cleanup.median_radius > 0 { width } else { 0 }],
+            widths: match cleanup.median_radius as usize {
+                0 => Vec::new(),
+                r => (0..width)
+                    .map(|x| ((x + r).min(width - 1) + 1 - x.saturating_sub(r)) as u8)
+                    .collect(),
+            },
+            limits: vec![0; if cleanup.median_radius > 0 { width } else { 0 }],
+            limits_rows: 0,
             runs: run_buf,
             parent: touched(runs),
             areas: touched(runs),
@@ -208,6 +236,11 @@ impl Cleaner {
             self.morph(mask, bbox, r, false);
             self.morph(mask, bbox, r, true);
         }
+        if c.median_radius > 0 && !bbox.is_empty() {
+            let r = c.median_radius as usize;
+            bbox = bbox.grown(r, w, h);
+            self.median(mask, bbox, r);
+        }
         if !bbox.is_empty() && c.max_hole_area > 0 {
             // Outside the foreground's box, the background is one
             // component that reaches the border: holes are inside it.
@@ -254,6 +287,51 @@ impl Cleaner {
                 if yy != y {
                     op(m, &self.tmp[yy * w + x0..][..n]);
                 }
+            }
+        }
+    }
+
+    /// The median of `mask` over a (2r+1)² square inside `region` (which
+    /// must hold every foreground pixel grown by r, or reach the frame's
+    /// edge): foreground where more than half of the window, clipped to
+    /// the frame, is (so that a subject cut by the frame's edge keeps its
+    /// corners there). Separable counts: each row's window sums into
+    /// `tmp`, then each column's into `counts`, whole slices at a time.
+    fn median(&mut self, mask: &mut [u8], region: Rect, r: usize) {
+        let w = self.width;
+        let Rect { x0, y0, x1, y1 } = region;
+        let n = x1 - x0;
+        let add = |a: &mut [u8], b: &[u8]| a.iter_mut().zip(b).for_each(|(a, &b)| *a += b);
+        for y in y0..y1 {
+            let row = &mask[y * w + x0..][..n];
+            let t = &mut self.tmp[y * w + x0..][..n];
+            t.copy_from_slice(row);
+            for d in 1..=r.min(n.saturating_sub(1)) {
+                add(&mut t[..n - d], &row[d..]);
+                add(&mut t[d..], &row[..n - d]);
+            }
+        }
+        let h = self.height;
+        for y in y0..y1 {
+            let counts = &mut self.counts[..n];
+            counts.copy_from_slice(&self.tmp[y * w + x0..][..n]);
+            for yy in y.saturating_sub(r).max(y0)..(y + r + 1).min(y1) {
+                if yy != y {
+                    add(counts, &self.tmp[yy * w + x0..][..n]);
+                }
+            }
+            // The window's rows inside the frame: all but near its top
+            // and bottom.
+            let rows = (y + r).min(h - 1) + 1 - y.saturating_sub(r);
+            if rows != self.limits_rows {
+                self.limits_rows = rows;
+                for (l, &cols) in self.limits.iter_mut().zip(&self.widths) {
+                    *l = (cols as usize * rows / 2) as u8;
+                }
+            }
+            let m = &mut mask[y * w + x0..][..n];
+            for ((m, &c), &l) in m.iter_mut().zip(counts.iter()).zip(&self.limits[x0..x1]) {
+                *m = (c > l) as u8;
             }
         }
     }
@@ -384,6 +462,25 @@ pub(crate) mod tests {
         out
     }
 
+    /// The slow reference median: each pixel the majority of its window
+    /// clipped to the frame.
+    fn median_ref(mask: &[u8], w: usize, h: usize, r: usize) -> Vec<u8> {
+        let mut out = vec![0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (mut count, mut area) = (0, 0);
+                for wy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+                    for wx in x.saturating_sub(r)..=(x + r).min(w - 1) {
+                        count += mask[wy * w + wx] as usize;
+                        area += 1;
+                    }
+                }
+                out[y * w + x] = (2 * count > area) as u8;
+            }
+        }
+        out
+    }
+
     /// The slow reference labelling: a flood fill from every pixel equal
     /// to `value`; labels (0: other pixels), areas and whether each
     /// component touches the frame's border, by label.
@@ -464,6 +561,21 @@ pub(crate) mod tests {
         }
 
         #[test]
+        fn the_median_matches_the_reference((w, h, mask) in mask_strategy(), r in 1usize..8) {
+            let c = Cleanup { median_radius: r as u32, ..Cleanup::default() };
+            let mut cl = Cleaner::new(c, w, h, None);
+            let want = median_ref(&mask, w, h, r);
+            let whole = Rect { x0: 0, y0: 0, x1: w, y1: h };
+            for region in [whole, cl.bbox(&mask).grown(r, w, h)] {
+                let mut m = mask.clone();
+                if !region.is_empty() {
+                    cl.median(&mut m, region, r);
+                }
+                prop_assert_eq!(&m, &want, "region {:?}", region);
+            }
+        }
+
+        #[test]
         fn components_left_are_all_large_and_holes_left_are_all_large(
             (w, h, mask) in mask_strategy(), min_area in 1u32..6, max_hole in 1u32..6,
         ) {
@@ -496,6 +608,38 @@ pub(crate) mod tests {
             prop_assert_eq!(&m, &want);
             prop_assert_eq!((done.holes_filled, done.components_removed), (holes, small));
         }
+    }
+
+    /// What the median is for: a segmented outline's one-pixel ledges
+    /// and notches (cloth that looks like the background at the edge)
+    /// go, and the straight edge under them stays where it was; a bar
+    /// as wide as the window keeps its width.
+    #[test]
+    fn the_median_smooths_ledges_and_notches_off_a_straight_edge() {
+        let (w, h) = (64, 48);
+        let edge = 30;
+        let straight: Vec<u8> = (0..w * h).map(|i| (i % w < edge) as u8).collect();
+        let mut ragged = straight.clone();
+        for y in (2..h - 2).step_by(5) {
+            ragged[y * w + edge] = 1; // a ledge
+            ragged[(y + 2) * w + edge - 1] = 0; // a notch
+        }
+        let c = Cleanup {
+            median_radius: 3,
+            ..Cleanup::default()
+        };
+        let mut cl = Cleaner::new(c, w, h, None);
+        let mut m = ragged.clone();
+        cl.apply(&mut m);
+        assert_eq!(m, straight);
+        // A vertical bar 7 px wide, away from the edges, keeps its width.
+        let bar: Vec<u8> = (0..w * h)
+            .map(|i| ((40..47).contains(&(i % w)) && (4..44).contains(&(i / w))) as u8)
+            .collect();
+        let mut m = bar.clone();
+        cl.apply(&mut m);
+        let row = |m: &[u8], y: usize| m[y * w..][..w].iter().filter(|&&v| v != 0).count();
+        assert_eq!(row(&m, 24), 7);
     }
 
     #[test]

@@ -82,6 +82,7 @@ pub enum Threshold {
 pub struct CleanupParams {
     pub open_radius: Option<u32>,
     pub close_radius: Option<u32>,
+    pub median_radius: Option<u32>,
     pub max_hole_area: Option<u32>,
     pub min_area: Option<u32>,
     pub keep: Option<crate::cleanup::Keep>,
@@ -92,8 +93,17 @@ pub struct CleanupParams {
 
 impl CleanupParams {
     /// The background method's clean-up: gaps of up to 5 px closed, then
-    /// specks, hairs and lumps thinner than 5 px opened away, holes up
-    /// to 100 px filled, components under 200 px removed. (An opening of
+    /// specks, hairs and lumps thinner than 5 px opened away, the outline
+    /// smoothed by a 5×5 median, holes up to 100 px filled, components
+    /// under 200 px removed. (The median: cloth like the background at
+    /// the edge leaves one-pixel ledges and notches on the outline, on
+    /// one side of a limb and not the other, that shift its skeleton;
+    /// `skelstream demo --appearance gray --noise-sigma 8 --calibrate`
+    /// over the texture went from 0.414° to 0.295° joint RMSE on arm2,
+    /// 0.789° to 0.532° on arm3, 1.528° to 1.198° on arm6 with radius 2.
+    /// Radius 3 did a little better on the arms but filled the gap
+    /// between the stick figure's forearm and its torso over a
+    /// photograph: 1.03° to 1.15° where radius 2 gave 0.97°. An opening of
     /// radius 1 left lumps on the outline that the skeleton followed:
     /// arm3 over a texture with noise σ 8 went from 11.8° to 1.2° joint
     /// RMSE with radius 2. Holes up to 400 px filled the figure's own
@@ -103,6 +113,7 @@ impl CleanupParams {
     pub const BACKGROUND: Cleanup = Cleanup {
         open_radius: 2,
         close_radius: 2,
+        median_radius: 2,
         max_hole_area: 100,
         min_area: 200,
         keep: crate::cleanup::Keep::All,
@@ -240,6 +251,7 @@ impl Params {
         Cleanup {
             open_radius: c.open_radius.unwrap_or(d.open_radius),
             close_radius: c.close_radius.unwrap_or(d.close_radius),
+            median_radius: c.median_radius.unwrap_or(d.median_radius),
             max_hole_area: c.max_hole_area.unwrap_or(d.max_hole_area),
             min_area: c.min_area.unwrap_or(d.min_area),
             keep: c.keep.unwrap_or(d.keep),
@@ -308,6 +320,11 @@ impl Params {
         for (field, v, hi) in [
             ("cleanup.open_radius", c.open_radius, 16),
             ("cleanup.close_radius", c.close_radius, 16),
+            (
+                "cleanup.median_radius",
+                c.median_radius,
+                crate::cleanup::MAX_MEDIAN_RADIUS,
+            ),
         ] {
             if v > hi {
                 return bad(field, format!("{v} must be at most {hi}"));

@@ -107,6 +107,11 @@ pub struct Args {
     /// gray).
     #[arg(long)]
     open_radius: Option<u32>,
+    /// The silhouette's clean-up (`[source.cleanup] median_radius`): a
+    /// median over a (2R+1)² square (default: none for the mask, 2 for
+    /// gray).
+    #[arg(long)]
+    median_radius: Option<u32>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -240,6 +245,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     params.cleanup.max_hole_area = args.max_hole_area;
     params.cleanup.open_radius = args.open_radius;
+    params.cleanup.median_radius = args.median_radius;
     params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     // The drawn silhouette's clean-up (a segmented one's is the
     // segmenter's), as the pipeline's source does it.
@@ -426,7 +432,11 @@ pub fn run(args: Args) -> Result<()> {
         "gaps": args.gaps.map(|(every, skip)| serde_json::json!({"every": every, "skip": skip})),
         "drop": args.drop,
         "boundary_noise": args.boundary_noise,
-        "cleanup": {"max_hole_area": args.max_hole_area, "open_radius": args.open_radius},
+        "cleanup": {
+            "max_hole_area": args.max_hole_area,
+            "open_radius": args.open_radius,
+            "median_radius": args.median_radius,
+        },
         "motion": format!("{:?}", args.motion).to_lowercase(),
         "sequence_steps": sequence.step + 1,
         "latency_us": {

@@ -136,3 +136,52 @@ fn demo_plays_faster_sequences_with_gaps_and_drops_and_scores_each_joint() {
         assert_eq!(out.status.code(), Some(2), "{bad:?}: {}", stderr(&out));
     }
 }
+
+/// The background method's clean-up smooths the outline with a median
+/// (`[source.cleanup] median_radius`, 2 by default): the camera's view
+/// of each arm (the cloth over the texture, noise σ 8, calibrated)
+/// tracks at least 15 % better with it than without. Measured: arm2
+/// 0.295° against 0.414°, arm3 0.532° against 0.789°, arm6 1.198°
+/// against 1.528°. Seen failing with the median skipped in the clean-up
+/// (arm2 0.414° both ways). The median's own exactness is the source
+/// crate's property test (a majority taken as at least half the window
+/// fails there; here it moves arm2 by 0.03° only).
+#[test]
+fn a_camera_silhouette_is_smoothed_before_its_skeleton() {
+    let run = |model: &str, extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "demo",
+            "--model",
+            model,
+            "--frames",
+            "600",
+            "--appearance",
+            "gray",
+            "--noise-sigma",
+            "8",
+            "--calibrate",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let out = skelstream(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let rmse = |v: &serde_json::Value| v["accuracy"]["joint_rmse_deg"].as_f64().unwrap();
+    for model in ["arm2", "arm3", "arm6"] {
+        let smoothed = run(model, &[]);
+        let ragged = run(model, &["--median-radius", "0"]);
+        assert_eq!(ragged["cleanup"]["median_radius"], 0);
+        let (s, r) = (rmse(&smoothed), rmse(&ragged));
+        eprintln!("{model}: {s:.3}° with the median, {r:.3}° without");
+        assert!(s <= 0.85 * r, "{model}: {s}° with the median, {r}° without");
+        assert!(smoothed["accuracy"]["tracked_fraction"].as_f64().unwrap() >= 0.99);
+    }
+    let bad = skelstream(&["demo", "--appearance", "gray", "--median-radius", "8"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        stderr(&bad).contains("cleanup.median_radius"),
+        "{}",
+        stderr(&bad)
+    );
+}
