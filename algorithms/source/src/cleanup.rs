@@ -107,6 +107,31 @@ fn run_end(row: &[u8], mut x: usize, value: u8) -> usize {
     x
 }
 
+/// Each row of `mask` inside `region` (rows `w` apart) combined by `op`
+/// with itself shifted by 1..=r either way, clipped to the region, into
+/// the same pixels of `tmp`: the first, separable half of a window
+/// operation, whole slices at a time.
+fn row_windows(
+    mask: &[u8],
+    tmp: &mut [u8],
+    w: usize,
+    region: Rect,
+    r: usize,
+    op: impl Fn(&mut [u8], &[u8]),
+) {
+    let Rect { x0, y0, x1, y1 } = region;
+    let n = x1 - x0;
+    for y in y0..y1 {
+        let row = &mask[y * w + x0..][..n];
+        let t = &mut tmp[y * w + x0..][..n];
+        t.copy_from_slice(row);
+        for d in 1..=r.min(n.saturating_sub(1)) {
+            op(&mut t[..n - d], &row[d..]);
+            op(&mut t[d..], &row[..n - d]);
+        }
+    }
+}
+
 /// The clean-up of one frame size, with its scratch buffers.
 pub struct Cleaner {
     pub cleanup: Cleanup,
@@ -271,15 +296,7 @@ impl Cleaner {
                 a.iter_mut().zip(b).for_each(|(a, &b)| *a &= b);
             }
         };
-        for y in y0..y1 {
-            let row = &mask[y * w + x0..][..n];
-            let t = &mut self.tmp[y * w + x0..][..n];
-            t.copy_from_slice(row);
-            for d in 1..=r.min(n.saturating_sub(1)) {
-                op(&mut t[..n - d], &row[d..]);
-                op(&mut t[d..], &row[..n - d]);
-            }
-        }
+        row_windows(mask, &mut self.tmp, w, region, r, op);
         for y in y0..y1 {
             let m = &mut mask[y * w + x0..][..n];
             m.copy_from_slice(&self.tmp[y * w + x0..][..n]);
@@ -302,15 +319,7 @@ impl Cleaner {
         let Rect { x0, y0, x1, y1 } = region;
         let n = x1 - x0;
         let add = |a: &mut [u8], b: &[u8]| a.iter_mut().zip(b).for_each(|(a, &b)| *a += b);
-        for y in y0..y1 {
-            let row = &mask[y * w + x0..][..n];
-            let t = &mut self.tmp[y * w + x0..][..n];
-            t.copy_from_slice(row);
-            for d in 1..=r.min(n.saturating_sub(1)) {
-                add(&mut t[..n - d], &row[d..]);
-                add(&mut t[d..], &row[..n - d]);
-            }
-        }
+        row_windows(mask, &mut self.tmp, w, region, r, add);
         let h = self.height;
         for y in y0..y1 {
             let counts = &mut self.counts[..n];
