@@ -142,8 +142,6 @@ pub struct Cleaner {
     tmp: Vec<u8>,
     /// One row of window counts, for the median.
     counts: Vec<u8>,
-    /// By column: the median window's width inside the frame.
-    widths: Vec<u8>,
     /// By column: half the median window's area inside the frame, for
     /// windows of `limits_rows` rows (a foreground pixel has more).
     limits: Vec<u8>,
@@ -189,12 +187,6 @@ impl Cleaner {
             ignore,
             tmp: vec![1; if morph { n } else { 0 }],
             counts: vec![1; if cleanup.median_radius > 0 { width } else { 0 }],
-            widths: match cleanup.median_radius as usize {
-                0 => Vec::new(),
-                r => (0..width)
-                    .map(|x| ((x + r).min(width - 1) + 1 - x.saturating_sub(r)) as u8)
-                    .collect(),
-            },
             limits: vec![0; if cleanup.median_radius > 0 { width } else { 0 }],
             limits_rows: 0,
             runs: run_buf,
@@ -334,8 +326,9 @@ impl Cleaner {
             let rows = (y + r).min(h - 1) + 1 - y.saturating_sub(r);
             if rows != self.limits_rows {
                 self.limits_rows = rows;
-                for (l, &cols) in self.limits.iter_mut().zip(&self.widths) {
-                    *l = (cols as usize * rows / 2) as u8;
+                for (x, l) in self.limits.iter_mut().enumerate() {
+                    let cols = (x + r).min(w - 1) + 1 - x.saturating_sub(r);
+                    *l = (cols * rows / 2) as u8;
                 }
             }
             let m = &mut mask[y * w + x0..][..n];

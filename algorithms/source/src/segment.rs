@@ -48,6 +48,20 @@ pub fn cleaner(params: &Params, width: usize, height: usize) -> Result<Cleaner, 
     Ok(Cleaner::new(params.cleanup(), width, height, ignore))
 }
 
+/// The clean-up of the synthetic mask source's drawn silhouette, if
+/// `[source.cleanup]` asks for any (the figure itself is clean: it is for
+/// `boundary_noise`).
+pub fn mask_cleaner(
+    params: &Params,
+    width: usize,
+    height: usize,
+) -> Result<Option<Cleaner>, String> {
+    if params.cleanup().is_identity() && params.cleanup.ignore.is_empty() {
+        return Ok(None);
+    }
+    cleaner(params, width, height).map(Some)
+}
+
 impl Segmenter {
     /// The segmentation of `width × height` gray frames by `params`; an
     /// ignore mask that cannot be read is an error naming it.

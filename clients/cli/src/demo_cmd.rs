@@ -13,7 +13,7 @@ use skelstream_model::JointKind;
 use skelstream_model::kinematics::{Frame, Point, forward, point};
 use skelstream_skeleton::{Graph, Params, Scratch, skeletonize_distmap};
 use skelstream_source::appearance::Scene;
-use skelstream_source::segment::{Segmented, Segmenter, cleaner};
+use skelstream_source::segment::{Segmented, Segmenter, mask_cleaner};
 use skelstream_source::synthetic::{
     Style, Trajectory, boundary_noise, closest_limbs, radii, render,
 };
@@ -249,11 +249,9 @@ pub fn run(args: Args) -> Result<()> {
     params.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     // The drawn silhouette's clean-up (a segmented one's is the
     // segmenter's), as the pipeline's source does it.
-    let mut mask_cleaner = match args.appearance {
-        Appearance::Mask if !params.cleanup().is_identity() => {
-            Some(cleaner(&params, w, h).map_err(anyhow::Error::msg)?)
-        }
-        _ => None,
+    let mut drawn_cleaner = match args.appearance {
+        Appearance::Mask => mask_cleaner(&params, w, h).map_err(anyhow::Error::msg)?,
+        Appearance::Gray => None,
     };
     // A camera's view: the scene, its gray frame, the segmentation.
     let mut camera = match args.appearance {
@@ -310,7 +308,7 @@ pub fn run(args: Args) -> Result<()> {
         match &mut camera {
             None => {
                 draw(&mut mask);
-                if let Some(c) = &mut mask_cleaner {
+                if let Some(c) = &mut drawn_cleaner {
                     c.apply(&mut mask);
                 }
             }

@@ -19,7 +19,7 @@ use skelstream_runtime::process::now_ns;
 use skelstream_runtime::stage::stop_requested;
 use skelstream_source::appearance::Scene;
 use skelstream_source::cleanup::Cleaned;
-use skelstream_source::segment::{Segmented, Segmenter, cleaner};
+use skelstream_source::segment::{Segmented, Segmenter, mask_cleaner};
 use skelstream_source::synthetic::{Trajectory, boundary_noise, radii, render};
 use skelstream_source::{Appearance, SourceKind};
 
@@ -292,15 +292,10 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
         Vec::with_capacity(w * h)
     };
     scratch.clear();
-    // The drawn silhouette's clean-up, as a segmented one's (the figure
-    // itself is clean: `[source.cleanup]` is for `boundary_noise`).
-    let mut mask_cleaner = match cfg.source.appearance {
-        Appearance::Mask
-            if !cfg.source.cleanup().is_identity() || !cfg.source.cleanup.ignore.is_empty() =>
-        {
-            Some(cleaner(&cfg.source, w, h).map_err(anyhow::Error::msg)?)
-        }
-        _ => None,
+    // The drawn silhouette's clean-up, as a segmented one's.
+    let mut drawn_cleaner = match cfg.source.appearance {
+        Appearance::Mask => mask_cleaner(&cfg.source, w, h).map_err(anyhow::Error::msg)?,
+        Appearance::Gray => None,
     };
     // A camera's view: the figure drawn into `figure`, seen in `gray`,
     // segmented into the sample.
@@ -366,7 +361,7 @@ fn synthetic(stage: &mut Stage, out: &mut Out, limit: u64, period_ns: u64) -> Re
             camera.as_mut(),
             &mut frames,
             &mut scratch,
-            mask_cleaner.as_mut(),
+            drawn_cleaner.as_mut(),
         );
         out.publish(stage, (w, h), capture_ns, move |mask| match cam {
             None => {
