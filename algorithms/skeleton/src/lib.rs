@@ -90,6 +90,8 @@ pub struct Scratch {
     pub(crate) budget: Vec<i64>,
     pub(crate) cluster: Vec<u32>,
     pub(crate) loops: Vec<u32>,
+    /// Three rows of radii and two of maxima, for the ridge points.
+    pub(crate) ridge: Vec<f32>,
 }
 
 impl Scratch {

@@ -76,8 +76,8 @@ pub(crate) const FG: u8 = 1;
 const ANCHOR: u8 = 2;
 const QUEUED: u8 = 4;
 // 8 is graph::VISITED.
-/// Whether `ANCHOR` has been decided.
-const KNOWN: u8 = 16;
+/// A ridge point of the shape's distance map (see [`mark_ridges`]).
+const RIDGE: u8 = 16;
 /// Foreground of the shape before thinning.
 const SHAPE: u8 = 32;
 
@@ -125,7 +125,8 @@ pub(crate) fn load_padded(mask: &Mask, dist: &[f32], scratch: &mut Scratch) {
     let pw = w + 2;
     let Scratch { pad, skel, rad, .. } = scratch;
     pad.clear();
-    pad.resize(pw * (h + 2), 0);
+    // Four bytes more, for [`code`]'s word loads of the last row.
+    pad.resize(pw * (h + 2) + 4, 0);
     if rad.len() < pw * (h + 2) {
         rad.resize(pw * (h + 2), 0.0);
     }
@@ -178,14 +179,43 @@ pub(crate) fn offsets(pw: usize) -> [isize; 8] {
     OFFSETS.map(|(dy, dx)| dy * pw as isize + dx)
 }
 
+/// The neighbourhood code of padded pixel `p` (bit k set where neighbour
+/// k is foreground): each of its three rows read as one word, the FG bit
+/// of three bytes gathered by one multiplication, the nine raster bits
+/// then put in ring order by a table.
 #[inline(always)]
 pub(crate) fn code(pad: &[u8], p: usize, offs: &[isize; 8]) -> u8 {
-    let mut n = 0u8;
-    for (k, &o) in offs.iter().enumerate() {
-        n |= (pad[p.wrapping_add_signed(o)] & FG) << k;
-    }
-    n
+    let pw = offs[0].unsigned_abs();
+    // FG of bytes 0, 1, 2 (bits 0, 8, 16) to bits 14, 15, 16: the
+    // multiplier's shifts (14, 7, 0) put them there and nothing else
+    // (the other products land on bits 0, 7, 8, 22, 23, 30).
+    let bits = |i: usize, mask: u32| {
+        let word = u32::from_le_bytes(pad[i..i + 4].try_into().unwrap()) & mask;
+        (word.wrapping_mul(0x4081) >> 14) as usize & 7
+    };
+    let top = bits(p - pw - 1, 0x0001_0101);
+    let mid = bits(p - 1, 0x0001_0001);
+    let bottom = bits(p + pw - 1, 0x0001_0101);
+    RING[top | mid << 3 | bottom << 6]
 }
+
+/// Raster neighbourhood (bits: NW, N, NE; W, centre, E; SW, S, SE) to
+/// ring order (bit k = `OFFSETS[k]`).
+static RING: [u8; 512] = {
+    // Raster bit of each ring bit.
+    const FROM: [usize; 8] = [1, 2, 5, 8, 7, 6, 3, 0];
+    let mut t = [0u8; 512];
+    let mut r = 0;
+    while r < 512 {
+        let mut k = 0;
+        while k < 8 {
+            t[r] |= ((r >> FROM[k]) as u8 & 1) << k;
+            k += 1;
+        }
+        r += 1;
+    }
+    t
+};
 
 /// Padded index -> image index.
 #[inline(always)]
@@ -193,39 +223,79 @@ pub(crate) fn unpad(p: usize, pw: usize) -> usize {
     (p / pw - 1) * (pw - 2) + (p % pw - 1)
 }
 
-/// Whether p is a ridge point of the shape's distance map (decided once, on
-/// the original shape, and remembered): no neighbour climbs by half a pixel
-/// per pixel; and, at the rim (D < 1.5), a local maximum too, so that the
-/// discretisation of a round end cap (a tip pixel at D = 1 next to one at
-/// √2) holds no branch, while a line one or two pixels thin is all ridge.
-#[inline]
-fn is_anchor(pad: &mut [u8], rad: &[f32], p: usize, offs: &[isize; 8]) -> bool {
-    if pad[p] & KNOWN == 0 {
-        let d = rad[p];
-        let (mut climbs, mut higher) = (false, false);
-        for (k, &o) in offs.iter().enumerate() {
-            let step = if k % 2 == 1 {
-                std::f32::consts::SQRT_2
-            } else {
-                1.0
-            };
-            let q = p.wrapping_add_signed(o);
-            let rq = if pad[q] & SHAPE != 0 { rad[q] } else { 0.0 };
-            let rise = rq - d;
-            climbs |= rise >= 0.5 * step;
-            higher |= rise > 0.0;
+/// Marks `RIDGE` on the shape's ridge points (decided on the original
+/// shape, before thinning; `medial`'s anchors are those of them it meets
+/// as simple points): no neighbour climbs by half a pixel per pixel; and,
+/// at the rim (D < 1.5), a local maximum too, so that the discretisation
+/// of a round end cap (a tip pixel at D = 1 next to one at √2) holds no
+/// branch, while a line one or two pixels thin is all ridge.
+///
+/// Whole rows at a time over the rows of the shape (`skel` lists it), so
+/// that it runs 8 pixels an instruction: the radii of three rows, 0 off
+/// the shape, and per pixel the highest of its side and of its diagonal
+/// neighbours. (A neighbour climbs when its rise, rq − D, reaches half its
+/// step; rounding is monotonic, so that the highest neighbour's rise is
+/// the highest rise.)
+fn mark_ridges(pw: usize, scratch: &mut Scratch) {
+    let Scratch {
+        pad,
+        skel,
+        rad,
+        ridge,
+        ..
+    } = scratch;
+    let (Some(&first), Some(&last)) = (skel.first(), skel.last()) else {
+        return;
+    };
+    let w = pw - 2;
+    ridge.clear();
+    ridge.resize(3 * pw + 2 * w, 0.0);
+    let (rows, maxima) = ridge.split_at_mut(3 * pw);
+    let (side, diagonal) = maxima.split_at_mut(w);
+    let masked = |pad: &[u8], y: usize, out: &mut [f32]| {
+        for ((o, &p), &r) in out
+            .iter_mut()
+            .zip(&pad[y * pw..][..pw])
+            .zip(&rad[y * pw..][..pw])
+        {
+            *o = if p & SHAPE != 0 { r } else { 0.0 };
         }
-        pad[p] |= KNOWN
-            | if !climbs && (d >= 1.5 || !higher) {
-                ANCHOR
-            } else {
-                0
-            };
+    };
+    let max = |a: f32, b: f32| if a > b { a } else { b };
+    let (y0, y1) = (first as usize / pw, last as usize / pw);
+    // Padded row y in slot y mod 3.
+    let slot = |y: usize| y % 3 * pw;
+    for y in [y0 - 1, y0] {
+        masked(pad, y, &mut rows[slot(y)..][..pw]);
     }
-    pad[p] & ANCHOR != 0
+    for y in y0..=y1 {
+        masked(pad, y + 1, &mut rows[slot(y + 1)..][..pw]);
+        let (up, cur, down) = (
+            &rows[slot(y - 1)..][..pw],
+            &rows[slot(y)..][..pw],
+            &rows[slot(y + 1)..][..pw],
+        );
+        for (x, (s, g)) in side.iter_mut().zip(diagonal.iter_mut()).enumerate() {
+            *s = max(max(up[x + 1], down[x + 1]), max(cur[x], cur[x + 2]));
+            *g = max(max(up[x], up[x + 2]), max(down[x], down[x + 2]));
+        }
+        let half_diagonal = 0.5 * std::f32::consts::SQRT_2;
+        for (((p, &d), &s), &g) in pad[y * pw + 1..][..w]
+            .iter_mut()
+            .zip(&cur[1..])
+            .zip(side.iter())
+            .zip(diagonal.iter())
+        {
+            let climbs = (s - d >= 0.5) | (g - d >= half_diagonal);
+            let higher = max(s, g) > d;
+            let ridge = (*p & SHAPE != 0) & !climbs & ((d >= 1.5) | !higher);
+            *p |= RIDGE * ridge as u8;
+        }
+    }
 }
 
 fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
+    mark_ridges(offs[0].unsigned_abs(), scratch);
     let Scratch {
         pad,
         buckets,
@@ -257,7 +327,11 @@ fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
             }
             // End points go too (they are simple): only anchors hold a
             // branch, so a limb's axis ends at the centre of its end cap.
-            if !SIMPLE[code(pad, p, offs) as usize] || is_anchor(pad, rad, p, offs) {
+            if !SIMPLE[code(pad, p, offs) as usize] {
+                continue;
+            }
+            if pad[p] & RIDGE != 0 {
+                pad[p] |= ANCHOR;
                 continue;
             }
             pad[p] &= !FG;
@@ -424,6 +498,122 @@ pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
         skel.retain(|&p| pad[p as usize] & FG != 0);
         if !removed {
             return;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use skelstream_distmap::{Method as DistMethod, Scratch as DistScratch, Spacing, distance_map};
+
+    /// The neighbourhood code read one neighbour at a time.
+    fn code_ref(pad: &[u8], p: usize, offs: &[isize; 8]) -> u8 {
+        let mut n = 0u8;
+        for (k, &o) in offs.iter().enumerate() {
+            n |= (pad[p.wrapping_add_signed(o)] & FG) << k;
+        }
+        n
+    }
+
+    /// Every 3×3 pattern, with flags other than FG about, at the last
+    /// pixel of a padded buffer as `load_padded` makes it (so that the
+    /// word loads reach its slack). Seen failing with two ring bits of
+    /// the table swapped.
+    #[test]
+    fn the_code_matches_the_reference_on_every_neighbourhood() {
+        let (w, h) = (5usize, 4usize);
+        let pw = w + 2;
+        let offs = offsets(pw);
+        let p = h * pw + w;
+        for pattern in 0..512u32 {
+            let mut pad = vec![0u8; pw * (h + 2) + 4];
+            for (bit, (dy, dx)) in (-1..=1isize)
+                .flat_map(|dy| (-1..=1isize).map(move |dx| (dy, dx)))
+                .enumerate()
+            {
+                let q = p.wrapping_add_signed(dy * pw as isize + dx);
+                // Other flags on every pixel: only FG may count.
+                pad[q] = SHAPE | RIDGE | QUEUED | (pattern >> bit & 1) as u8;
+            }
+            assert_eq!(
+                code(&pad, p, &offs),
+                code_ref(&pad, p, &offs),
+                "{pattern:09b}"
+            );
+        }
+    }
+
+    /// A ridge point decided one neighbour at a time, as `medial` did.
+    fn ridge_ref(pad: &[u8], rad: &[f32], p: usize, offs: &[isize; 8]) -> bool {
+        if pad[p] & SHAPE == 0 {
+            return false;
+        }
+        let d = rad[p];
+        let (mut climbs, mut higher) = (false, false);
+        for (k, &o) in offs.iter().enumerate() {
+            let step = if k % 2 == 1 {
+                std::f32::consts::SQRT_2
+            } else {
+                1.0
+            };
+            let q = p.wrapping_add_signed(o);
+            let rq = if pad[q] & SHAPE != 0 { rad[q] } else { 0.0 };
+            climbs |= rq - d >= 0.5 * step;
+            higher |= rq - d > 0.0;
+        }
+        !climbs && (d >= 1.5 || !higher)
+    }
+
+    proptest! {
+        /// The ridge points marked row by row are those of the rule pixel
+        /// by pixel, on random shapes with their EDT (and an empty
+        /// mask). Seen failing with the diagonal's half step 0.5, and
+        /// against the first version, which kept its three rows in the
+        /// wrong slots unless the shape's first row was 1 modulo 3 (the
+        /// corpus's masks all were: their skeletons came out the same).
+        #[test]
+        fn the_ridges_match_the_reference(
+            w in 1usize..40,
+            h in 1usize..40,
+            seed in any::<u64>(),
+            density in 0u32..=100,
+        ) {
+            let mut state = seed | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            // Squares of random sizes, so that there are regions with
+            // ridges and not only specks.
+            let mut px = vec![0u8; w * h];
+            for _ in 0..(density as usize * w * h / 400).max(1) {
+                let (x, y, r) = (next() as usize % w, next() as usize % h, next() as usize % 6);
+                for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                    for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                        px[yy * w + xx] = 1;
+                    }
+                }
+            }
+            let mask = Mask::new(&px, w, h, w).unwrap();
+            let mut dist = vec![0f32; w * h];
+            distance_map(DistMethod::Edt, &mask, Spacing::UNIT, &mut dist, &mut DistScratch::new())
+                .unwrap();
+            let mut scratch = Scratch::new();
+            load_padded(&mask, &dist, &mut scratch);
+            let offs = offsets(w + 2);
+            mark_ridges(w + 2, &mut scratch);
+            for &p in &scratch.skel {
+                let p = p as usize;
+                prop_assert_eq!(
+                    scratch.pad[p] & RIDGE != 0,
+                    ridge_ref(&scratch.pad, &scratch.rad, p, &offs),
+                    "pixel {} of {}x{}", unpad(p, w + 2), w, h
+                );
+            }
         }
     }
 }
