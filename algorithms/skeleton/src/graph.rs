@@ -256,7 +256,8 @@ fn retract_ends(
     any
 }
 
-/// Builds the graph of the skeleton held in `scratch.pad` (padded, FG bit).
+/// Builds the graph of the skeleton held in `scratch.pad` (padded, FG bit),
+/// its polylines included.
 pub(crate) fn build(
     w: usize,
     h: usize,
@@ -265,6 +266,20 @@ pub(crate) fn build(
     graph: &mut Graph,
     scratch: &mut Scratch,
 ) {
+    build_topology(w, h, dist, graph, scratch);
+    polylines(
+        graph,
+        dist,
+        tolerance,
+        &mut scratch.keep,
+        &mut scratch.stack,
+    );
+}
+
+/// The graph's nodes and edges (their pixels and lengths), without the
+/// polylines ([`polylines`]): what pruning needs of every graph but the
+/// last.
+fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: &mut Scratch) {
     let pw = w + 2;
     let offs = offsets(pw);
     graph.width = w;
@@ -279,7 +294,6 @@ pub(crate) fn build(
         stack,
         skel: list,
         chain,
-        keep,
         cluster,
         loops,
         ..
@@ -356,9 +370,7 @@ pub(crate) fn build(
     }
     for &id in loops.iter() {
         chain.clear();
-        push_edge(
-            graph, id, id, 0.0, chain, dist, w, h, tolerance, keep, stack,
-        );
+        push_edge(graph, id, id, 0.0, chain);
     }
     // Edges from every node pixel.
     for &p in list.iter() {
@@ -386,7 +398,7 @@ pub(crate) fn build(
                 // the graph quadratic on noisy masks, and never found one.)
                 if b != a && p < q {
                     chain.clear();
-                    push_edge(graph, a, b, step, chain, dist, w, h, tolerance, keep, stack);
+                    push_edge(graph, a, b, step, chain);
                 }
                 continue;
             }
@@ -431,9 +443,7 @@ pub(crate) fn build(
                     None => break a,
                 }
             };
-            push_edge(
-                graph, a, b, length, chain, dist, w, h, tolerance, keep, stack,
-            );
+            push_edge(graph, a, b, length, chain);
         }
     }
     // Cycles that met no node: anchor each at its first pixel.
@@ -485,9 +495,7 @@ pub(crate) fn build(
             cur = s;
         }
         pad[p] |= VISITED;
-        push_edge(
-            graph, id, id, length, chain, dist, w, h, tolerance, keep, stack,
-        );
+        push_edge(graph, id, id, length, chain);
     }
     for e in 0..graph.edges.len() {
         let (a, b) = (graph.edges[e].a as usize, graph.edges[e].b as usize);
@@ -528,50 +536,58 @@ fn cluster_holes(cluster: &[u32], id: u32, node_of: &[u32], pw: usize) -> usize 
     (1 - (q1 - q3 - 2 * qd) / 4).max(0) as usize
 }
 
-#[allow(clippy::too_many_arguments)]
-fn push_edge(
-    graph: &mut Graph,
-    a: u32,
-    b: u32,
-    length: f32,
-    chain: &[u32],
-    dist: &[f32],
-    w: usize,
-    h: usize,
-    tolerance: f32,
-    keep: &mut Vec<bool>,
-    stack: &mut Vec<u32>,
-) {
+/// An edge from `a` to `b` over `chain` (image indices), its polyline not
+/// yet made.
+fn push_edge(graph: &mut Graph, a: u32, b: u32, length: f32, chain: &[u32]) {
     let pix_start = graph.pixels.len() as u32;
     graph.pixels.extend_from_slice(chain);
-    let pts_start = graph.points.len();
-    let (na, nb) = (graph.nodes[a as usize], graph.nodes[b as usize]);
-    graph.points.push(Point {
-        x: na.x,
-        y: na.y,
-        radius: na.radius,
-    });
-    for &i in chain {
-        let i = i as usize;
-        graph.points.push(Point {
-            x: (i % w) as f32,
-            y: (i / w) as f32,
-            radius: radius(dist, w, h, i),
-        });
-    }
-    graph.points.push(Point {
-        x: nb.x,
-        y: nb.y,
-        radius: nb.radius,
-    });
-    let n = rdp(&mut graph.points, pts_start, tolerance, keep, stack);
     graph.edges.push(Edge {
         a,
         b,
         length,
-        points: pts_start as u32..(pts_start + n) as u32,
+        points: 0..0,
         pixels: pix_start..graph.pixels.len() as u32,
     });
+}
+
+/// Every edge's polyline: its end nodes' centres and its pixels between,
+/// simplified by Ramer–Douglas–Peucker within `tolerance` px.
+fn polylines(
+    graph: &mut Graph,
+    dist: &[f32],
+    tolerance: f32,
+    keep: &mut Vec<bool>,
+    stack: &mut Vec<u32>,
+) {
+    let (w, h) = (graph.width, graph.height);
+    graph.points.clear();
+    for e in 0..graph.edges.len() {
+        let Edge {
+            a, b, ref pixels, ..
+        } = graph.edges[e];
+        let pts_start = graph.points.len();
+        let (na, nb) = (graph.nodes[a as usize], graph.nodes[b as usize]);
+        graph.points.push(Point {
+            x: na.x,
+            y: na.y,
+            radius: na.radius,
+        });
+        for &i in &graph.pixels[pixels.start as usize..pixels.end as usize] {
+            let i = i as usize;
+            graph.points.push(Point {
+                x: (i % w) as f32,
+                y: (i / w) as f32,
+                radius: radius(dist, w, h, i),
+            });
+        }
+        graph.points.push(Point {
+            x: nb.x,
+            y: nb.y,
+            radius: nb.radius,
+        });
+        let n = rdp(&mut graph.points, pts_start, tolerance, keep, stack);
+        graph.edges[e].points = pts_start as u32..(pts_start + n) as u32;
+    }
 }
 
 /// Ramer–Douglas–Peucker on `points[start..]` in place: keeps the vertices
@@ -639,17 +655,38 @@ pub(crate) fn prune(
     graph: &mut Graph,
     scratch: &mut Scratch,
 ) -> usize {
+    let removed = prune_topology(w, h, dist, rule, graph, scratch);
+    // The polylines of the last graph alone.
+    polylines(
+        graph,
+        dist,
+        tolerance,
+        &mut scratch.keep,
+        &mut scratch.stack,
+    );
+    removed
+}
+
+/// [`prune`] without the polylines.
+fn prune_topology(
+    w: usize,
+    h: usize,
+    dist: &[f32],
+    rule: Prune,
+    graph: &mut Graph,
+    scratch: &mut Scratch,
+) -> usize {
     let pw = w + 2;
     let offs = offsets(pw);
     let mut removed = 0;
     // Once, from the thinned skeleton's ends: retracted again from the new
     // ends, a cone's axis would go by `end_tolerance` a round.
     // The graph is built again only after pixels went.
-    build(w, h, dist, tolerance, graph, scratch);
+    build_topology(w, h, dist, graph, scratch);
     if retract_ends(w, h, dist, rule.end_tolerance, graph, scratch) {
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
-        build(w, h, dist, tolerance, graph, scratch);
+        build_topology(w, h, dist, graph, scratch);
     }
     loop {
         if rule.min_length <= 0.0 && rule.relative <= 0.0 {
@@ -704,6 +741,6 @@ pub(crate) fn prune(
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
         clean_up(&offs, scratch);
-        build(w, h, dist, tolerance, graph, scratch);
+        build_topology(w, h, dist, graph, scratch);
     }
 }
