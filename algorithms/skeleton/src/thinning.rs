@@ -301,20 +301,23 @@ fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
         buckets,
         skel,
         rad,
+        list: keys,
         ..
     } = scratch;
     // Bucket keys: quarter-pixel levels of the distance value.
     let key = |p: usize| (rad[p] * 4.0) as usize;
-    let max_key = skel.iter().map(|&p| key(p as usize)).max().unwrap_or(0);
+    keys.clear();
+    keys.extend(skel.iter().map(|&p| key(p as usize) as u32));
+    let max_key = keys.iter().copied().max().unwrap_or(0) as usize;
     if buckets.len() < max_key + 1 {
         buckets.resize_with(max_key + 1, Vec::new);
     }
     for b in buckets.iter_mut() {
         b.clear();
     }
-    for &p in skel.iter() {
+    for (&p, &k) in skel.iter().zip(keys.iter()) {
         pad[p as usize] |= QUEUED;
-        buckets[key(p as usize)].push(p);
+        buckets[k as usize].push(p);
     }
     for k in 0..=max_key {
         let mut cursor = 0;
@@ -327,7 +330,8 @@ fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
             }
             // End points go too (they are simple): only anchors hold a
             // branch, so a limb's axis ends at the centre of its end cap.
-            if !SIMPLE[code(pad, p, offs) as usize] {
+            let n = code(pad, p, offs);
+            if !SIMPLE[n as usize] {
                 continue;
             }
             if pad[p] & RIDGE != 0 {
@@ -335,9 +339,12 @@ fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
                 continue;
             }
             pad[p] &= !FG;
-            for &o in offs {
-                let q = p.wrapping_add_signed(o);
-                if pad[q] & (FG | QUEUED) == FG {
+            // Its foreground neighbours, in bit order.
+            let mut bits = n;
+            while bits != 0 {
+                let q = p.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
+                bits &= bits - 1;
+                if pad[q] & QUEUED == 0 {
                     pad[q] |= QUEUED;
                     let kq = key(q).max(k);
                     buckets[kq].push(q as u32);
