@@ -543,25 +543,61 @@ fn column_passes_impl(
 }
 
 /// The row pass over rows `ys`, which only this thread writes: compiled
-/// twice, for the baseline CPU and for AVX2 (chosen at run time), since
-/// the window is vector code.
+/// three times, for the baseline CPU, for AVX2 and for AVX-512 (chosen at
+/// run time), since the window is vector code. With AVX-512 the
+/// brute force runs 32 columns an instruction in 16-bit lanes and 16 in
+/// f32 lanes, twice AVX2's: on this project's AMD EPYC VM the transform
+/// takes half the time on every dense and real mask of the corpus.
 fn rows<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { rows_avx2(cols, ys, bufs, sink) };
+    if !narrow_lanes() {
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the CPU has AVX-512F and BW, checked just above.
+            return unsafe { rows_avx512(cols, ys, bufs, sink) };
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { rows_avx2(cols, ys, bufs, sink) };
+        }
     }
-    rows_impl(cols, ys, bufs, sink)
+    rows_impl::<S, 16, 8>(cols, ys, bufs, sink)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn rows_avx2<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
-    rows_impl(cols, ys, bufs, sink)
+    rows_impl::<S, 16, 8>(cols, ys, bufs, sink)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw")]
+fn rows_avx512<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
+    rows_impl::<S, 32, 16>(cols, ys, bufs, sink)
+}
+
+/// Tests only: the baseline code path (16 and 8 lanes, no AVX), so that
+/// it is tested on a CPU that has AVX-512.
+#[cfg(test)]
+pub(crate) static NARROW_LANES: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
 #[inline(always)]
-fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &S) {
+fn narrow_lanes() -> bool {
+    #[cfg(test)]
+    return NARROW_LANES.load(std::sync::atomic::Ordering::Relaxed);
+    #[cfg(not(test))]
+    false
+}
+
+/// The row pass with the brute force in `L16` 16-bit lanes and `L` f32
+/// lanes (at most [`LANES16`], and `L16` a multiple of `L`).
+#[inline(always)]
+fn rows_impl<S: Sink, const L16: usize, const L: usize>(
+    cols: &Columns,
+    ys: Range<usize>,
+    b: &mut RowBufs,
+    sink: &S,
+) {
     let &Columns {
         mask,
         g,
@@ -596,7 +632,11 @@ fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &
             // columns outside are written as background.
             sink.background(y, 0, cx0);
             sink.background(y, cx1, w);
-            sink.run_f32(y, cx0, speculate(gc, b.window16, b.window, b.speculated));
+            sink.run_f32(
+                y,
+                cx0,
+                speculate::<L16, L>(gc, b.window16, b.window, b.speculated),
+            );
             Todo::Unsettled(Unsettled::new(row, b.speculated))
         } else {
             sink.background(y, 0, w);
@@ -637,7 +677,7 @@ fn rows_impl<S: Sink>(cols: &Columns, ys: Range<usize>, b: &mut RowBufs, sink: &
 /// to redo. Writes `out[..w]` and returns it; `window16` and `window` hold
 /// the candidates.
 #[inline(always)]
-fn speculate<'o>(
+fn speculate<'o, const L16: usize, const L: usize>(
     g: &[u16],
     window16: &mut [u16],
     window: &mut [f32],
@@ -651,11 +691,11 @@ fn speculate<'o>(
         *o = (gx as u32 * gx as u32).min(u16::MAX as u32) as u16;
     }
     let row16: &[u16] = row16;
-    let n = w.div_ceil(LANES16) * LANES16;
+    let n = w.div_ceil(L16) * L16;
     let mut row32 = false;
-    for (c, o) in out[..n].chunks_exact_mut(LANES16).enumerate() {
-        let base = PAD16 + c * LANES16;
-        let (m, settled) = brute_u16(row16, base);
+    for (c, o) in out[..n].chunks_exact_mut(L16).enumerate() {
+        let base = PAD16 + c * L16;
+        let (m, settled) = brute_u16::<L16>(row16, base);
         for (o, &m) in o.iter_mut().zip(&m) {
             *o = m as f32;
         }
@@ -674,8 +714,8 @@ fn speculate<'o>(
             row32 = true;
         }
         let row: &[f32] = window;
-        for (h, o) in o.chunks_exact_mut(LANES).enumerate() {
-            o.copy_from_slice(&brute_f32(row, WINDOW_PAD + c * LANES16 + h * LANES));
+        for (h, o) in o.chunks_exact_mut(L).enumerate() {
+            o.copy_from_slice(&brute_f32::<L>(row, WINDOW_PAD + c * L16 + h * L));
         }
     }
     &out[..w]
@@ -685,16 +725,16 @@ fn speculate<'o>(
 /// the padded candidate row: the minima, and whether every lane is settled
 /// (within [`MAX16`]).
 #[inline(always)]
-fn brute_u16(row: &[u16], base: usize) -> ([u16; LANES16], bool) {
-    let mut m = [0u16; LANES16];
-    m.copy_from_slice(&row[base..base + LANES16]);
+fn brute_u16<const L16: usize>(row: &[u16], base: usize) -> ([u16; L16], bool) {
+    let mut m = [0u16; L16];
+    m.copy_from_slice(&row[base..base + L16]);
     // The first shift alone: on noise, most pixels are done by it.
     if m.iter().fold(false, |any, &v| any | (v > 1)) {
         let (l, r) = (
-            &row[base - 1..base - 1 + LANES16],
-            &row[base + 1..base + 1 + LANES16],
+            &row[base - 1..base - 1 + L16],
+            &row[base + 1..base + 1 + L16],
         );
-        for i in 0..LANES16 {
+        for i in 0..L16 {
             m[i] = m[i].min(l[i].min(r[i]).saturating_add(1));
         }
     }
@@ -710,25 +750,25 @@ fn brute_u16(row: &[u16], base: usize) -> ([u16; LANES16], bool) {
         }
         // Four shifts at a time between tests (the minimum's dependency
         // chain and the exit test are paid once for the four).
-        let mut c = [u16::MAX; LANES16];
+        let mut c = [u16::MAX; L16];
         for k in 1..=4 {
             let d = delta + k;
             let dd = (d * d) as u16;
-            // SAFETY: base - d >= PAD16 - MAX16 > 0, and base + d + LANES16
+            // SAFETY: base - d >= PAD16 - MAX16 > 0, and base + d + L16
             // <= PAD16 + n + MAX16, within the row's PAD16 + w + PAD16
-            // (n < w + LANES16).
+            // (n < w + L16 <= w + LANES16).
             let (l, r) = unsafe {
                 (
-                    row.get_unchecked(base - d..base - d + LANES16),
-                    row.get_unchecked(base + d..base + d + LANES16),
+                    row.get_unchecked(base - d..base - d + L16),
+                    row.get_unchecked(base + d..base + d + L16),
                 )
             };
-            for i in 0..LANES16 {
+            for i in 0..L16 {
                 let lr = l[i].min(r[i]).saturating_add(dd);
                 c[i] = c[i].min(lr);
             }
         }
-        for i in 0..LANES16 {
+        for i in 0..L16 {
             m[i] = m[i].min(c[i]);
         }
         delta += 4;
@@ -740,9 +780,9 @@ fn brute_u16(row: &[u16], base: usize) -> ([u16; LANES16], bool) {
 /// padded f32 candidate row, up to [`MAX_WINDOW`]; lanes not settled by
 /// then are +inf.
 #[inline(always)]
-fn brute_f32(row: &[f32], base: usize) -> [f32; LANES] {
-    let mut m = [0f32; LANES];
-    m.copy_from_slice(&row[base..base + LANES]);
+fn brute_f32<const L: usize>(row: &[f32], base: usize) -> [f32; L] {
+    let mut m = [0f32; L];
+    m.copy_from_slice(&row[base..base + L]);
     let (mut delta, mut df) = (0, 0f32);
     loop {
         let next = (df + 1.0) * (df + 1.0);
@@ -757,26 +797,26 @@ fn brute_f32(row: &[f32], base: usize) -> [f32; LANES] {
             }
             break;
         }
-        let mut c = [f32::INFINITY; LANES];
+        let mut c = [f32::INFINITY; L];
         for k in 1..=4 {
             let d = delta + k;
             let dd = (df + k as f32) * (df + k as f32);
             // SAFETY: base - d >= WINDOW_PAD - MAX_WINDOW > 0, and base + d
-            // + LANES <= WINDOW_PAD + n + MAX_WINDOW, below the row's
+            // + L <= WINDOW_PAD + n + MAX_WINDOW, below the row's
             // WINDOW_PAD + w + WINDOW_PAD (n < w + LANES16, WINDOW_PAD =
             // MAX_WINDOW + LANES16).
             let (l, r) = unsafe {
                 (
-                    row.get_unchecked(base - d..base - d + LANES),
-                    row.get_unchecked(base + d..base + d + LANES),
+                    row.get_unchecked(base - d..base - d + L),
+                    row.get_unchecked(base + d..base + d + L),
                 )
             };
-            for i in 0..LANES {
+            for i in 0..L {
                 let lr = if l[i] < r[i] { l[i] } else { r[i] } + dd;
                 c[i] = if lr < c[i] { lr } else { c[i] };
             }
         }
-        for i in 0..LANES {
+        for i in 0..L {
             m[i] = if c[i] < m[i] { c[i] } else { m[i] };
         }
         (delta, df) = (delta + 4, df + 4.0);
@@ -859,8 +899,9 @@ const MAX_WINDOW: usize = 512;
 /// The furthest shift of [`speculate`]'s 16-bit pass (1 plus a multiple of
 /// 4): `(MAX16 + 1)²` must be below `u16::MAX`.
 const MAX16: usize = 253;
-/// Lanes of the 16-bit pass (u16 lanes of AVX2).
-const LANES16: usize = 16;
+/// The most lanes of the 16-bit pass (u16 lanes of AVX-512; AVX2 has 16):
+/// the margins are sized for it.
+const LANES16: usize = 32;
 /// Margin of the 16-bit candidate row on each side.
 const PAD16: usize = MAX16 + LANES16;
 
@@ -868,7 +909,7 @@ const PAD16: usize = MAX16 + LANES16;
 /// plus one 16-bit vector (the f32 pass works on the sixteen columns of a
 /// 16-bit vector, up to 15 past the row's end).
 const WINDOW_PAD: usize = MAX_WINDOW + LANES16;
-/// The vector width (f32 lanes of AVX2); rows are padded to it.
+/// The vector width [`Unsettled`] scans by (f32 lanes of AVX2).
 const LANES: usize = 8;
 
 /// Length of the scratch [`speculate`] needs for rows of `w` columns: the
@@ -1037,6 +1078,62 @@ mod tests {
     /// Pixels further from background than [`speculate`] reaches (and
     /// columns without background) are the envelope's: a wide strip with
     /// a few background pixels, against the brute force.
+    #[test]
+    fn both_lane_widths_are_exact() {
+        // The baseline path (16 and 8 lanes) and this CPU's (AVX-512's 32
+        // and 16 where it has them), each against the brute force, on rows
+        // wide enough for all three passes: sparse background leaves
+        // pixels beyond MAX16 and MAX_WINDOW. Seen failing with the
+        // 16-bit pass's four shifts at a time cut to three, and with the
+        // f32 pass's vectors taken 8 columns apart (wrong for the wide
+        // path alone) and 16 apart (for the narrow path alone).
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        let mut passes = [false; 3];
+        for case in 0..40 {
+            let (w, h) = (33 + (next() % 1200) as usize, 1 + (next() % 10) as usize);
+            // Background one pixel in 4 up to one in 4000.
+            let every = [4u64, 40, 400, 4000][case % 4];
+            let px: Vec<u8> = (0..w * h).map(|_| (next() % every != 0) as u8).collect();
+            let m = Mask::packed(&px, w, h).unwrap();
+            let want = crate::brute::euclidean_squared(&m, Spacing::UNIT);
+            for (k, (lo, hi)) in [
+                (0, MAX16),
+                (MAX16, MAX_WINDOW),
+                (MAX_WINDOW, usize::MAX / 4),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                passes[k] |= want
+                    .iter()
+                    .any(|&d| d.is_finite() && d > (lo * lo) as f64 && d <= (hi as f64).powi(2));
+            }
+            for narrow in [false, true] {
+                NARROW_LANES.store(narrow, std::sync::atomic::Ordering::Relaxed);
+                let mut out = vec![7u32; w * h];
+                squared(&m, &mut out, &mut Scratch::new()).unwrap();
+                NARROW_LANES.store(false, std::sync::atomic::Ordering::Relaxed);
+                for (i, (&o, &d)) in out.iter().zip(&want).enumerate() {
+                    let d = if d.is_finite() { d as u32 } else { UNREACHABLE };
+                    assert_eq!(
+                        o,
+                        d,
+                        "{w}x{h}, narrow {narrow}: pixel ({}, {})",
+                        i % w,
+                        i / w
+                    );
+                }
+            }
+        }
+        assert_eq!(passes, [true; 3], "every pass met");
+    }
+
     #[test]
     fn far_pixels_are_exact() {
         let (w, h) = (2 * MAX_WINDOW + 100, 60);
