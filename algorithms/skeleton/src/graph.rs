@@ -267,13 +267,7 @@ pub(crate) fn build(
     scratch: &mut Scratch,
 ) {
     build_topology(w, h, dist, graph, scratch);
-    polylines(
-        graph,
-        dist,
-        tolerance,
-        &mut scratch.keep,
-        &mut scratch.stack,
-    );
+    polylines(graph, dist, tolerance, scratch);
 }
 
 /// The graph's nodes and edges (their pixels and lengths), without the
@@ -552,13 +546,8 @@ fn push_edge(graph: &mut Graph, a: u32, b: u32, length: f32, chain: &[u32]) {
 
 /// Every edge's polyline: its end nodes' centres and its pixels between,
 /// simplified by Ramer–Douglas–Peucker within `tolerance` px.
-fn polylines(
-    graph: &mut Graph,
-    dist: &[f32],
-    tolerance: f32,
-    keep: &mut Vec<bool>,
-    stack: &mut Vec<u32>,
-) {
+fn polylines(graph: &mut Graph, dist: &[f32], tolerance: f32, scratch: &mut Scratch) {
+    let Scratch { keep, stack, .. } = scratch;
     let (w, h) = (graph.width, graph.height);
     graph.points.clear();
     for e in 0..graph.edges.len() {
@@ -657,13 +646,7 @@ pub(crate) fn prune(
 ) -> usize {
     let removed = prune_topology(w, h, dist, rule, graph, scratch);
     // The polylines of the last graph alone.
-    polylines(
-        graph,
-        dist,
-        tolerance,
-        &mut scratch.keep,
-        &mut scratch.stack,
-    );
+    polylines(graph, dist, tolerance, scratch);
     removed
 }
 
