@@ -549,10 +549,17 @@ fn column_passes_impl(
 /// f32 lanes, twice AVX2's: on this project's AMD EPYC VM the transform
 /// takes half the time on every dense and real mask of the corpus.
 fn rows<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, sink: &S) {
+    #[cfg(test)]
+    match LANES_FORCED.load(std::sync::atomic::Ordering::Relaxed) {
+        LANES_NARROW => return rows_impl::<S, 16, 8>(cols, ys, bufs, sink),
+        LANES_WIDE => return rows_impl::<S, 32, 16>(cols, ys, bufs, sink),
+        _ => {}
+    }
     #[cfg(target_arch = "x86_64")]
-    if !narrow_lanes() {
+    {
         if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
-            // SAFETY: the CPU has AVX-512F and BW, checked just above.
+            // SAFETY: the CPU has AVX-512F and BW (which imply AVX2),
+            // checked just above.
             return unsafe { rows_avx512(cols, ys, bufs, sink) };
         }
         if std::is_x86_feature_detected!("avx2") {
@@ -575,19 +582,19 @@ fn rows_avx512<S: Sink>(cols: &Columns, ys: Range<usize>, bufs: &mut RowBufs, si
     rows_impl::<S, 32, 16>(cols, ys, bufs, sink)
 }
 
-/// Tests only: the baseline code path (16 and 8 lanes, no AVX), so that
-/// it is tested on a CPU that has AVX-512.
+/// Tests only: which row pass `rows` takes. `LANES_CPU`, the CPU's
+/// (the default); `LANES_NARROW` and `LANES_WIDE`, the 16/8 and 32/16
+/// lanes built for the baseline CPU, so that both are tested whatever the
+/// CPU.
 #[cfg(test)]
-pub(crate) static NARROW_LANES: std::sync::atomic::AtomicBool =
-    std::sync::atomic::AtomicBool::new(false);
-
-#[inline(always)]
-fn narrow_lanes() -> bool {
-    #[cfg(test)]
-    return NARROW_LANES.load(std::sync::atomic::Ordering::Relaxed);
-    #[cfg(not(test))]
-    false
-}
+pub(crate) static LANES_FORCED: std::sync::atomic::AtomicU8 =
+    std::sync::atomic::AtomicU8::new(LANES_CPU);
+#[cfg(test)]
+pub(crate) const LANES_CPU: u8 = 0;
+#[cfg(test)]
+pub(crate) const LANES_NARROW: u8 = 1;
+#[cfg(test)]
+pub(crate) const LANES_WIDE: u8 = 2;
 
 /// The row pass with the brute force in `L16` 16-bit lanes and `L` f32
 /// lanes (at most [`LANES16`], and `L16` a multiple of `L`).
@@ -666,7 +673,7 @@ fn rows_impl<S: Sink, const L16: usize, const L: usize>(
 /// every column further out adds at least that much: a pixel costs about
 /// its distance, background nothing.
 ///
-/// First in 16-bit lanes, [`LANES16`] columns at a time (twice the columns
+/// First in 16-bit lanes, `L16` columns at a time (twice the columns
 /// of f32 lanes per instruction), for every pixel within [`MAX16`] of its
 /// nearest background pixel: squares saturate at `u16::MAX`, which is above
 /// every minimum a lane is settled with (at most `(MAX16 + 1)²`), so a
@@ -721,7 +728,7 @@ fn speculate<'o, const L16: usize, const L: usize>(
     &out[..w]
 }
 
-/// [`speculate`]'s 16-bit pass over the [`LANES16`] columns from `base` of
+/// [`speculate`]'s 16-bit pass over the `L16` columns from `base` of
 /// the padded candidate row: the minima, and whether every lane is settled
 /// (within [`MAX16`]).
 #[inline(always)]
@@ -776,7 +783,7 @@ fn brute_u16<const L16: usize>(row: &[u16], base: usize) -> ([u16; L16], bool) {
     (m, settled)
 }
 
-/// [`speculate`]'s f32 pass over the [`LANES`] columns from `base` of the
+/// [`speculate`]'s f32 pass over the `L` columns from `base` of the
 /// padded f32 candidate row, up to [`MAX_WINDOW`]; lanes not settled by
 /// then are +inf.
 #[inline(always)]
@@ -906,8 +913,8 @@ const LANES16: usize = 32;
 const PAD16: usize = MAX16 + LANES16;
 
 /// Margin of [`speculate`]'s candidate row on each side: the furthest shift
-/// plus one 16-bit vector (the f32 pass works on the sixteen columns of a
-/// 16-bit vector, up to 15 past the row's end).
+/// plus the widest 16-bit vector (the f32 pass works on the columns of a
+/// 16-bit vector, up to [`LANES16`] − 1 past the row's end).
 const WINDOW_PAD: usize = MAX_WINDOW + LANES16;
 /// The vector width [`Unsettled`] scans by (f32 lanes of AVX2).
 const LANES: usize = 8;
@@ -1075,18 +1082,16 @@ mod tests {
         assert_eq!(d[9], 3.0);
     }
 
-    /// Pixels further from background than [`speculate`] reaches (and
-    /// columns without background) are the envelope's: a wide strip with
-    /// a few background pixels, against the brute force.
+    /// The baseline path (16 and 8 lanes), the 32 and 16 lanes of the
+    /// AVX-512 path built for the baseline CPU (so that the wide code is
+    /// tested on any CPU), and this CPU's own, each against the brute
+    /// force, on rows wide enough for all three passes: sparse background
+    /// leaves pixels beyond MAX16 and MAX_WINDOW. Seen failing with the
+    /// 16-bit pass's four shifts at a time cut to three, and with the f32
+    /// pass's vectors taken 8 columns apart (wrong for the wide lanes
+    /// alone) and 16 apart (for the narrow lanes alone).
     #[test]
     fn both_lane_widths_are_exact() {
-        // The baseline path (16 and 8 lanes) and this CPU's (AVX-512's 32
-        // and 16 where it has them), each against the brute force, on rows
-        // wide enough for all three passes: sparse background leaves
-        // pixels beyond MAX16 and MAX_WINDOW. Seen failing with the
-        // 16-bit pass's four shifts at a time cut to three, and with the
-        // f32 pass's vectors taken 8 columns apart (wrong for the wide
-        // path alone) and 16 apart (for the narrow path alone).
         let mut rng = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = move || {
             rng ^= rng << 13;
@@ -1114,26 +1119,23 @@ mod tests {
                     .iter()
                     .any(|&d| d.is_finite() && d > (lo * lo) as f64 && d <= (hi as f64).powi(2));
             }
-            for narrow in [false, true] {
-                NARROW_LANES.store(narrow, std::sync::atomic::Ordering::Relaxed);
+            for lanes in [LANES_CPU, LANES_NARROW, LANES_WIDE] {
+                LANES_FORCED.store(lanes, std::sync::atomic::Ordering::Relaxed);
                 let mut out = vec![7u32; w * h];
                 squared(&m, &mut out, &mut Scratch::new()).unwrap();
-                NARROW_LANES.store(false, std::sync::atomic::Ordering::Relaxed);
+                LANES_FORCED.store(LANES_CPU, std::sync::atomic::Ordering::Relaxed);
                 for (i, (&o, &d)) in out.iter().zip(&want).enumerate() {
                     let d = if d.is_finite() { d as u32 } else { UNREACHABLE };
-                    assert_eq!(
-                        o,
-                        d,
-                        "{w}x{h}, narrow {narrow}: pixel ({}, {})",
-                        i % w,
-                        i / w
-                    );
+                    assert_eq!(o, d, "{w}x{h}, lanes {lanes}: pixel ({}, {})", i % w, i / w);
                 }
             }
         }
         assert_eq!(passes, [true; 3], "every pass met");
     }
 
+    /// Pixels further from background than [`speculate`] reaches (and
+    /// columns without background) are the envelope's: a wide strip with
+    /// a few background pixels, against the brute force.
     #[test]
     fn far_pixels_are_exact() {
         let (w, h) = (2 * MAX_WINDOW + 100, 60);

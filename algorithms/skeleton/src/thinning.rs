@@ -231,9 +231,9 @@ pub(crate) fn unpad(p: usize, pw: usize) -> usize {
 /// branch, while a line one or two pixels thin is all ridge.
 ///
 /// Whole rows at a time over the rows of the shape (`skel` lists it), so
-/// that it runs 8 pixels an instruction: the radii of three rows, 0 off
-/// the shape, and per pixel the highest of its side and of its diagonal
-/// neighbours. (A neighbour climbs when its rise, rq − D, reaches half its
+/// that it vectorises (4 pixels an instruction in SSE2, the baseline
+/// x86-64): the radii of three rows, 0 off the shape, and per pixel the
+/// highest of its side and of its diagonal neighbours. (A neighbour climbs when its rise, rq − D, reaches half its
 /// step; rounding is monotonic, so that the highest neighbour's rise is
 /// the highest rise.)
 fn mark_ridges(pw: usize, scratch: &mut Scratch) {
