@@ -1,8 +1,9 @@
 //! Binary clean-up of a silhouette: closing then opening by a square, a
-//! median (majority) over a square, holes below an area filled, components below an area removed (or all
-//! but the largest), pixels of an ignore mask cleared. Masks are packed
-//! `width × height`, 1 = foreground. Every buffer is made by
-//! [`Cleaner::new`]; [`Cleaner::apply`] allocates nothing.
+//! median (majority) over a square, holes below an area filled,
+//! components below an area removed (or all but the largest), pixels of
+//! an ignore mask cleared. Masks are packed `width × height`, 1 =
+//! foreground. Every buffer is made by [`Cleaner::new`];
+//! [`Cleaner::apply`] allocates nothing.
 
 /// Which foreground components survive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
