@@ -12,7 +12,8 @@
 use std::ops::Range;
 
 use crate::Scratch;
-use crate::thinning::{FG, clean_up, code, offsets, radius, unpad};
+use crate::thinning::{Divisor, FG, clean_up, code, offsets, radius, unpad};
+use crate::topology::OFFSETS;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NodeKind {
@@ -168,7 +169,21 @@ impl Prune {
 }
 
 const NO_NODE: u32 = u32::MAX;
-const VISITED: u8 = 8;
+/// `node_of` of a pixel [`build_topology`] has walked, of an edge's chain.
+/// (Kept there, not as a bit of `pad`: a word load of a pixel's rows over
+/// a byte just stored waits for the store to land, and a chain's next
+/// pixel's rows hold the pixel just walked.)
+const CHAIN: u32 = u32::MAX - 1;
+/// The length of the step to neighbour k: the even bits are N, E, S, W.
+const STEP: [f32; 8] = {
+    let mut s = [std::f32::consts::SQRT_2; 8];
+    let mut k = 0;
+    while k < 8 {
+        s[k] = 1.0;
+        k += 2;
+    }
+    s
+};
 
 /// The rim of a shape: its pixels nearer the background than this (px),
 /// as in thinning's ridge test.
@@ -248,7 +263,7 @@ fn retract_ends(
             }
             for k in 0..keep {
                 let i = at(k) as usize;
-                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !(FG | VISITED);
+                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
                 any = true;
             }
         }
@@ -266,16 +281,19 @@ pub(crate) fn build(
     graph: &mut Graph,
     scratch: &mut Scratch,
 ) {
-    build_topology(w, h, dist, graph, scratch);
+    build_topology(w, h, graph, scratch);
     polylines(graph, dist, tolerance, scratch);
 }
 
 /// The graph's nodes and edges (their pixels and lengths), without the
 /// polylines ([`polylines`]): what pruning needs of every graph but the
 /// last.
-fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: &mut Scratch) {
+fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) {
     let pw = w + 2;
     let offs = offsets(pw);
+    let by_pw = Divisor::new(pw);
+    // The offsets in image indices (a chain's pixels are listed so).
+    let ioffs = OFFSETS.map(|(dy, dx)| dy * w as isize + dx);
     graph.width = w;
     graph.height = h;
     graph.nodes.clear();
@@ -284,6 +302,7 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
     graph.pixels.clear();
     let Scratch {
         pad,
+        rad,
         node_of,
         stack,
         skel: list,
@@ -300,7 +319,6 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
     }
     for &p in list.iter() {
         node_of[p as usize] = NO_NODE;
-        pad[p as usize] &= !VISITED;
     }
     // Nodes: ends and isolated pixels alone, junction pixels by cluster.
     for &p in list.iter() {
@@ -326,20 +344,20 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
         while let Some(q) = stack.pop() {
             let q = q as usize;
             cluster.push(q as u32);
-            let i = unpad(q, pw);
-            sx += (i % w) as f64;
-            sy += (i / w) as f64;
-            r = r.max(radius(dist, w, h, i));
+            let (y, x) = by_pw.div_rem(q);
+            sx += (x - 1) as f64;
+            sy += (y - 1) as f64;
+            // (`rad` is the radius on the shape: see `load_padded`.)
+            r = r.max(rad[q]);
             n += 1;
             if kind != NodeKind::Junction {
                 continue;
             }
-            for &o in &offs {
-                let s = q.wrapping_add_signed(o);
-                if pad[s] & FG != 0
-                    && node_of[s] == NO_NODE
-                    && code(pad, s, &offs).count_ones() >= 3
-                {
+            let mut bits = code(pad, q, &offs);
+            while bits != 0 {
+                let s = q.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
+                bits &= bits - 1;
+                if node_of[s] == NO_NODE && code(pad, s, &offs).count_ones() >= 3 {
                     node_of[s] = id;
                     stack.push(s as u32);
                 }
@@ -370,67 +388,62 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
     for &p in list.iter() {
         let p = p as usize;
         let a = node_of[p];
-        if a == NO_NODE {
+        if a >= CHAIN {
             continue;
         }
-        for &o in &offs {
-            let q = p.wrapping_add_signed(o);
-            if pad[q] & FG == 0 {
-                continue;
-            }
-            let step = if o.unsigned_abs() == 1 || o.unsigned_abs() == pw {
-                1.0
-            } else {
-                std::f32::consts::SQRT_2
-            };
-            if node_of[q] != NO_NODE {
+        let mut bits = code(pad, p, &offs);
+        while bits != 0 {
+            let k = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let q = p.wrapping_add_signed(offs[k]);
+            let b = node_of[q];
+            if b < CHAIN {
                 // Two nodes side by side: one edge per pair, from the lower pixel.
-                let b = node_of[q];
                 // No pair is met twice: neighbouring junction pixels are
                 // one cluster, and an end pixel has one neighbour. (The
                 // search of the edges for a duplicate that stood here made
                 // the graph quadratic on noisy masks, and never found one.)
                 if b != a && p < q {
                     chain.clear();
-                    push_edge(graph, a, b, step, chain);
+                    push_edge(graph, a, b, STEP[k], chain);
                 }
                 continue;
             }
-            if pad[q] & VISITED != 0 {
+            if b == CHAIN {
                 continue;
             }
             // Follow the chain.
             chain.clear();
-            let (mut prev, mut cur, mut length) = (p, q, step);
+            let (mut prev, mut cur, mut length) = (p, q, STEP[k]);
+            let mut at = unpad(p, pw).wrapping_add_signed(ioffs[k]);
             let b = loop {
-                pad[cur] |= VISITED;
-                chain.push(unpad(cur, pw) as u32);
+                node_of[cur] = CHAIN;
+                chain.push(at as u32);
+                // The first neighbour (in bit order) not walked, unless
+                // a node is met: a node ends the chain.
                 let mut next = None;
-                for &o2 in &offs {
-                    let s = cur.wrapping_add_signed(o2);
-                    if s == prev || pad[s] & FG == 0 {
+                let mut around = code(pad, cur, &offs);
+                while around != 0 {
+                    let k = around.trailing_zeros() as usize;
+                    around &= around - 1;
+                    let s = cur.wrapping_add_signed(offs[k]);
+                    if s == prev || node_of[s] == CHAIN {
                         continue;
                     }
-                    if node_of[s] != NO_NODE || pad[s] & VISITED == 0 {
-                        let st = if o2.unsigned_abs() == 1 || o2.unsigned_abs() == pw {
-                            1.0
-                        } else {
-                            std::f32::consts::SQRT_2
-                        };
-                        next = Some((s, st));
-                        if node_of[s] != NO_NODE {
-                            break;
-                        }
+                    next = Some((s, k));
+                    if node_of[s] != NO_NODE {
+                        break;
                     }
                 }
                 match next {
-                    Some((s, st)) => {
-                        length += st;
+                    Some((s, k)) => {
+                        length += STEP[k];
                         if node_of[s] != NO_NODE {
                             break node_of[s];
                         }
                         prev = cur;
                         cur = s;
+                        at = at.wrapping_add_signed(ioffs[k]);
                     }
                     // Cannot happen on a thinned skeleton (a chain pixel has
                     // two neighbours); end the edge here rather than loop.
@@ -443,7 +456,7 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
     // Cycles that met no node: anchor each at its first pixel.
     for &p in list.iter() {
         let p = p as usize;
-        if node_of[p] != NO_NODE || pad[p] & VISITED != 0 {
+        if node_of[p] != NO_NODE {
             continue;
         }
         let id = graph.nodes.len() as u32;
@@ -452,7 +465,7 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
         graph.nodes.push(Node {
             x: (i % w) as f32,
             y: (i / w) as f32,
-            radius: radius(dist, w, h, i),
+            radius: rad[p],
             degree: 0,
             kind: NodeKind::Cycle,
         });
@@ -460,19 +473,13 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
         let (mut prev, mut cur, mut length) = (p, p, 0.0);
         loop {
             let mut next = None;
-            for &o in &offs {
-                let s = cur.wrapping_add_signed(o);
-                if s != prev
-                    && pad[s] & FG != 0
-                    && (s == p || pad[s] & VISITED == 0)
-                    && !(s == p && cur == p)
-                {
-                    let st = if o.unsigned_abs() == 1 || o.unsigned_abs() == pw {
-                        1.0
-                    } else {
-                        std::f32::consts::SQRT_2
-                    };
-                    next = Some((s, st));
+            let mut around = code(pad, cur, &offs);
+            while around != 0 {
+                let k = around.trailing_zeros() as usize;
+                around &= around - 1;
+                let s = cur.wrapping_add_signed(offs[k]);
+                if s != prev && (s == p || node_of[s] == NO_NODE) && !(s == p && cur == p) {
+                    next = Some((s, STEP[k]));
                     if s != p {
                         break;
                     }
@@ -483,12 +490,11 @@ fn build_topology(w: usize, h: usize, dist: &[f32], graph: &mut Graph, scratch: 
             if s == p {
                 break;
             }
-            pad[s] |= VISITED;
+            node_of[s] = CHAIN;
             chain.push(unpad(s, pw) as u32);
             prev = cur;
             cur = s;
         }
-        pad[p] |= VISITED;
         push_edge(graph, id, id, length, chain);
     }
     for e in 0..graph.edges.len() {
@@ -549,6 +555,7 @@ fn push_edge(graph: &mut Graph, a: u32, b: u32, length: f32, chain: &[u32]) {
 fn polylines(graph: &mut Graph, dist: &[f32], tolerance: f32, scratch: &mut Scratch) {
     let Scratch { keep, stack, .. } = scratch;
     let (w, h) = (graph.width, graph.height);
+    let by_w = Divisor::new(w.max(1));
     graph.points.clear();
     for e in 0..graph.edges.len() {
         let Edge {
@@ -563,9 +570,10 @@ fn polylines(graph: &mut Graph, dist: &[f32], tolerance: f32, scratch: &mut Scra
         });
         for &i in &graph.pixels[pixels.start as usize..pixels.end as usize] {
             let i = i as usize;
+            let (y, x) = by_w.div_rem(i);
             graph.points.push(Point {
-                x: (i % w) as f32,
-                y: (i / w) as f32,
+                x: x as f32,
+                y: y as f32,
                 radius: radius(dist, w, h, i),
             });
         }
@@ -665,11 +673,11 @@ fn prune_topology(
     // Once, from the thinned skeleton's ends: retracted again from the new
     // ends, a cone's axis would go by `end_tolerance` a round.
     // The graph is built again only after pixels went.
-    build_topology(w, h, dist, graph, scratch);
+    build_topology(w, h, graph, scratch);
     if retract_ends(w, h, dist, rule.end_tolerance, graph, scratch) {
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
-        build_topology(w, h, dist, graph, scratch);
+        build_topology(w, h, graph, scratch);
     }
     loop {
         if rule.min_length <= 0.0 && rule.relative <= 0.0 {
@@ -713,10 +721,10 @@ fn prune_topology(
             removed += 1;
             for &i in &graph.pixels[e.pixels.start as usize..e.pixels.end as usize] {
                 let i = i as usize;
-                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !(FG | VISITED);
+                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
             }
             let n = graph.nodes[end as usize];
-            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !(FG | VISITED);
+            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !FG;
         }
         if !any {
             return removed;
@@ -724,6 +732,6 @@ fn prune_topology(
         let pad = &scratch.pad;
         scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
         clean_up(&offs, scratch);
-        build_topology(w, h, dist, graph, scratch);
+        build_topology(w, h, graph, scratch);
     }
 }

@@ -79,7 +79,11 @@ pub struct Scratch {
     pub(crate) skel: Vec<u32>,
     /// Radii of the foreground of `pad`, padded like it (0 elsewhere).
     pub(crate) rad: Vec<f32>,
-    pub(crate) buckets: Vec<Vec<u32>>,
+    /// `medial`'s queue: the pixels by bucket, where each bucket starts,
+    /// and the pixels put back in it.
+    pub(crate) order: Vec<u32>,
+    pub(crate) starts: Vec<u32>,
+    pub(crate) fifo: Vec<u32>,
     pub(crate) list: Vec<u32>,
     pub(crate) marked: Vec<u32>,
     pub(crate) node_of: Vec<u32>,

@@ -75,7 +75,6 @@ impl std::fmt::Display for Method {
 pub(crate) const FG: u8 = 1;
 const ANCHOR: u8 = 2;
 const QUEUED: u8 = 4;
-// 8 is graph::VISITED.
 /// A ridge point of the shape's distance map (see [`mark_ridges`]).
 const RIDGE: u8 = 16;
 /// Foreground of the shape before thinning.
@@ -185,17 +184,33 @@ pub(crate) fn offsets(pw: usize) -> [isize; 8] {
 /// then put in ring order by a table.
 #[inline(always)]
 pub(crate) fn code(pad: &[u8], p: usize, offs: &[isize; 8]) -> u8 {
+    ring(rows(pad, p, offs), 0)
+}
+
+/// The three rows of `p`'s neighbourhood, a word each (its bytes 0–2).
+#[inline(always)]
+fn rows(pad: &[u8], p: usize, offs: &[isize; 8]) -> [u32; 3] {
     let pw = offs[0].unsigned_abs();
-    // FG of bytes 0, 1, 2 (bits 0, 8, 16) to bits 14, 15, 16: the
-    // multiplier's shifts (14, 7, 0) put them there and nothing else
-    // (the other products land on bits 0, 7, 8, 22, 23, 30).
-    let bits = |i: usize, mask: u32| {
-        let word = u32::from_le_bytes(pad[i..i + 4].try_into().unwrap()) & mask;
-        (word.wrapping_mul(0x4081) >> 14) as usize & 7
-    };
-    let top = bits(p - pw - 1, 0x0001_0101);
-    let mid = bits(p - 1, 0x0001_0001);
-    let bottom = bits(p + pw - 1, 0x0001_0101);
+    let word = |i: usize| u32::from_le_bytes(pad[i..i + 4].try_into().unwrap());
+    // The middle row as two bytes: the pixel just before may have just
+    // been stored (thinning's queue runs in raster order), and a word load
+    // over a byte just stored waits for the store to land (no forwarding).
+    let mid = pad[p - 1] as u32 | (pad[p + 1] as u32) << 16;
+    [word(p - pw - 1), mid, word(p + pw - 1)]
+}
+
+/// The ring code of bit `shift` of the eight bytes around the centre of
+/// `rows` (see [`code`]).
+#[inline(always)]
+fn ring(rows: [u32; 3], shift: u32) -> u8 {
+    // Bit `shift` of bytes 0, 1, 2 (bits 0, 8, 16 once shifted) to bits
+    // 14, 15, 16: the multiplier's shifts (14, 7, 0) put them there and
+    // nothing else (the other products land on bits 0, 7, 8, 22, 23, 30).
+    let bits =
+        |word: u32, mask: u32| ((word >> shift & mask).wrapping_mul(0x4081) >> 14) as usize & 7;
+    let top = bits(rows[0], 0x0001_0101);
+    let mid = bits(rows[1], 0x0001_0001);
+    let bottom = bits(rows[2], 0x0001_0101);
     RING[top | mid << 3 | bottom << 6]
 }
 
@@ -221,6 +236,39 @@ static RING: [u8; 512] = {
 #[inline(always)]
 pub(crate) fn unpad(p: usize, pw: usize) -> usize {
     (p / pw - 1) * (pw - 2) + (p % pw - 1)
+}
+
+/// Division by a width fixed for a frame, by one multiplication instead
+/// of a `div` (which takes tens of cycles): exact for every dividend below
+/// 2³² (Lemire, Kaser and Kurz, "Faster remainder by direct computation",
+/// 2019: M = ⌈2⁶⁴ / d⌉, n / d = ⌊M·n / 2⁶⁴⌋).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Divisor {
+    d: u64,
+    m: u64,
+}
+
+impl Divisor {
+    /// `d` ≥ 1 (M = 2⁶⁴ for d = 1, kept as 0 and read as the identity).
+    pub(crate) fn new(d: usize) -> Self {
+        let d = d as u64;
+        Divisor {
+            d,
+            m: (u64::MAX / d).wrapping_add(1),
+        }
+    }
+
+    /// (n / d, n % d), for n < 2³².
+    #[inline(always)]
+    pub(crate) fn div_rem(self, n: usize) -> (usize, usize) {
+        debug_assert!(n <= u32::MAX as usize);
+        let q = if self.m == 0 {
+            n as u64
+        } else {
+            ((self.m as u128 * n as u128) >> 64) as u64
+        };
+        (q as usize, n - (q * self.d) as usize)
+    }
 }
 
 /// Marks `RIDGE` on the shape's ridge points (decided on the original
@@ -298,61 +346,91 @@ fn medial(offs: &[isize; 8], scratch: &mut Scratch) {
     mark_ridges(offs[0].unsigned_abs(), scratch);
     let Scratch {
         pad,
-        buckets,
+        starts,
+        order,
+        fifo,
         skel,
         rad,
         list: keys,
         ..
     } = scratch;
     // Bucket keys: quarter-pixel levels of the distance value.
-    let key = |p: usize| (rad[p] * 4.0) as usize;
     keys.clear();
-    keys.extend(skel.iter().map(|&p| key(p as usize) as u32));
+    keys.extend(skel.iter().map(|&p| (rad[p as usize] * 4.0) as u32));
     let max_key = keys.iter().copied().max().unwrap_or(0) as usize;
-    if buckets.len() < max_key + 1 {
-        buckets.resize_with(max_key + 1, Vec::new);
+    // The pixels by key, in raster order within a key (a counting sort):
+    // bucket k is order[starts[k]..starts[k + 1]].
+    starts.clear();
+    starts.resize(max_key + 2, 0);
+    for &k in keys.iter() {
+        starts[k as usize + 1] += 1;
     }
-    for b in buckets.iter_mut() {
-        b.clear();
+    for k in 1..starts.len() {
+        starts[k] += starts[k - 1];
     }
+    order.clear();
+    order.resize(skel.len(), 0);
     for (&p, &k) in skel.iter().zip(keys.iter()) {
+        let at = &mut starts[k as usize];
+        order[*at as usize] = p;
+        *at += 1;
         pad[p as usize] |= QUEUED;
-        buckets[k as usize].push(p);
     }
-    for k in 0..=max_key {
-        let mut cursor = 0;
-        while cursor < buckets[k].len() {
-            let p = buckets[k][cursor] as usize;
-            cursor += 1;
-            pad[p] &= !QUEUED;
-            if pad[p] & FG == 0 {
-                continue;
-            }
-            // End points go too (they are simple): only anchors hold a
-            // branch, so a limb's axis ends at the centre of its end cap.
-            let n = code(pad, p, offs);
-            if !SIMPLE[n as usize] {
-                continue;
-            }
-            if pad[p] & RIDGE != 0 {
-                pad[p] |= ANCHOR;
-                continue;
-            }
-            pad[p] &= !FG;
-            // Its foreground neighbours, in bit order.
-            let mut bits = n;
-            while bits != 0 {
-                let q = p.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
-                bits &= bits - 1;
-                if pad[q] & QUEUED == 0 {
-                    pad[q] |= QUEUED;
-                    let kq = key(q).max(k);
-                    buckets[kq].push(q as u32);
-                }
-            }
+    // The scatter moved each start to the next bucket's: bucket k is now
+    // order[k == 0 ? 0 : starts[k - 1]..starts[k]].
+    let mut begin = 0;
+    for &end in &starts[..=max_key] {
+        // A bucket's pixels, then those put back in the queue while it is
+        // emptied, first in first out. They are all of this bucket: a
+        // pixel back in the queue was taken out of it once, from a bucket
+        // no later than this one and no earlier than its own key.
+        for &p in &order[begin as usize..end as usize] {
+            visit(pad, p as usize, offs, fifo);
         }
+        begin = end;
+        let mut cursor = 0;
+        while cursor < fifo.len() {
+            let p = fifo[cursor] as usize;
+            cursor += 1;
+            visit(pad, p, offs, fifo);
+        }
+        fifo.clear();
     }
     skel.retain(|&p| pad[p as usize] & FG != 0);
+}
+
+/// `medial`'s step at pixel `p`, just taken out of the queue: removed if
+/// simple and not a ridge point (marked an anchor if a simple ridge
+/// point), its foreground neighbours then put back in the queue (`fifo`)
+/// unless they are in it.
+#[inline(always)]
+fn visit(pad: &mut [u8], p: usize, offs: &[isize; 8], fifo: &mut Vec<u32>) {
+    // Every load before this step's one store: a word load over a byte
+    // just stored waits for the store to land (no forwarding).
+    let words = rows(pad, p, offs);
+    let v = pad[p] & !QUEUED;
+    // End points go too (they are simple): only anchors hold a branch, so
+    // a limb's axis ends at the centre of its end cap.
+    let n = ring(words, 0);
+    if v & FG == 0 || !SIMPLE[n as usize] {
+        pad[p] = v;
+        return;
+    }
+    if v & RIDGE != 0 {
+        pad[p] = v | ANCHOR;
+        return;
+    }
+    pad[p] = v & !FG;
+    // Its foreground neighbours not in the queue, in bit order (most often
+    // none: read from the same words, so that the common case takes no
+    // loop).
+    let mut bits = n & !ring(words, QUEUED.trailing_zeros());
+    while bits != 0 {
+        let q = p.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
+        bits &= bits - 1;
+        pad[q] |= QUEUED;
+        fifo.push(q as u32);
+    }
 }
 
 /// Zhang–Suen (1984) or Guo–Hall (1989, algorithm A1), two sub-iterations
@@ -553,6 +631,38 @@ mod tests {
     }
 
     /// A ridge point decided one neighbour at a time, as `medial` did.
+    #[test]
+    fn the_divisor_divides_exactly() {
+        // Every width up to 9000 and the largest, against `/` and `%` on
+        // dividends spread over the whole u32 range, its ends included.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for d in (1..=9000).chain([u32::MAX as usize - 1, u32::MAX as usize]) {
+            let div = Divisor::new(d);
+            let mut dividends = vec![
+                0,
+                1,
+                d - 1,
+                d,
+                d + 1,
+                u32::MAX as usize - 1,
+                u32::MAX as usize,
+            ];
+            for _ in 0..50 {
+                let r = next();
+                dividends.extend([r as u32 as usize, (r >> 42) as usize]);
+            }
+            for n in dividends {
+                assert_eq!(div.div_rem(n), (n / d, n % d), "{n} / {d}");
+            }
+        }
+    }
+
     fn ridge_ref(pad: &[u8], rad: &[f32], p: usize, offs: &[isize; 8]) -> bool {
         if pad[p] & SHAPE == 0 {
             return false;
@@ -573,7 +683,105 @@ mod tests {
         !climbs && (d >= 1.5 || !higher)
     }
 
+    /// Squares of random sizes (so that there are regions with ridges and
+    /// not only specks), with their EDT, loaded into `scratch`.
+    fn random_shape(w: usize, h: usize, seed: u64, density: u32, scratch: &mut Scratch) {
+        let mut state = seed | 1;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut px = vec![0u8; w * h];
+        for _ in 0..(density as usize * w * h / 400).max(1) {
+            let (x, y, r) = (
+                next() as usize % w,
+                next() as usize % h,
+                next() as usize % 6,
+            );
+            for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    px[yy * w + xx] = 1;
+                }
+            }
+        }
+        let mask = Mask::new(&px, w, h, w).unwrap();
+        let mut dist = vec![0f32; w * h];
+        distance_map(
+            DistMethod::Edt,
+            &mask,
+            Spacing::UNIT,
+            &mut dist,
+            &mut DistScratch::new(),
+        )
+        .unwrap();
+        load_padded(&mask, &dist, scratch);
+    }
+
+    /// `medial` as Pudney's bucket queue reads: one queue per key, a
+    /// pixel put back in the queue under the higher of its key and the
+    /// current one, its neighbours looked at one by one.
+    fn medial_ref(offs: &[isize; 8], scratch: &mut Scratch) {
+        mark_ridges(offs[0].unsigned_abs(), scratch);
+        let Scratch { pad, skel, rad, .. } = scratch;
+        let key = |p: usize| (rad[p] * 4.0) as usize;
+        let max_key = skel.iter().map(|&p| key(p as usize)).max().unwrap_or(0);
+        let mut buckets = vec![Vec::new(); max_key + 1];
+        for &p in skel.iter() {
+            pad[p as usize] |= QUEUED;
+            buckets[key(p as usize)].push(p);
+        }
+        for k in 0..=max_key {
+            let mut cursor = 0;
+            while cursor < buckets[k].len() {
+                let p = buckets[k][cursor] as usize;
+                cursor += 1;
+                pad[p] &= !QUEUED;
+                let n = code_ref(pad, p, offs);
+                if pad[p] & FG == 0 || !SIMPLE[n as usize] {
+                    continue;
+                }
+                if pad[p] & RIDGE != 0 {
+                    pad[p] |= ANCHOR;
+                    continue;
+                }
+                pad[p] &= !FG;
+                for &o in offs {
+                    let q = p.wrapping_add_signed(o);
+                    if pad[q] & FG != 0 && pad[q] & QUEUED == 0 {
+                        pad[q] |= QUEUED;
+                        buckets[key(q).max(k)].push(q as u32);
+                    }
+                }
+            }
+        }
+        skel.retain(|&p| pad[p as usize] & FG != 0);
+    }
+
     proptest! {
+        /// `medial` (one sorted array, one queue for the pixels put back,
+        /// the neighbours to put back read from the code) thins as the
+        /// textbook bucket queue does, anchors included, on random shapes.
+        /// Seen failing with no pixel ever put back, which the skeleton
+        /// crate's other tests and the 21 corpus masks did not see.
+        #[test]
+        fn medial_matches_the_reference_queue(
+            w in 1usize..48,
+            h in 1usize..48,
+            seed in any::<u64>(),
+            density in 0u32..=100,
+        ) {
+            let (mut fast, mut slow) = (Scratch::new(), Scratch::new());
+            random_shape(w, h, seed, density, &mut fast);
+            random_shape(w, h, seed, density, &mut slow);
+            let offs = offsets(w + 2);
+            medial(&offs, &mut fast);
+            medial_ref(&offs, &mut slow);
+            prop_assert_eq!(&fast.skel, &slow.skel);
+            prop_assert_eq!(&fast.pad, &slow.pad);
+        }
+
         /// The ridge points marked row by row are those of the rule pixel
         /// by pixel, on random shapes with their EDT (and an empty
         /// mask). Seen failing with the diagonal's half step 0.5, and
@@ -587,30 +795,8 @@ mod tests {
             seed in any::<u64>(),
             density in 0u32..=100,
         ) {
-            let mut state = seed | 1;
-            let mut next = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                state
-            };
-            // Squares of random sizes, so that there are regions with
-            // ridges and not only specks.
-            let mut px = vec![0u8; w * h];
-            for _ in 0..(density as usize * w * h / 400).max(1) {
-                let (x, y, r) = (next() as usize % w, next() as usize % h, next() as usize % 6);
-                for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
-                    for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
-                        px[yy * w + xx] = 1;
-                    }
-                }
-            }
-            let mask = Mask::new(&px, w, h, w).unwrap();
-            let mut dist = vec![0f32; w * h];
-            distance_map(DistMethod::Edt, &mask, Spacing::UNIT, &mut dist, &mut DistScratch::new())
-                .unwrap();
             let mut scratch = Scratch::new();
-            load_padded(&mask, &dist, &mut scratch);
+            random_shape(w, h, seed, density, &mut scratch);
             let offs = offsets(w + 2);
             mark_ridges(w + 2, &mut scratch);
             for &p in &scratch.skel {
