@@ -263,7 +263,9 @@ fn retract_ends(
             }
             for k in 0..keep {
                 let i = at(k) as usize;
-                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
+                let p = (i / w + 1) * pw + i % w + 1;
+                scratch.pad[p] &= !FG;
+                scratch.removed.push(p as u32);
                 any = true;
             }
         }
@@ -721,17 +723,20 @@ fn prune_topology(
             removed += 1;
             for &i in &graph.pixels[e.pixels.start as usize..e.pixels.end as usize] {
                 let i = i as usize;
-                scratch.pad[(i / w + 1) * pw + i % w + 1] &= !FG;
+                let p = (i / w + 1) * pw + i % w + 1;
+                scratch.pad[p] &= !FG;
+                scratch.removed.push(p as u32);
             }
             let n = graph.nodes[end as usize];
-            scratch.pad[(n.y as usize + 1) * pw + n.x as usize + 1] &= !FG;
+            let p = (n.y as usize + 1) * pw + n.x as usize + 1;
+            scratch.pad[p] &= !FG;
+            scratch.removed.push(p as u32);
         }
         if !any {
             return removed;
         }
-        let pad = &scratch.pad;
-        scratch.skel.retain(|&p| pad[p as usize] & FG != 0);
-        clean_up(&offs, scratch);
+        // Only around the pixels removed since the last clean-up.
+        clean_up(&offs, scratch, false);
         build_topology(w, h, graph, scratch);
     }
 }

@@ -85,6 +85,9 @@ pub struct Scratch {
     pub(crate) starts: Vec<u32>,
     pub(crate) fifo: Vec<u32>,
     pub(crate) list: Vec<u32>,
+    /// The pixels removed since the clean-up's last pass (see
+    /// [`thinning::clean_up`]).
+    pub(crate) removed: Vec<u32>,
     pub(crate) marked: Vec<u32>,
     pub(crate) node_of: Vec<u32>,
     pub(crate) stack: Vec<u32>,

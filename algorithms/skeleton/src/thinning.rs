@@ -170,7 +170,7 @@ pub(crate) fn thin_padded(method: Method, w: usize, scratch: &mut Scratch) {
         Method::Medial => medial(&offs, scratch),
         Method::ZhangSuen | Method::GuoHall => parallel(method, &offs, scratch),
     }
-    clean_up(&offs, scratch);
+    clean_up(&offs, scratch, true);
 }
 
 /// The neighbour offsets in the padded buffer, in bit order.
@@ -524,26 +524,54 @@ fn ridge_end(pad: &[u8], p: usize, n: u8) -> bool {
 /// and made an end point: of the triangle it makes with its neighbours,
 /// one neighbour goes (the side one first), or, where neither may, the end
 /// itself.
-pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
+///
+/// Each pass lists the pixels that may go and the ridge ends, sorted, then
+/// removes them. Only the first pass of a `full` clean-up looks at every
+/// pixel. After a pass, a pixel that may go, or is a ridge end, has had a
+/// neighbour removed since: had its neighbourhood not changed, it would
+/// have been listed the pass before and removed then (a ridge end always
+/// is resolved: its two neighbours touch, so that it is simple itself).
+/// So every later pass, and a clean-up that is not `full`, looks only at
+/// the neighbours of the pixels removed since (`scratch.removed`, padded
+/// indices; whoever removes pixels between two clean-ups lists them there)
+/// and lists the same pixels as a look at every pixel would. `skel` is
+/// brought up to date at the end.
+pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch, full: bool) {
     let Scratch {
         pad,
         list,
         skel,
         rad,
+        removed,
         ..
     } = scratch;
     // Listed with this bit: a ridge end, resolved after the removals.
     const END: u32 = 1 << 31;
+    let mut first = full;
     loop {
         list.clear();
-        for &p in skel.iter() {
+        let mut classify = |p: u32| {
             let n = code(pad, p as usize, offs);
             if removable(pad, p as usize, n) {
                 list.push(p);
             } else if ridge_end(pad, p as usize, n) {
                 list.push(p | END);
             }
+        };
+        if first {
+            removed.clear();
+            skel.iter().for_each(|&p| classify(p));
+        } else {
+            for &r in removed.iter() {
+                for &o in offs {
+                    let q = (r as usize).wrapping_add_signed(o);
+                    if pad[q] & FG != 0 {
+                        classify(q as u32);
+                    }
+                }
+            }
         }
+        first = false;
         list.sort_unstable_by(|&a, &b| {
             let r = |p: u32| rad[(p & !END) as usize];
             (a & END)
@@ -551,14 +579,16 @@ pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
                 .then(r(a).total_cmp(&r(b)))
                 .then(a.cmp(&b))
         });
-        let mut removed = false;
+        // (A pixel next to two removed pixels is listed twice.)
+        list.dedup();
+        removed.clear();
         for &p in list.iter() {
             let (end, p) = (p & END != 0, (p & !END) as usize);
             let n = code(pad, p, offs);
             if !end {
                 if removable(pad, p, n) {
                     pad[p] &= !FG;
-                    removed = true;
+                    removed.push(p as u32);
                 }
                 continue;
             }
@@ -573,15 +603,16 @@ pub(crate) fn clean_up(offs: &[isize; 8], scratch: &mut Scratch) {
                     SIMPLE[nq as usize] && degree(nq) >= 2
                 }
             });
-            match neighbour {
-                Some(k) => pad[p.wrapping_add_signed(offs[k])] &= !FG,
-                None if SIMPLE[n as usize] => pad[p] &= !FG,
+            let gone = match neighbour {
+                Some(k) => p.wrapping_add_signed(offs[k]),
+                None if SIMPLE[n as usize] => p,
                 None => continue,
-            }
-            removed = true;
+            };
+            pad[gone] &= !FG;
+            removed.push(gone as u32);
         }
-        skel.retain(|&p| pad[p as usize] & FG != 0);
-        if !removed {
+        if removed.is_empty() {
+            skel.retain(|&p| pad[p as usize] & FG != 0);
             return;
         }
     }
@@ -684,7 +715,9 @@ mod tests {
     }
 
     /// Squares of random sizes (so that there are regions with ridges and
-    /// not only specks), with their EDT, loaded into `scratch`.
+    /// not only specks) and diagonal bands one to four pixels wide (whose
+    /// ridges are two pixels wide: ridge ends for the clean-up), with
+    /// their EDT, loaded into `scratch`.
     fn random_shape(w: usize, h: usize, seed: u64, density: u32, scratch: &mut Scratch) {
         let mut state = seed | 1;
         let mut next = || {
@@ -703,6 +736,23 @@ mod tests {
             for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
                 for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
                     px[yy * w + xx] = 1;
+                }
+            }
+        }
+        for _ in 0..(density as usize * (w + h) / 400) {
+            let (x, y) = (next() as usize % w, next() as usize % h);
+            let (len, wide, left) = (
+                next() as usize % 24,
+                1 + next() as usize % 4,
+                next() % 2 == 0,
+            );
+            for i in 0..len {
+                for j in 0..wide {
+                    let (xx, yy) = (if left { x + j } else { x + i + j }, y + i);
+                    let xx = if left { xx.wrapping_sub(i) } else { xx };
+                    if xx < w && yy < h {
+                        px[yy * w + xx] = 1;
+                    }
                 }
             }
         }
@@ -780,6 +830,40 @@ mod tests {
             medial_ref(&offs, &mut slow);
             prop_assert_eq!(&fast.skel, &slow.skel);
             prop_assert_eq!(&fast.pad, &slow.pad);
+        }
+
+        /// A clean-up that looks only around the pixels removed since the
+        /// last (and at its ridge ends) does what one looking at every
+        /// pixel does: on random shapes thinned and cleaned, then with
+        /// random skeleton pixels removed, as pruning does. Seen failing
+        /// with the removed pixels' diagonal neighbours left out.
+        #[test]
+        fn the_clean_up_around_the_removed_pixels_is_the_full_one(
+            w in 1usize..48,
+            h in 1usize..48,
+            seed in any::<u64>(),
+            density in 0u32..=100,
+            cut in 1u64..8,
+        ) {
+            let (mut around, mut full) = (Scratch::new(), Scratch::new());
+            let offs = offsets(w + 2);
+            for scratch in [&mut around, &mut full] {
+                random_shape(w, h, seed, density, scratch);
+                medial(&offs, scratch);
+                clean_up(&offs, scratch, true);
+                let Scratch { pad, skel, removed, .. } = scratch;
+                for (k, &p) in skel.iter().enumerate() {
+                    if (k as u64 ^ seed) % (cut + 1) == 0 {
+                        pad[p as usize] &= !FG;
+                        removed.push(p);
+                    }
+                }
+                skel.retain(|&p| pad[p as usize] & FG != 0);
+            }
+            clean_up(&offs, &mut around, false);
+            clean_up(&offs, &mut full, true);
+            prop_assert_eq!(&around.skel, &full.skel);
+            prop_assert_eq!(&around.pad, &full.pad);
         }
 
         /// The ridge points marked row by row are those of the rule pixel
