@@ -853,7 +853,7 @@ mod tests {
                 clean_up(&offs, scratch, true);
                 let Scratch { pad, skel, removed, .. } = scratch;
                 for (k, &p) in skel.iter().enumerate() {
-                    if (k as u64 ^ seed) % (cut + 1) == 0 {
+                    if (k as u64 ^ seed).is_multiple_of(cut + 1) {
                         pad[p as usize] &= !FG;
                         removed.push(p);
                     }
