@@ -311,16 +311,21 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
         chain,
         cluster,
         loops,
+        codes,
         ..
     } = scratch;
     loops.clear();
     // Only skeleton pixels are ever looked up (every read is behind a test
-    // of FG), so only theirs are reset.
+    // of FG), so only theirs are reset, and only theirs have a code: each
+    // pixel's neighbourhood code, read once here (the passes below ask for
+    // most pixels' codes two or three times).
     if node_of.len() < pad.len() {
         node_of.resize(pad.len(), NO_NODE);
+        codes.resize(pad.len(), 0);
     }
     for &p in list.iter() {
         node_of[p as usize] = NO_NODE;
+        codes[p as usize] = code(pad, p as usize, &offs);
     }
     // Nodes: ends and isolated pixels alone, junction pixels by cluster.
     for &p in list.iter() {
@@ -328,7 +333,7 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
         if node_of[p] != NO_NODE {
             continue;
         }
-        let d = code(pad, p, &offs).count_ones();
+        let d = codes[p].count_ones();
         if d == 2 {
             continue;
         }
@@ -355,11 +360,11 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
             if kind != NodeKind::Junction {
                 continue;
             }
-            let mut bits = code(pad, q, &offs);
+            let mut bits = codes[q];
             while bits != 0 {
                 let s = q.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
                 bits &= bits - 1;
-                if node_of[s] == NO_NODE && code(pad, s, &offs).count_ones() >= 3 {
+                if node_of[s] == NO_NODE && codes[s].count_ones() >= 3 {
                     node_of[s] = id;
                     stack.push(s as u32);
                 }
@@ -393,7 +398,7 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
         if a >= CHAIN {
             continue;
         }
-        let mut bits = code(pad, p, &offs);
+        let mut bits = codes[p];
         while bits != 0 {
             let k = bits.trailing_zeros() as usize;
             bits &= bits - 1;
@@ -424,7 +429,7 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
                 // The first neighbour (in bit order) not walked, unless
                 // a node is met: a node ends the chain.
                 let mut next = None;
-                let mut around = code(pad, cur, &offs);
+                let mut around = codes[cur];
                 while around != 0 {
                     let k = around.trailing_zeros() as usize;
                     around &= around - 1;
@@ -475,7 +480,7 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
         let (mut prev, mut cur, mut length) = (p, p, 0.0);
         loop {
             let mut next = None;
-            let mut around = code(pad, cur, &offs);
+            let mut around = codes[cur];
             while around != 0 {
                 let k = around.trailing_zeros() as usize;
                 around &= around - 1;

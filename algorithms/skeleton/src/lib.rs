@@ -90,6 +90,8 @@ pub struct Scratch {
     pub(crate) removed: Vec<u32>,
     pub(crate) marked: Vec<u32>,
     pub(crate) node_of: Vec<u32>,
+    /// The graph's neighbourhood code of each skeleton pixel (padded).
+    pub(crate) codes: Vec<u8>,
     pub(crate) stack: Vec<u32>,
     pub(crate) chain: Vec<u32>,
     pub(crate) keep: Vec<bool>,
