@@ -67,15 +67,19 @@ def main():
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--sizes", default="", help="only these sizes, e.g. 640x480,1280x720")
     ap.add_argument("--methods", default="medial,zhang-suen,guo-hall")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="alternate skelstream and each peer this many times per mask and keep each one's lowest "
+                         "median: on a VM whose speed drifts, both then see the same spells")
     args = ap.parse_args()
     rows = []
     for mask_name, res, path in corpus(args.masks, args.sizes):
         m = cv2.imread(path, cv2.IMREAD_GRAYSCALE) != 0
         h, w = m.shape
         for method in args.methods.split(","):
-            line = subprocess.run([args.skelstream, "skeleton", path, "--method", method, "--repeat", str(args.runs)],
-                                  check=True, capture_output=True, text=True).stdout
-            ours = json.loads(line)["median_us"]
+            def ours_us():
+                line = subprocess.run([args.skelstream, "skeleton", path, "--method", method, "--repeat", str(args.runs)],
+                                      check=True, capture_output=True, text=True).stdout
+                return json.loads(line)["median_us"]
             peers = [("skimage skeletonize", lambda: skeletonize(m))]
             if method == "medial":
                 peers.append(("skimage medial_axis", lambda: medial_axis(m)))
@@ -85,20 +89,25 @@ def main():
             if method == "guo-hall":
                 u8 = m.astype(np.uint8) * 255
                 peers.append(("opencv ximgproc thinning GUOHALL", lambda: cv2.ximgproc.thinning(u8, thinningType=cv2.ximgproc.THINNING_GUOHALL)))
-            for peer, fn in peers:
-                theirs = median_us(fn, args.runs)
+            best = [float("inf")] * (1 + len(peers))
+            for _ in range(max(1, args.rounds)):
+                best[0] = min(best[0], ours_us())
+                for k, (_, fn) in enumerate(peers):
+                    best[1 + k] = min(best[1 + k], median_us(fn, args.runs))
+            ours = best[0]
+            for (peer, _), theirs in zip(peers, best[1:]):
                 rows.append({"mask": mask_name, "foreground": float(m.mean()), "foreground_px": int(m.sum()), "resolution": res,
                              "method": method, "peer": peer,
                              "skelstream_us": ours, "peer_us": theirs, "speedup": theirs / ours})
     date = time.strftime("%Y-%m-%d")
     report = {"machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "skimage": skimage.__version__, "opencv": cv2.__version__},
-              "date": date, "runs": args.runs,
+              "date": date, "runs": args.runs, "rounds": args.rounds,
               "note": "medians of one run on a possibly shared machine; compare the ratios", "rows": rows}
     with open(args.out + ".json", "w") as f:
         json.dump(report, f, indent=2)
     lines = [f"# Skeletons against peers ({date})", "",
              f"{report['machine']['cpu']}, {os.cpu_count()} cores; scikit-image {skimage.__version__}, OpenCV {cv2.__version__}; "
-             f"median of {args.runs} runs; skelstream = extraction + pruning + graph (distance map given), the peers extraction only.", "",
+             f"median of {args.runs} runs, the lowest of {args.rounds} alternated rounds; skelstream = extraction + pruning + graph (distance map given), the peers extraction only.", "",
              "## Worst and best mask of the corpus, per method and peer", "",
              "| skelstream method | peer | worst: mask | peer / skelstream | best: mask | peer / skelstream |", "|---|---|---|---|---|---|"]
     for (method, peer), rs in group(rows).items():

@@ -688,6 +688,8 @@ mod tests {
                 let r = next();
                 dividends.extend([r as u32 as usize, (r >> 42) as usize]);
             }
+            // (`div_rem` takes dividends below 2³² only.)
+            dividends.retain(|&n| n <= u32::MAX as usize);
             for n in dividends {
                 assert_eq!(div.div_rem(n), (n / d, n % d), "{n} / {d}");
             }
