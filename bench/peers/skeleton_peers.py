@@ -70,7 +70,11 @@ def main():
     ap.add_argument("--rounds", type=int, default=1,
                     help="alternate skelstream and each peer this many times per mask and keep each one's lowest "
                          "median: on a VM whose speed drifts, both then see the same spells")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="pin this script, its peers and the skelstream processes it starts (they inherit it) to this CPU")
     args = ap.parse_args()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     rows = []
     for mask_name, res, path in corpus(args.masks, args.sizes):
         m = cv2.imread(path, cv2.IMREAD_GRAYSCALE) != 0
@@ -101,7 +105,7 @@ def main():
                              "skelstream_us": ours, "peer_us": theirs, "speedup": theirs / ours})
     date = time.strftime("%Y-%m-%d")
     report = {"machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "skimage": skimage.__version__, "opencv": cv2.__version__},
-              "date": date, "runs": args.runs, "rounds": args.rounds,
+              "date": date, "runs": args.runs, "rounds": args.rounds, "cpu": args.cpu,
               "note": "medians of one run on a possibly shared machine; compare the ratios", "rows": rows}
     with open(args.out + ".json", "w") as f:
         json.dump(report, f, indent=2)
