@@ -216,7 +216,6 @@ fn retract_ends(
     if tolerance <= 0.0 {
         return false;
     }
-    let pw = w + 2;
     let pos = |i: u32| ((i as usize % w) as f32, (i as usize / w) as f32);
     let d = |i: u32| radius(dist, w, h, i as usize);
     let apart = |a: (f32, f32), b: (f32, f32)| (a.0 - b.0).hypot(a.1 - b.1);
@@ -263,14 +262,22 @@ fn retract_ends(
             }
             for k in 0..keep {
                 let i = at(k) as usize;
-                let p = (i / w + 1) * pw + i % w + 1;
-                scratch.pad[p] &= !FG;
-                scratch.removed.push(p as u32);
+                erase(&mut scratch.pad, &mut scratch.removed, w, (i % w, i / w));
                 any = true;
             }
         }
     }
     any
+}
+
+/// Removes skeleton pixel (x, y) of a `w`-wide image from the padded
+/// buffer, listed in `removed` (`Scratch::removed`) for the next clean-up,
+/// which looks only around the pixels removed since the last (see
+/// [`clean_up`]).
+fn erase(pad: &mut [u8], removed: &mut Vec<u32>, w: usize, (x, y): (usize, usize)) {
+    let p = (y + 1) * (w + 2) + x + 1;
+    pad[p] &= !FG;
+    removed.push(p as u32);
 }
 
 /// Builds the graph of the skeleton held in `scratch.pad` (padded, FG bit),
@@ -321,6 +328,8 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
     // most pixels' codes two or three times).
     if node_of.len() < pad.len() {
         node_of.resize(pad.len(), NO_NODE);
+    }
+    if codes.len() < pad.len() {
         codes.resize(pad.len(), 0);
     }
     for &p in list.iter() {
@@ -728,14 +737,15 @@ fn prune_topology(
             removed += 1;
             for &i in &graph.pixels[e.pixels.start as usize..e.pixels.end as usize] {
                 let i = i as usize;
-                let p = (i / w + 1) * pw + i % w + 1;
-                scratch.pad[p] &= !FG;
-                scratch.removed.push(p as u32);
+                erase(&mut scratch.pad, &mut scratch.removed, w, (i % w, i / w));
             }
             let n = graph.nodes[end as usize];
-            let p = (n.y as usize + 1) * pw + n.x as usize + 1;
-            scratch.pad[p] &= !FG;
-            scratch.removed.push(p as u32);
+            erase(
+                &mut scratch.pad,
+                &mut scratch.removed,
+                w,
+                (n.x as usize, n.y as usize),
+            );
         }
         if !any {
             return removed;

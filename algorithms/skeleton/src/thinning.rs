@@ -281,9 +281,9 @@ impl Divisor {
 /// Whole rows at a time over the rows of the shape (`skel` lists it), so
 /// that it vectorises (4 pixels an instruction in SSE2, the baseline
 /// x86-64): the radii of three rows, 0 off the shape, and per pixel the
-/// highest of its side and of its diagonal neighbours. (A neighbour climbs when its rise, rq − D, reaches half its
-/// step; rounding is monotonic, so that the highest neighbour's rise is
-/// the highest rise.)
+/// highest of its side and of its diagonal neighbours. (A neighbour
+/// climbs when its rise, rq − D, reaches half its step; rounding is
+/// monotonic, so that the highest neighbour's rise is the highest rise.)
 fn mark_ridges(pw: usize, scratch: &mut Scratch) {
     let Scratch {
         pad,
@@ -661,18 +661,22 @@ mod tests {
         }
     }
 
-    /// A ridge point decided one neighbour at a time, as `medial` did.
+    /// A xorshift generator: the tests' random numbers, seeded.
+    fn xorshift(seed: u64) -> impl FnMut() -> u64 {
+        let mut state = seed | 1;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        }
+    }
+
     #[test]
     fn the_divisor_divides_exactly() {
         // Every width up to 9000 and the largest, against `/` and `%` on
         // dividends spread over the whole u32 range, its ends included.
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut next = xorshift(0x2545_f491_4f6c_dd1d);
         for d in (1..=9000).chain([u32::MAX as usize - 1, u32::MAX as usize]) {
             let div = Divisor::new(d);
             let mut dividends = vec![
@@ -696,6 +700,7 @@ mod tests {
         }
     }
 
+    /// A ridge point decided one neighbour at a time, as `medial` did.
     fn ridge_ref(pad: &[u8], rad: &[f32], p: usize, offs: &[isize; 8]) -> bool {
         if pad[p] & SHAPE == 0 {
             return false;
@@ -721,13 +726,7 @@ mod tests {
     /// ridges are two pixels wide: ridge ends for the clean-up), with
     /// their EDT, loaded into `scratch`.
     fn random_shape(w: usize, h: usize, seed: u64, density: u32, scratch: &mut Scratch) {
-        let mut state = seed | 1;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut next = xorshift(seed);
         let mut px = vec![0u8; w * h];
         for _ in 0..(density as usize * w * h / 400).max(1) {
             let (x, y, r) = (
@@ -746,12 +745,18 @@ mod tests {
             let (len, wide, left) = (
                 next() as usize % 24,
                 1 + next() as usize % 4,
-                next() % 2 == 0,
+                next().is_multiple_of(2),
             );
             for i in 0..len {
                 for j in 0..wide {
-                    let (xx, yy) = (if left { x + j } else { x + i + j }, y + i);
-                    let xx = if left { xx.wrapping_sub(i) } else { xx };
+                    let (xx, yy) = (
+                        if left {
+                            (x + j).wrapping_sub(i)
+                        } else {
+                            x + i + j
+                        },
+                        y + i,
+                    );
                     if xx < w && yy < h {
                         px[yy * w + xx] = 1;
                     }
@@ -835,7 +840,7 @@ mod tests {
         }
 
         /// A clean-up that looks only around the pixels removed since the
-        /// last (and at its ridge ends) does what one looking at every
+        /// last does what one looking at every
         /// pixel does: on random shapes thinned and cleaned, then with
         /// random skeleton pixels removed, as pruning does. Seen failing
         /// with the removed pixels' diagonal neighbours left out.
