@@ -352,6 +352,19 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
             1 => NodeKind::End,
             _ => NodeKind::Junction,
         };
+        if kind != NodeKind::Junction {
+            // A node of one pixel (most of a noisy mask's).
+            node_of[p] = id;
+            let (y, x) = by_pw.div_rem(p);
+            graph.nodes.push(Node {
+                x: (x - 1) as f32,
+                y: (y - 1) as f32,
+                radius: 0f32.max(rad[p]),
+                degree: 0,
+                kind,
+            });
+            continue;
+        }
         let (mut sx, mut sy, mut r, mut n) = (0f64, 0f64, 0f32, 0usize);
         stack.clear();
         stack.push(p as u32);
@@ -366,9 +379,6 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
             // (`rad` is the radius on the shape: see `load_padded`.)
             r = r.max(rad[q]);
             n += 1;
-            if kind != NodeKind::Junction {
-                continue;
-            }
             let mut bits = codes[q];
             while bits != 0 {
                 let s = q.wrapping_add_signed(offs[bits.trailing_zeros() as usize]);
@@ -529,28 +539,81 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
 /// once (from its first cluster pixel): the cost is the cluster's size, not
 /// its bounding box's (a cluster on a noisy mask can span the frame).
 fn cluster_holes(cluster: &[u32], id: u32, node_of: &[u32], pw: usize) -> usize {
-    let inside = |q: usize| node_of[q] == id;
-    let (mut q1, mut q3, mut qd) = (0i64, 0i64, 0i64);
+    let mut euler4 = 0i64;
     for &p in cluster {
         let p = p as usize;
-        // The four quads holding p, by their top-left corners (the padding
-        // keeps every corner inside the buffer).
-        for tl in [p - pw - 1, p - pw, p - 1, p] {
-            let corners = [tl, tl + 1, tl + pw, tl + pw + 1];
-            let f = corners.map(inside);
-            if corners.iter().zip(f).find(|&(_, i)| i).map(|(&q, _)| q) != Some(p) {
-                continue;
-            }
-            match f.iter().filter(|&&i| i).count() {
-                1 => q1 += 1,
-                3 => q3 += 1,
-                2 if f[0] == f[3] => qd += 1,
-                _ => {}
-            }
+        // p's 3×3 neighbourhood, row by row (bit 4, p itself, always set;
+        // the padding keeps every neighbour inside the buffer): the four
+        // quads holding p, counted from it where it is their first pixel.
+        let mut n = 1u16 << 4;
+        for (k, q) in [
+            p - pw - 1,
+            p - pw,
+            p - pw + 1,
+            p - 1,
+            p + 1,
+            p + pw - 1,
+            p + pw,
+            p + pw + 1,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            n |= ((node_of[q] == id) as u16) << (k + (k >= 4) as usize);
         }
+        euler4 += QUADS[n as usize] as i64;
     }
-    (1 - (q1 - q3 - 2 * qd) / 4).max(0) as usize
+    (1 - euler4 / 4).max(0) as usize
 }
+
+/// Per 3×3 neighbourhood of a cluster pixel (bit `3 × row + column`), its
+/// part of 4 × the Euler number: over the four 2×2 quads holding it whose
+/// first pixel (in raster order) it is, +1 for a quad with one cluster
+/// pixel, −1 with three, −2 with two on a diagonal.
+static QUADS: [i8; 512] = {
+    let mut t = [0i8; 512];
+    let mut n = 0;
+    while n < 512 {
+        // Each quad's corners (raster order) in the neighbourhood, and
+        // the corner p is.
+        let quads = [
+            ([0, 1, 3, 4], 3),
+            ([1, 2, 4, 5], 2),
+            ([3, 4, 6, 7], 1),
+            ([4, 5, 7, 8], 0),
+        ];
+        let mut sum = 0i8;
+        let mut j = 0;
+        while j < 4 {
+            let (c, at) = quads[j];
+            let f = [
+                n >> c[0] & 1 == 1,
+                n >> c[1] & 1 == 1,
+                n >> c[2] & 1 == 1,
+                n >> c[3] & 1 == 1,
+            ];
+            let mut first = true;
+            let mut i = 0;
+            while i < at {
+                first &= !f[i];
+                i += 1;
+            }
+            let count = f[0] as i8 + f[1] as i8 + f[2] as i8 + f[3] as i8;
+            if first && f[at] {
+                sum += match count {
+                    1 => 1,
+                    3 => -1,
+                    2 if f[0] == f[3] => -2,
+                    _ => 0,
+                };
+            }
+            j += 1;
+        }
+        t[n] = sum;
+        n += 1;
+    }
+    t
+};
 
 /// An edge from `a` to `b` over `chain` (image indices), its polyline not
 /// yet made.
@@ -753,5 +816,96 @@ fn prune_topology(
         // Only around the pixels removed since the last clean-up.
         clean_up(&offs, scratch, false);
         build_topology(w, h, graph, scratch);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The holes of the 8-connected set `inside` (`w × h`, a frame of
+    /// outside pixels around it): its 4-connected components of outside
+    /// pixels that do not reach the frame, by flood fill.
+    fn holes_by_flood_fill(inside: &[bool], w: usize, h: usize) -> usize {
+        let mut seen = inside.to_vec();
+        let fill = |start: usize, seen: &mut [bool]| {
+            let mut stack = vec![start];
+            seen[start] = true;
+            while let Some(p) = stack.pop() {
+                let (x, y) = (p % w, p / w);
+                for (nx, ny) in [
+                    (x.wrapping_sub(1), y),
+                    (x + 1, y),
+                    (x, y.wrapping_sub(1)),
+                    (x, y + 1),
+                ] {
+                    if nx < w && ny < h && !seen[ny * w + nx] {
+                        seen[ny * w + nx] = true;
+                        stack.push(ny * w + nx);
+                    }
+                }
+            }
+        };
+        fill(0, &mut seen);
+        let mut holes = 0;
+        for p in 0..w * h {
+            if !seen[p] {
+                holes += 1;
+                fill(p, &mut seen);
+            }
+        }
+        holes
+    }
+
+    proptest! {
+        /// `cluster_holes` on random 8-connected clusters (the component
+        /// of a random pixel set that holds its first pixel), against a
+        /// flood fill. Seen failing with a quad of two diagonal pixels
+        /// counted −1 instead of −2, which none of the crate's other
+        /// tests saw.
+        #[test]
+        fn cluster_holes_are_the_enclosed_background(
+            w in 3usize..12,
+            h in 3usize..12,
+            density in 0.3f64..0.9,
+            seed in any::<u64>(),
+        ) {
+            // A frame of one pixel around the w × h box.
+            let (pw, ph) = (w + 2, h + 2);
+            let mut rng = seed | 1;
+            let mut set = vec![false; pw * ph];
+            for y in 1..=h {
+                for x in 1..=w {
+                    rng ^= rng << 13;
+                    rng ^= rng >> 7;
+                    rng ^= rng << 17;
+                    set[y * pw + x] = (rng % 1000) as f64 / 1000.0 < density;
+                }
+            }
+            let Some(start) = set.iter().position(|&s| s) else { return Ok(()) };
+            // Its 8-connected component from `start`, as `node_of` holds it.
+            let id = 7;
+            let mut node_of = vec![NO_NODE; pw * ph];
+            let mut cluster = vec![start as u32];
+            node_of[start] = id;
+            let mut i = 0;
+            while i < cluster.len() {
+                let p = cluster[i] as usize;
+                for (dy, dx) in OFFSETS {
+                    let q = p.wrapping_add_signed(dy * pw as isize + dx);
+                    if set[q] && node_of[q] == NO_NODE {
+                        node_of[q] = id;
+                        cluster.push(q as u32);
+                    }
+                }
+                i += 1;
+            }
+            let inside: Vec<bool> = node_of.iter().map(|&n| n == id).collect();
+            prop_assert_eq!(
+                cluster_holes(&cluster, id, &node_of, pw),
+                holes_by_flood_fill(&inside, pw, ph)
+            );
+        }
     }
 }
