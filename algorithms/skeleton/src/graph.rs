@@ -440,20 +440,23 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
             }
             // Follow the chain.
             chain.clear();
-            let (mut prev, mut cur, mut length) = (p, q, STEP[k]);
+            // `came`: the step from the pixel before to `cur`.
+            let (mut came, mut cur, mut length) = (k, q, STEP[k]);
             let mut at = unpad(p, pw).wrapping_add_signed(ioffs[k]);
             let b = loop {
                 node_of[cur] = CHAIN;
                 chain.push(at as u32);
                 // The first neighbour (in bit order) not walked, unless
-                // a node is met: a node ends the chain.
+                // a node is met: a node ends the chain. The pixel before
+                // is the neighbour the other way (bit came + 4: bits go
+                // round clockwise), left out by its bit.
                 let mut next = None;
-                let mut around = codes[cur];
+                let mut around = codes[cur] & !(1 << ((came + 4) & 7));
                 while around != 0 {
                     let k = around.trailing_zeros() as usize;
                     around &= around - 1;
                     let s = cur.wrapping_add_signed(offs[k]);
-                    if s == prev || node_of[s] == CHAIN {
+                    if node_of[s] == CHAIN {
                         continue;
                     }
                     next = Some((s, k));
@@ -467,7 +470,7 @@ fn build_topology(w: usize, h: usize, graph: &mut Graph, scratch: &mut Scratch) 
                         if node_of[s] != NO_NODE {
                             break node_of[s];
                         }
-                        prev = cur;
+                        came = k;
                         cur = s;
                         at = at.wrapping_add_signed(ioffs[k]);
                     }
