@@ -871,19 +871,15 @@ mod tests {
         fn cluster_holes_are_the_enclosed_background(
             w in 3usize..12,
             h in 3usize..12,
-            density in 0.3f64..0.9,
-            seed in any::<u64>(),
+            density in 30u32..90,
+            cells in proptest::collection::vec(0u32..100, 11 * 11),
         ) {
             // A frame of one pixel around the w × h box.
             let (pw, ph) = (w + 2, h + 2);
-            let mut rng = seed | 1;
             let mut set = vec![false; pw * ph];
             for y in 1..=h {
                 for x in 1..=w {
-                    rng ^= rng << 13;
-                    rng ^= rng >> 7;
-                    rng ^= rng << 17;
-                    set[y * pw + x] = (rng % 1000) as f64 / 1000.0 < density;
+                    set[y * pw + x] = cells[(y - 1) * 11 + x - 1] < density;
                 }
             }
             let Some(start) = set.iter().position(|&s| s) else { return Ok(()) };
